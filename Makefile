@@ -1,0 +1,51 @@
+# riskloco: two commands do everything. `make demo` runs the main job, `make test` the tests.
+# Both create .venv when missing and install the project from its own files.
+PY      ?= python3
+VENV    := .venv
+BIN     := $(VENV)/bin
+STAMP   := $(VENV)/.installed
+# torch is pinned here (a CPU build lies on this machine's disk; an unpinned torch pulls a
+# multi-GB CUDA build); pyproject.toml keeps a range so other machines can choose.
+TORCH   ?= torch==2.13.0
+
+.PHONY: demo test test-slow lint format install render-deps clean bench
+
+$(STAMP): pyproject.toml Makefile
+	@test -x $(BIN)/python || $(PY) -m venv $(VENV)
+	$(BIN)/pip install -q --upgrade pip
+	$(BIN)/pip install -q "$(TORCH)"
+	$(BIN)/pip install -q -e ".[dev,ray]"
+	@touch $(STAMP)
+
+install: $(STAMP)
+
+# Offscreen rendering (riskloco play) needs an OpenGL backend; on Debian this installs OSMesa.
+render-deps:
+	@$(BIN)/python -c "import riskloco.sim.render as r; r.check_backend()" 2>/dev/null || \
+	  ( (command -v apt-get >/dev/null && [ "$$(id -u)" = 0 ] && \
+	     (apt-get update -qq && apt-get install -y -qq libosmesa6 libgl1 >/dev/null)) || \
+	    echo "riskloco: no OpenGL backend; videos are skipped (install libosmesa6 or libegl1)" )
+
+demo: $(STAMP) render-deps
+	$(BIN)/riskloco demo
+
+test: $(STAMP)
+	$(BIN)/ruff check riskloco tests benchmarks
+	$(BIN)/ruff format --check riskloco tests benchmarks
+	$(BIN)/python -m pytest -q -x
+
+test-slow: $(STAMP)
+	$(BIN)/python -m pytest -q -m slow
+
+bench: $(STAMP)
+	$(BIN)/riskloco bench env
+
+lint: $(STAMP)
+	$(BIN)/ruff check riskloco tests benchmarks
+
+format: $(STAMP)
+	$(BIN)/ruff format riskloco tests benchmarks
+	$(BIN)/ruff check --fix riskloco tests benchmarks
+
+clean:
+	rm -rf $(VENV) .pytest_cache .ruff_cache
