@@ -1,0 +1,69 @@
+"""Environments: the Go2 velocity-tracking MDP, its scenarios, and small synthetic envs.
+
+``make_env(id, num_envs, seed, **kwargs)`` builds any batched env the trainer can drive:
+the riskloco ids below, or any gymnasium id with Box spaces (wrapped as a vector env).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any
+
+GO2_ENV_ID = "riskloco/Go2Velocity-v0"
+
+_BATCHED: dict[str, Callable[..., Any]] = {}
+
+
+def register_batched(env_id: str, ctor: Callable[..., Any]) -> None:
+    """Register a batched-env constructor ``ctor(num_envs=..., seed=..., **kwargs)``."""
+    _BATCHED[env_id] = ctor
+
+
+def _make_go2(num_envs: int, seed: int = 0, **kwargs):
+    from riskloco.envs.config import VelocityEnvConfig
+    from riskloco.envs.velocity import VelocityEnv
+
+    cfg = kwargs.pop("cfg", None) or VelocityEnvConfig()
+    return VelocityEnv(cfg, num_envs=num_envs, seed=seed, **kwargs)
+
+
+register_batched(GO2_ENV_ID, _make_go2)
+
+
+def batched_ids() -> list[str]:
+    _load_tiny()
+    return sorted(_BATCHED)
+
+
+def _load_tiny() -> None:
+    try:
+        import riskloco.envs.tiny  # noqa: F401  (registers its ids)
+    except ImportError:  # pragma: no cover
+        pass
+
+
+def make_env(env_id: str = GO2_ENV_ID, num_envs: int = 1, seed: int = 0, **kwargs):
+    """Make a batched env (see docs/CONTRACTS.md) by id."""
+    if not isinstance(num_envs, int) or num_envs < 1:
+        raise ValueError(f"num_envs must be an integer >= 1, got {num_envs!r}")
+    _load_tiny()
+    if env_id in _BATCHED:
+        return _BATCHED[env_id](num_envs=num_envs, seed=seed, **kwargs)
+    if env_id.startswith("riskloco/"):
+        raise ValueError(f"unknown riskloco env {env_id!r}; known: {', '.join(sorted(_BATCHED))}")
+    from riskloco.envs.gym_compat import make_gym_batched
+
+    return make_gym_batched(env_id, num_envs=num_envs, seed=seed, **kwargs)
+
+
+def register_gymnasium() -> None:
+    """Register ``riskloco/Go2Velocity-v0`` with gymnasium's vector API (``make_vec``)."""
+    import gymnasium
+
+    if GO2_ENV_ID in gymnasium.registry:
+        return
+    gymnasium.register(
+        id=GO2_ENV_ID,
+        vector_entry_point="riskloco.envs.gym_vec:Go2VectorEnv",
+        max_episode_steps=None,
+    )

@@ -1,0 +1,75 @@
+"""Env throughput beside raw physics: ``riskloco bench env``.
+
+For each N it runs the full VelocityEnv (noisy observations, the nine rewards, randomisation,
+commands, terminations and resets) under random actions and times the MuJoCo batch rollout
+calls inside it, so that the raw physics and the full env are measured on the same
+trajectories in the same run:
+
+* ``full env``: env steps/s of ``env.step`` (everything)
+* ``physics``: env steps/s the rollout calls alone would give on those trajectories
+* ``ratio``: full / physics, the share of time spent in physics (target >= 90%)
+
+It also prints the standalone rate of ``BatchSim.step`` with robots holding the home pose
+(fewer contacts than walking or falling robots, so usually higher) for reference.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import replace
+
+import torch
+
+
+def bench_env(sizes=(256, 1024, 4096), seconds: float = 3.0, variant: str = "fast") -> list[tuple]:
+    from riskloco.envs.config import VelocityEnvConfig
+    from riskloco.envs.velocity import VelocityEnv
+    from riskloco.sim import BatchSim
+
+    torch.set_num_threads(1)
+    rows = []
+    for n in sizes:
+        base = VelocityEnvConfig(num_envs=n)
+        cfg = replace(base, sim=replace(base.sim, variant=variant))
+        env = VelocityEnv(cfg)
+        env.reset()
+        gen = torch.Generator().manual_seed(0)
+        acts = [torch.randn(n, 12, generator=gen) * 0.3 for _ in range(8)]
+        physics = [0.0]
+        real = env.sim._batch.rollout
+
+        def timed(*a, _real=real, **k):
+            t0 = time.perf_counter()
+            r = _real(*a, **k)
+            physics[0] += time.perf_counter() - t0
+            return r
+
+        env.sim._batch.rollout = timed
+        steps = max(20, int(seconds * 14000 / n))
+        for i in range(10):
+            env.step(acts[i % 8])
+        physics[0] = 0.0
+        t0 = time.perf_counter()
+        for i in range(steps):
+            env.step(acts[i % 8])
+        total = time.perf_counter() - t0
+        full_sps = n * steps / total
+        phys_sps = n * steps / physics[0]
+        sim = BatchSim(cfg.sim, num_worlds=n, seed=0)
+        targets = env.default_joint_pos.expand(n, 12).contiguous()
+        for _ in range(5):
+            sim.step(targets)
+        t0 = time.perf_counter()
+        for _ in range(steps):
+            sim.step(targets)
+        stand_sps = n * steps / (time.perf_counter() - t0)
+        rows.append((n, full_sps, phys_sps, full_sps / phys_sps, stand_sps))
+    print(f"env throughput, variant '{variant}', rollout threads = {env.sim.nthread}, torch threads = 1")
+    print(f"{'N':>6} | {'full env steps/s':>16} | {'physics steps/s':>15} | {'ratio':>6} | {'standing, sim only':>18}")
+    for n, f, p, q, s in rows:
+        print(f"{n:>6} | {f:>16,.0f} | {p:>15,.0f} | {q:>6.1%} | {s:>18,.0f}")
+    return rows
+
+
+if __name__ == "__main__":
+    bench_env()

@@ -1,0 +1,223 @@
+"""Typed configuration of the Go2 velocity-tracking MDP.
+
+One dataclass per component; every default is the paper's value where the paper gives one
+(see ``../shared/PAPER-NOTES.md`` for the values it leaves open). Configs are frozen: derive a
+variant with :func:`dataclasses.replace`, never by mutation.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+from riskloco.sim import SceneConfig, SimConfig
+
+
+@dataclass(frozen=True)
+class ObservationNoiseConfig:
+    """Uniform observation noise half-widths (the paper's randomisation table).
+
+    The actor sees ``x + U(-w, w)``; the critic sees the noise-free observation.
+    """
+
+    base_lin_vel: float = 0.1
+    base_ang_vel: float = 0.2
+    projected_gravity: float = 0.05
+    joint_pos: float = 0.01
+    joint_vel: float = 1.5
+    enabled: bool = True
+
+
+@dataclass(frozen=True)
+class RewardsConfig:
+    """Weights of the nine reward terms (the paper's reward table).
+
+    Each step pays ``sum_k weight_k * term_k * control_dt``. A weight of 0 disables a term.
+    """
+
+    track_lin_vel_xy: float = 1.5
+    track_ang_vel_z: float = 0.75
+    lin_vel_z_l2: float = -1.0
+    ang_vel_xy_l2: float = -0.05
+    joint_acc_l2: float = -2.5e-7
+    joint_torques_l2: float = -2e-4
+    action_rate_l2: float = -0.05
+    feet_air_time: float = 0.35
+    flat_orientation_l2: float = -2.0
+    # Term parameters.
+    tracking_sigma: float = 0.25
+    feet_air_time_threshold: float = 0.5
+    feet_air_time_min_command: float = 0.1
+    # Clamp each step's total reward at >= 0 (as legged_gym does): measured to cut early falls
+    # about 3x in this project's probe (GO2-FACTS.md). Falls still cost return through early
+    # termination (fewer positive steps).
+    clip_negative_total: bool = True
+
+    def weights(self) -> dict[str, float]:
+        return {name: getattr(self, name) for name in REWARD_TERM_NAMES}
+
+
+REWARD_TERM_NAMES: tuple[str, ...] = (
+    "track_lin_vel_xy",
+    "track_ang_vel_z",
+    "lin_vel_z_l2",
+    "ang_vel_xy_l2",
+    "joint_acc_l2",
+    "joint_torques_l2",
+    "action_rate_l2",
+    "feet_air_time",
+    "flat_orientation_l2",
+)
+
+
+@dataclass(frozen=True)
+class CommandsConfig:
+    """Velocity commands (vx, vy, yaw rate), resampled every ``resample_s`` seconds.
+
+    With the curriculum on, commands are drawn from ``[-level, level]`` scaled per axis by the
+    full ranges; the level starts at ``curriculum_start`` and grows by ``curriculum_step``
+    whenever the mean linear-tracking reward of ended episodes exceeds
+    ``curriculum_threshold`` of its maximum, up to 1 (the full range).
+    """
+
+    lin_vel_x: tuple[float, float] = (-1.0, 1.0)
+    lin_vel_y: tuple[float, float] = (-1.0, 1.0)
+    ang_vel_z: tuple[float, float] = (-1.0, 1.0)
+    resample_s: float = 10.0
+    standing_fraction: float = 0.02
+    curriculum: bool = True
+    curriculum_start: float = 0.3
+    curriculum_step: float = 0.1
+    curriculum_threshold: float = 0.8
+
+
+@dataclass(frozen=True)
+class RandomizationConfig:
+    """Domain randomisation applied at reset (the paper's randomisation table)."""
+
+    kp_range: tuple[float, float] = (22.0, 27.0)
+    kd_range: tuple[float, float] = (0.3, 0.7)
+    # Random initial state at reset.
+    yaw_range: tuple[float, float] = (-math.pi, math.pi)
+    xy_range: float = 0.5
+    joint_pos_noise: float = 0.2
+    base_lin_vel_range: float = 0.3
+    base_ang_vel_range: float = 0.3
+
+
+@dataclass(frozen=True)
+class TerminationConfig:
+    """Terminations (failures). Time-outs are reported separately as truncations."""
+
+    base_contact: bool = True
+    max_tilt_rad: float = 1.0
+    min_base_height: float = 0.12
+
+
+@dataclass(frozen=True)
+class PerturbationConfig:
+    """Out-of-distribution perturbations (the paper's environment table). All off by default.
+
+    Named combinations live in :mod:`riskloco.envs.scenarios`.
+    """
+
+    # brownian: a random-walk bias on the linear-velocity observation; per control step the
+    # bias moves by ``drift + brownian_sigma * N(0, 1)`` on each axis; reset with the episode.
+    brownian_drift: float = 0.0
+    brownian_sigma: float = 0.0
+    # delay: joint commands applied ``action_delay_s`` late (exact to the physics step).
+    action_delay_s: float = 0.0
+    # push: a random xy base velocity U(-push_velocity, push_velocity) added every push_interval_s.
+    push_interval_s: float = 0.0
+    push_velocity: float = 0.0
+    # friction: per-world sliding friction drawn from this range at construction.
+    friction_range: tuple[float, float] | None = None
+    # jitter: with this probability the actor sees an observation 1..jitter_max_lag steps old.
+    jitter_prob: float = 0.0
+    jitter_max_lag: int = 3
+    # gain: PD stiffness range replacing the training randomisation.
+    kp_range: tuple[float, float] | None = None
+    kd_range: tuple[float, float] | None = None
+
+
+@dataclass(frozen=True)
+class VelocityEnvConfig:
+    """The Go2 velocity-tracking task (the paper's Problem Statement and Training Setup)."""
+
+    num_envs: int = 1024
+    seed: int = 0
+    sim: SimConfig = field(default_factory=SimConfig)
+    episode_length_s: float = 20.0
+    action_scale: float = 0.25
+    clip_actions: float = 100.0
+    noise: ObservationNoiseConfig = field(default_factory=ObservationNoiseConfig)
+    rewards: RewardsConfig = field(default_factory=RewardsConfig)
+    commands: CommandsConfig = field(default_factory=CommandsConfig)
+    randomization: RandomizationConfig = field(default_factory=RandomizationConfig)
+    terminations: TerminationConfig = field(default_factory=TerminationConfig)
+    perturbations: PerturbationConfig = field(default_factory=PerturbationConfig)
+    scenario: str = "nominal"
+
+    @property
+    def control_dt(self) -> float:
+        return self.sim.dt * self.sim.decimation
+
+    @property
+    def max_episode_steps(self) -> int:
+        return max(1, int(round(self.episode_length_s / self.control_dt)))
+
+    def validate(self) -> None:
+        """Raise ``ValueError`` naming the offending value and what is allowed."""
+        if not isinstance(self.num_envs, int) or self.num_envs < 1:
+            raise ValueError(f"num_envs must be an integer >= 1, got {self.num_envs!r}")
+        if not self.episode_length_s > 0:
+            raise ValueError(f"episode_length_s must be > 0, got {self.episode_length_s}")
+        if not self.action_scale > 0:
+            raise ValueError(f"action_scale must be > 0, got {self.action_scale}")
+        for name, (lo, hi), allowed in (
+            ("randomization.kp_range", self.randomization.kp_range, (0.0, 500.0)),
+            ("randomization.kd_range", self.randomization.kd_range, (0.0, 50.0)),
+        ):
+            _check_range(name, lo, hi, allowed)
+        p = self.perturbations
+        if p.kp_range is not None:
+            _check_range("perturbations.kp_range", *p.kp_range, (0.0, 500.0))
+        if p.kd_range is not None:
+            _check_range("perturbations.kd_range", *p.kd_range, (0.0, 50.0))
+        if p.friction_range is not None:
+            _check_range("perturbations.friction_range", *p.friction_range, (0.0, 5.0))
+        if not 0.0 <= p.jitter_prob <= 1.0:
+            raise ValueError(f"perturbations.jitter_prob must be in [0, 1], got {p.jitter_prob}")
+        if p.jitter_max_lag < 1:
+            raise ValueError(f"perturbations.jitter_max_lag must be >= 1, got {p.jitter_max_lag}")
+        if p.action_delay_s < 0:
+            raise ValueError(f"perturbations.action_delay_s must be >= 0, got {p.action_delay_s}")
+        if p.push_interval_s < 0 or p.push_velocity < 0:
+            raise ValueError("perturbations.push_interval_s and push_velocity must be >= 0")
+        c = self.commands
+        if not 0.0 <= c.standing_fraction <= 1.0:
+            raise ValueError(f"commands.standing_fraction must be in [0, 1], got {c.standing_fraction}")
+        if not 0.0 < c.curriculum_start <= 1.0:
+            raise ValueError(f"commands.curriculum_start must be in (0, 1], got {c.curriculum_start}")
+        if c.resample_s <= 0:
+            raise ValueError(f"commands.resample_s must be > 0, got {c.resample_s}")
+
+
+def _check_range(name: str, lo: float, hi: float, allowed: tuple[float, float]) -> None:
+    if not (allowed[0] <= lo <= hi <= allowed[1]):
+        raise ValueError(
+            f"{name} must satisfy {allowed[0]} <= low <= high <= {allowed[1]}, got ({lo}, {hi})"
+        )
+
+
+__all__ = [
+    "CommandsConfig",
+    "ObservationNoiseConfig",
+    "PerturbationConfig",
+    "REWARD_TERM_NAMES",
+    "RandomizationConfig",
+    "RewardsConfig",
+    "SceneConfig",
+    "TerminationConfig",
+    "VelocityEnvConfig",
+]

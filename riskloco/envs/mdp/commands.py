@@ -1,0 +1,55 @@
+"""Velocity commands with a curriculum that widens their range as tracking improves."""
+
+from __future__ import annotations
+
+import torch
+
+from riskloco.envs.config import CommandsConfig
+
+
+class CommandManager:
+    """Holds ``commands[N, 3]`` (vx, vy, yaw rate) and resamples them.
+
+    Commands are resampled at reset and every ``resample_s`` seconds; a ``standing_fraction``
+    of draws is zero. The curriculum scales the sampling box by ``level`` in (0, 1].
+    """
+
+    def __init__(self, cfg: CommandsConfig, num_envs: int, control_dt: float, gen: torch.Generator):
+        self.cfg = cfg
+        self.num_envs = num_envs
+        self.gen = gen
+        self.resample_steps = max(1, int(round(cfg.resample_s / control_dt)))
+        self.level = cfg.curriculum_start if cfg.curriculum else 1.0
+        lo = torch.tensor([cfg.lin_vel_x[0], cfg.lin_vel_y[0], cfg.ang_vel_z[0]])
+        hi = torch.tensor([cfg.lin_vel_x[1], cfg.lin_vel_y[1], cfg.ang_vel_z[1]])
+        self.low, self.high = lo, hi
+        self.commands = torch.zeros(num_envs, 3)
+        self.steps_left = torch.zeros(num_envs, dtype=torch.long)
+
+    def resample(self, ids: torch.Tensor) -> None:
+        n = ids.numel()
+        if n == 0:
+            return
+        u = torch.rand(n, 3, generator=self.gen)
+        cmd = (self.low + u * (self.high - self.low)) * self.level
+        standing = torch.rand(n, generator=self.gen) < self.cfg.standing_fraction
+        cmd[standing] = 0.0
+        self.commands[ids] = cmd
+        self.steps_left[ids] = self.resample_steps
+
+    def step(self) -> None:
+        """Advance one control step; resample the commands whose time is up."""
+        self.steps_left -= 1
+        due = torch.nonzero(self.steps_left <= 0).squeeze(1)
+        self.resample(due)
+
+    def update_curriculum(self, tracking_score: float) -> None:
+        """Raise the level when ``tracking_score`` (mean tracking reward / max) passes the bar."""
+        if self.cfg.curriculum and tracking_score > self.cfg.curriculum_threshold:
+            self.level = min(1.0, self.level + self.cfg.curriculum_step)
+
+    def state_dict(self) -> dict:
+        return {"level": self.level}
+
+    def load_state_dict(self, state: dict) -> None:
+        self.level = float(state["level"])

@@ -1,0 +1,110 @@
+"""Perturbations of the paper's environment table, as observation and action transforms.
+
+Each transform keeps per-world state in tensors, is reset for the worlds that start a new
+episode, and is applied to the whole batch without a Python loop over worlds. The env builds
+the list of transforms from :class:`~riskloco.envs.config.PerturbationConfig`; nothing in the
+step function tests which scenario is running.
+"""
+
+from __future__ import annotations
+
+import torch
+
+from riskloco.envs.config import PerturbationConfig
+from riskloco.envs.mdp.observations import obs_slices
+
+
+class ObsTransform:
+    def reset(self, ids: torch.Tensor) -> None:  # pragma: no cover - interface
+        pass
+
+    def __call__(self, obs: torch.Tensor) -> torch.Tensor:  # pragma: no cover - interface
+        raise NotImplementedError
+
+
+class BrownianLinVelBias(ObsTransform):
+    """Adds a random-walk bias to the base linear-velocity observation.
+
+    Per control step, bias <- bias + drift + sigma * N(0, 1) on each axis; at reset, bias = 0.
+    """
+
+    def __init__(self, num_envs: int, drift: float, sigma: float, gen: torch.Generator):
+        self.drift, self.sigma, self.gen = drift, sigma, gen
+        self.bias = torch.zeros(num_envs, 3)
+        self.sl = obs_slices()["base_lin_vel"]
+
+    def reset(self, ids: torch.Tensor) -> None:
+        self.bias[ids] = 0.0
+
+    def __call__(self, obs: torch.Tensor) -> torch.Tensor:
+        self.bias += self.drift + self.sigma * torch.randn(self.bias.shape, generator=self.gen)
+        obs = obs.clone()
+        obs[:, self.sl] += self.bias
+        return obs
+
+
+class ObservationJitter(ObsTransform):
+    """With probability p, replace a world's observation by one 1..max_lag steps old.
+
+    History is per world; right after a reset only the new episode's observations are used.
+    """
+
+    def __init__(self, num_envs: int, obs_dim: int, prob: float, max_lag: int, gen: torch.Generator):
+        self.prob, self.max_lag, self.gen = prob, max_lag, gen
+        self.history = torch.zeros(max_lag + 1, num_envs, obs_dim)  # ring buffer, [0] = newest
+        self.filled = torch.zeros(num_envs, dtype=torch.long)  # how many valid past entries
+        self.replaced = torch.zeros(num_envs, dtype=torch.bool)  # last step's choice (for tests)
+        self.arange = torch.arange(num_envs)
+
+    def reset(self, ids: torch.Tensor) -> None:
+        self.filled[ids] = 0
+
+    def __call__(self, obs: torch.Tensor) -> torch.Tensor:
+        self.history = torch.roll(self.history, 1, dims=0)
+        self.history[0] = obs
+        avail = torch.clamp(self.filled, max=self.max_lag)
+        self.filled += 1
+        lag = torch.randint(1, self.max_lag + 1, (obs.shape[0],), generator=self.gen)
+        lag = torch.minimum(lag, avail)
+        replace = (torch.rand(obs.shape[0], generator=self.gen) < self.prob) & (avail > 0)
+        lag = torch.where(replace, lag, torch.zeros_like(lag))
+        self.replaced = replace
+        return self.history[lag, self.arange]
+
+
+class ActionDelay:
+    """Delays joint targets by ``delay_substeps`` physics steps (exact, not rounded to the
+    control period): returns per-substep targets ``[N, decimation, 12]`` from a queue.
+
+    At reset, the queue of the reset worlds is filled with the new episode's first target.
+    """
+
+    def __init__(self, num_envs: int, num_joints: int, delay_substeps: int, decimation: int):
+        self.delay, self.decimation = delay_substeps, decimation
+        # queue of per-substep targets, oldest first; length delay + decimation
+        self.queue = torch.zeros(num_envs, delay_substeps + decimation, num_joints)
+        self.needs_fill = torch.ones(num_envs, dtype=torch.bool)
+
+    def reset(self, ids: torch.Tensor) -> None:
+        self.needs_fill[ids] = True
+
+    def __call__(self, targets: torch.Tensor) -> torch.Tensor:
+        fill = self.needs_fill
+        if fill.any():
+            self.queue[fill] = targets[fill].unsqueeze(1)
+            self.needs_fill[:] = False
+        d = self.decimation
+        new = targets.unsqueeze(1).expand(-1, d, -1)
+        self.queue = torch.cat([self.queue[:, d:], new], dim=1)
+        return self.queue[:, :d].clone()
+
+
+def build_obs_transforms(
+    p: PerturbationConfig, num_envs: int, obs_dim: int, gen: torch.Generator
+) -> list[ObsTransform]:
+    out: list[ObsTransform] = []
+    if p.brownian_drift != 0.0 or p.brownian_sigma != 0.0:
+        out.append(BrownianLinVelBias(num_envs, p.brownian_drift, p.brownian_sigma, gen))
+    if p.jitter_prob > 0.0:
+        out.append(ObservationJitter(num_envs, obs_dim, p.jitter_prob, p.jitter_max_lag, gen))
+    return out

@@ -1,0 +1,305 @@
+"""The batched Go2 velocity-tracking environment (the paper's Problem Statement).
+
+State the MDP terms read (all ``[N, ...]`` torch tensors on the CPU):
+
+``frame``                 the :class:`riskloco.sim.SimFrame` after the last physics step
+``commands[N,3]``         (vx, vy, yaw rate) command, base frame
+``actions[N,12]``         the policy action of this step (clipped); ``last_actions`` the one before
+``joint_acc[N,12]``       finite-difference joint acceleration over the control step
+``feet_first_contact``    ``[N,4]`` float, 1 where a foot touched down this step
+``feet_last_air_time``    ``[N,4]`` air time of the flight that just ended (seconds)
+``default_joint_pos[12]`` the nominal standing pose
+
+Episodes end by termination (trunk contact, tilt beyond a limit, base too low, physics
+diverged) or by time-out (truncation); the two are never merged.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, replace
+
+import numpy as np
+import torch
+
+from riskloco.envs.config import REWARD_TERM_NAMES, VelocityEnvConfig
+from riskloco.envs.mdp import observations as obs_terms
+from riskloco.envs.mdp.commands import CommandManager
+from riskloco.envs.mdp.rewards import REWARD_TERMS
+from riskloco.envs.perturbations import ActionDelay, build_obs_transforms
+from riskloco.robots.go2 import DEFAULT_JOINT_POS, INIT_BASE_HEIGHT, JOINT_RANGES
+from riskloco.sim import BatchSim
+
+
+class VelocityEnv:
+    """N Go2 worlds tracking random velocity commands. See the module docstring."""
+
+    num_actions = 12
+    num_obs = obs_terms.OBS_DIM
+    num_critic_obs = obs_terms.OBS_DIM
+    device = torch.device("cpu")
+
+    def __init__(self, cfg: VelocityEnvConfig | None = None, **overrides):
+        from riskloco.envs.scenarios import apply_scenario
+
+        cfg = cfg or VelocityEnvConfig()
+        if overrides:
+            cfg = replace(cfg, **overrides)
+        cfg = apply_scenario(cfg)
+        cfg.validate()
+        self.cfg = cfg
+        self.num_envs = cfg.num_envs
+        self.gen = torch.Generator().manual_seed(int(cfg.seed))
+        self.sim = BatchSim(cfg.sim, num_worlds=cfg.num_envs, seed=int(cfg.seed))
+        self.control_dt = self.sim.control_dt
+        self._flat_ground = cfg.sim.scene.kind == "plane"
+        self.max_episode_steps = cfg.max_episode_steps
+        n = self.num_envs
+        self.default_joint_pos = torch.as_tensor(DEFAULT_JOINT_POS, dtype=torch.float32)
+        self.joint_ranges = torch.as_tensor(np.asarray(JOINT_RANGES), dtype=torch.float32)
+        self.commands_mgr = CommandManager(cfg.commands, n, self.control_dt, self.gen)
+        p = cfg.perturbations
+        self.kp_range = p.kp_range or cfg.randomization.kp_range
+        self.kd_range = p.kd_range or cfg.randomization.kd_range
+        self.kp = torch.full((n, 12), 25.0)
+        self.kd = torch.full((n, 12), 0.5)
+        self.obs_transforms = build_obs_transforms(p, n, self.num_obs, self.gen)
+        delay_sub = int(round(p.action_delay_s / cfg.sim.dt))
+        self.action_delay = (
+            ActionDelay(n, 12, delay_sub, cfg.sim.decimation) if delay_sub > 0 else None
+        )
+        self.push_steps = (
+            max(1, int(round(p.push_interval_s / self.control_dt))) if p.push_interval_s > 0 else 0
+        )
+        if p.friction_range is not None:
+            lo, hi = p.friction_range
+            self.friction = lo + (hi - lo) * torch.rand(n, generator=self.gen)
+            self.sim.set_friction(self.friction)
+        self.noise_scale = obs_terms.noise_scale_vector(cfg.noise)
+        self.reward_weights = {k: v for k, v in cfg.rewards.weights().items() if v != 0.0}
+        self.max_tracking = cfg.rewards.track_lin_vel_xy * self.max_episode_steps * self.control_dt
+        # buffers
+        self.actions = torch.zeros(n, 12)
+        self.last_actions = torch.zeros(n, 12)
+        self.joint_acc = torch.zeros(n, 12)
+        self.prev_joint_vel = torch.zeros(n, 12)
+        self.feet_air_time = torch.zeros(n, 4)
+        self.feet_last_air_time = torch.zeros(n, 4)
+        self.feet_first_contact = torch.zeros(n, 4)
+        self.last_contacts = torch.zeros(n, 4, dtype=torch.bool)
+        self.episode_step = torch.zeros(n, dtype=torch.long)
+        self.episode_return = torch.zeros(n)
+        self.episode_sums = {k: torch.zeros(n) for k in REWARD_TERM_NAMES}
+        self.total_steps = 0
+        self.diverged_count = 0
+        self.frame = self.sim.frame()
+        self._needs_reset = True
+
+    # -- public API -------------------------------------------------------------------------
+    @property
+    def commands(self) -> torch.Tensor:
+        return self.commands_mgr.commands
+
+    def reset(self, seed: int | None = None):
+        if seed is not None:
+            self.gen.manual_seed(int(seed))
+        self._reset_worlds(torch.arange(self.num_envs))
+        self.frame = self.sim.frame()
+        self._needs_reset = False
+        obs, critic = self._observations()
+        return obs, critic, {}
+
+    def step(self, actions: torch.Tensor):
+        if self._needs_reset:
+            self.reset()
+        cfg = self.cfg
+        a = torch.as_tensor(actions, dtype=torch.float32)
+        if a.shape != (self.num_envs, 12):
+            raise ValueError(f"actions must have shape ({self.num_envs}, 12), got {tuple(a.shape)}")
+        a = torch.nan_to_num(a).clamp(-cfg.clip_actions, cfg.clip_actions)
+        self.last_actions = self.actions
+        self.actions = a
+        targets = self.default_joint_pos + cfg.action_scale * a
+        if self.action_delay is not None:
+            targets = self.action_delay(targets)
+        if self.push_steps and self.total_steps > 0 and self.total_steps % self.push_steps == 0:
+            self._push()
+        self.frame = self.sim.step(targets)
+        self.total_steps += 1
+        self.episode_step += 1
+        f = self.frame
+        self.joint_acc = (f.joint_vel - self.prev_joint_vel) / self.control_dt
+        self.prev_joint_vel = f.joint_vel
+        self._update_feet()
+        self.commands_mgr.step()
+
+        reward = self._rewards()
+        terminated, diverged = self._terminations()
+        truncated = (self.episode_step >= self.max_episode_steps) & ~terminated
+        done = terminated | truncated
+
+        info: dict = {}
+        _, final_critic = self._observations(noise=False)
+        info["final_critic_obs"] = final_critic
+        ended = torch.nonzero(done).squeeze(1)
+        log: dict[str, float] = {}
+        if ended.numel() > 0:
+            info["episode"] = {
+                "return": self.episode_return[ended].clone(),
+                "length": self.episode_step[ended].clone(),
+                "terminated": terminated[ended].clone(),
+            }
+            ep_s = self.episode_step[ended].float() * self.control_dt
+            for k, v in self.episode_sums.items():
+                log[f"episode_reward/{k}"] = float((v[ended] / ep_s).mean())
+            track = float(
+                (self.episode_sums["track_lin_vel_xy"][ended] / self.max_tracking).mean()
+            )
+            # The curriculum judges tracking on episodes that ran to their time-out.
+            full = ended[truncated[ended]]
+            if full.numel() > 0:
+                score = float(
+                    (self.episode_sums["track_lin_vel_xy"][full] / self.max_tracking).mean()
+                )
+                self.commands_mgr.update_curriculum(score)
+            log["episode/tracking_score"] = track
+            self._reset_worlds(ended)
+            self.frame = self.sim.frame()
+        log["curriculum/level"] = self.commands_mgr.level
+        log["env/diverged_total"] = float(self.diverged_count)
+        log["env/diverged_step"] = float(diverged.sum())
+        info["log"] = log
+        obs, critic = self._observations()
+        return obs, critic, reward, terminated, truncated, info
+
+    def close(self) -> None:
+        pass
+
+    def state_dict(self) -> dict:
+        return {"commands": self.commands_mgr.state_dict()}
+
+    def load_state_dict(self, state: dict) -> None:
+        self.commands_mgr.load_state_dict(state["commands"])
+
+    def spec(self) -> dict:
+        return {
+            "env_id": "riskloco/Go2Velocity-v0",
+            "num_obs": self.num_obs,
+            "num_critic_obs": self.num_critic_obs,
+            "num_actions": self.num_actions,
+            "env_config": asdict(self.cfg),
+        }
+
+    # -- internals ----------------------------------------------------------------------------
+    def _observations(self, noise: bool = True):
+        clean = obs_terms.compute(self)
+        if not noise:
+            return clean, clean
+        obs = clean
+        if self.cfg.noise.enabled:
+            u = torch.rand(clean.shape, generator=self.gen) * 2.0 - 1.0
+            obs = clean + u * self.noise_scale
+        for t in self.obs_transforms:
+            obs = t(obs)
+        return obs, clean
+
+    def _rewards(self) -> torch.Tensor:
+        total = torch.zeros(self.num_envs)
+        dt = self.control_dt
+        for name, w in self.reward_weights.items():
+            value = REWARD_TERMS[name](self, self.cfg.rewards) * (w * dt)
+            self.episode_sums[name] += value
+            total += value
+        if self.cfg.rewards.clip_negative_total:
+            total = torch.clamp(total, min=0.0)
+        self.episode_return += total
+        return total
+
+    def _terminations(self):
+        f, t = self.frame, self.cfg.terminations
+        term = torch.zeros(self.num_envs, dtype=torch.bool)
+        if t.base_contact:
+            term |= f.base_contact
+        # projected gravity z = -cos(tilt)
+        term |= f.projected_gravity_b[:, 2] > -math.cos(t.max_tilt_rad)
+        term |= f.base_pos_w[:, 2] - self._ground_height(f.base_pos_w) < t.min_base_height
+        diverged = f.diverged | ~torch.isfinite(f.base_pos_w).all(dim=1)
+        self.diverged_count += int(diverged.sum())
+        term |= diverged
+        return term, diverged
+
+    def _ground_height(self, pos: torch.Tensor) -> torch.Tensor:
+        if self._flat_ground:
+            return torch.zeros(pos.shape[0])
+        return self.sim.ground_height(pos[:, :2])
+
+    def _update_feet(self) -> None:
+        contact = self.frame.foot_contact
+        first = contact & ~self.last_contacts
+        dt = self.control_dt
+        self.feet_air_time += dt
+        self.feet_last_air_time = torch.where(first, self.feet_air_time, self.feet_last_air_time)
+        self.feet_first_contact = first.float()
+        self.feet_air_time = torch.where(contact, torch.zeros_like(self.feet_air_time), self.feet_air_time)
+        self.last_contacts = contact
+
+    def _push(self) -> None:
+        v = self.cfg.perturbations.push_velocity
+        ids = torch.arange(self.num_envs)
+        dv = torch.zeros(self.num_envs, 3)
+        dv[:, :2] = (torch.rand(self.num_envs, 2, generator=self.gen) * 2 - 1) * v
+        self.sim.add_base_velocity(ids, dv)
+
+    def _reset_worlds(self, ids: torch.Tensor) -> None:
+        n = ids.numel()
+        if n == 0:
+            return
+        r, g = self.cfg.randomization, self.gen
+        qpos = torch.zeros(n, 19)
+        qvel = torch.zeros(n, 18)
+        xy = (torch.rand(n, 2, generator=g) * 2 - 1) * r.xy_range
+        qpos[:, :2] = xy
+        yaw = r.yaw_range[0] + (r.yaw_range[1] - r.yaw_range[0]) * torch.rand(n, generator=g)
+        quat = _yaw_quat(yaw)
+        qpos[:, 2] = INIT_BASE_HEIGHT if self._flat_ground else self.sim.spawn_height(xy)
+        qpos[:, 3:7] = quat
+        jnoise = (torch.rand(n, 12, generator=g) * 2 - 1) * r.joint_pos_noise
+        qpos[:, 7:] = self.default_joint_pos + jnoise
+        lo, hi = self.joint_ranges[:, 0], self.joint_ranges[:, 1]
+        qpos[:, 7:] = torch.maximum(torch.minimum(qpos[:, 7:], hi), lo)
+        qvel[:, :2] = (torch.rand(n, 2, generator=g) * 2 - 1) * r.base_lin_vel_range
+        qvel[:, 3:6] = (torch.rand(n, 3, generator=g) * 2 - 1) * r.base_ang_vel_range
+        self.sim.reset_worlds(ids, qpos, qvel)
+        # per-world PD gains (domain randomisation)
+        kp_lo, kp_hi = self.kp_range
+        kd_lo, kd_hi = self.kd_range
+        self.kp[ids] = (kp_lo + (kp_hi - kp_lo) * torch.rand(n, 1, generator=g)).expand(n, 12)
+        self.kd[ids] = (kd_lo + (kd_hi - kd_lo) * torch.rand(n, 1, generator=g)).expand(n, 12)
+        self.sim.set_pd_gains(self.kp, self.kd)
+        # buffers
+        self.actions[ids] = 0.0
+        self.last_actions[ids] = 0.0
+        self.joint_acc[ids] = 0.0
+        self.prev_joint_vel[ids] = qvel[:, 6:]
+        self.feet_air_time[ids] = 0.0
+        self.feet_last_air_time[ids] = 0.0
+        self.feet_first_contact[ids] = 0.0
+        self.last_contacts[ids] = False
+        self.episode_step[ids] = 0
+        self.episode_return[ids] = 0.0
+        for v in self.episode_sums.values():
+            v[ids] = 0.0
+        self.commands_mgr.resample(ids)
+        for t in self.obs_transforms:
+            t.reset(ids)
+        if self.action_delay is not None:
+            self.action_delay.reset(ids)
+
+
+def _yaw_quat(yaw: torch.Tensor) -> torch.Tensor:
+    """Quaternion (w, x, y, z) of a rotation by ``yaw`` about z, Tensor[n, 4]."""
+    q = torch.zeros(yaw.shape[0], 4)
+    q[:, 0] = torch.cos(yaw / 2)
+    q[:, 3] = torch.sin(yaw / 2)
+    return q
+

@@ -1,0 +1,118 @@
+"""CPPO baseline (Ying et al. 2022, as the paper uses it): the CVaR-PPO Lagrangian **without
+clipping the Lagrangian term** and with **Monte-Carlo returns of whole episodes** in place of
+the bootstrapped segment return D~.
+
+Construction (documented choice; the paper only says "a simplified variant without clipping or
+bootstrapped-return estimation"):
+
+* Each env keeps a running discounted return of its current episode from the episode's first
+  step, D_so_far = sum_{k<=t} gamma^k r_k.
+* **Completed episodes** (terminated or timed out inside this rollout) give the samples that feed
+  the eta / lambda / beta updates: their full discounted return (a time-out adds
+  gamma^len V_old(final), about 4e-5 of V for a 1000-step Go2 episode; a termination adds 0).
+  An iteration in which no episode ends leaves eta, lambda and beta unchanged.
+* **Penalty on the steps**: every step of an episode gets P = (eta - D^)^+ with D^ the per-step
+  estimate of its episode's return (Ying et al.'s per-step trajectory-return estimate): for an
+  episode that ends in this rollout D^ is its Monte-Carlo return; for an episode still running at
+  the end of the rollout it is the return so far plus gamma^k V_old(s_T) for the rest, the only
+  estimate available without waiting for the episode to end (episodes span many 24-step
+  rollouts). Steps of an episode collected in earlier rollouts are not revisited.
+* The term is (lam/alpha) mean(P r), no clip (equivalently the advantage lowered by
+  (lam/alpha) P in an unclipped policy gradient).
+"""
+
+from __future__ import annotations
+
+import torch
+from torch import Tensor
+
+from riskloco.rl.algorithms.cvar_ppo import CVaRPPO
+from riskloco.rl.ppo import spread_from_segment_end
+from riskloco.rl.risk import init_from_batch
+
+
+def episode_return_estimates(
+    so_far: Tensor,
+    disc_next: Tensor,
+    values: Tensor,
+    terminated: Tensor,
+    truncated: Tensor,
+    last_values: Tensor,
+    final_values: Tensor,
+) -> tuple[Tensor, Tensor, Tensor]:
+    """Per-step estimate of each step's episode return (CPPO).
+
+    Args:
+        so_far[T, N]: discounted return of the episode from its start through step t.
+        disc_next[T, N]: gamma^(k+1), k the step's index in its episode.
+        values[T, N], last_values[N], final_values[T, N]: V_old.
+        terminated, truncated: [T, N] bool.
+    Returns:
+        (per_step[T, N] the estimate D^ of the step's episode, at_end[T, N] the estimate at each
+        step's own position, done[T, N] bool marking completed episodes (their at_end is the
+        Monte-Carlo episode return)).
+    """
+    next_values = torch.cat([values[1:], last_values.unsqueeze(0)], 0)
+    boot = torch.where(terminated, torch.zeros_like(values), torch.where(truncated, final_values, next_values))
+    at_end = so_far + disc_next * boot
+    done = terminated | truncated
+    per_step, _ = spread_from_segment_end(at_end, done)
+    return per_step, at_end, done
+
+
+class CPPO(CVaRPPO):
+    name = "cppo"
+
+    def __init__(self, cfg, num_envs):
+        super().__init__(cfg, num_envs)
+        self.gamma = cfg.ppo.gamma
+        self.run_ret = torch.zeros(self.num_envs)
+        self.run_disc = torch.ones(self.num_envs)
+
+    def begin_rollout(self, num_steps: int) -> None:
+        self._so_far = torch.zeros(num_steps, self.num_envs)
+        self._disc_next = torch.zeros(num_steps, self.num_envs)
+
+    def on_step(self, t, reward, terminated, truncated):
+        self.run_ret += self.run_disc * reward
+        self._so_far[t] = self.run_ret
+        self.run_disc *= self.gamma
+        self._disc_next[t] = self.run_disc
+        done = terminated | truncated
+        self.run_ret = torch.where(done, torch.zeros_like(self.run_ret), self.run_ret)
+        self.run_disc = torch.where(done, torch.ones_like(self.run_disc), self.run_disc)
+        return reward
+
+    def process_rollout(self, ro, adv, ret, gamma):
+        per_step, at_end, done = episode_return_estimates(
+            self._so_far, self._disc_next, ro.values, ro.terminated, ro.truncated,
+            ro.last_values, ro.final_values,
+        )
+        samples = at_end[done]
+        self._samples = samples
+        self._log_dtilde = samples
+        if not self.state.initialized and samples.numel():
+            self.state = init_from_batch(self.state, samples, self._alpha, self.lcfg)
+        penalty = torch.clamp(self.state.eta - per_step, min=0.0)
+        if not self.state.initialized:
+            penalty = torch.zeros_like(penalty)
+        self._coef = self.state.lam / self._alpha
+        self._penalty_mean = penalty.mean().item()
+        if self.cfg.risk.penalty_scale == "advantage_std" and self.cfg.ppo.normalize_advantage:
+            penalty = penalty / (adv.std() + 1e-8)  # the units the normalised advantages get
+        return adv, ret, {"penalty": penalty}
+
+    def lagrangian_term(self, penalty, ratio):
+        """Unclipped: (lam/alpha) mean(P r)."""
+        return self._coef * (penalty * ratio).mean()
+
+    def runtime_state(self):
+        return {"run_ret": self.run_ret.clone(), "run_disc": self.run_disc.clone()}
+
+    def load_runtime_state(self, state):
+        self.run_ret = state["run_ret"].clone()
+        self.run_disc = state["run_disc"].clone()
+
+    def reset_runtime(self):
+        self.run_ret.zero_()
+        self.run_disc.fill_(1.0)

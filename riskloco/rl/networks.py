@@ -1,0 +1,139 @@
+"""Networks: MLP actor-critic (Gaussian policy with a state-independent log-std), a scalar or
+quantile critic head, and a running (Welford) normaliser kept in the checkpoint."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+import torch
+from torch import Tensor, nn
+
+__all__ = ["RunningNorm", "mlp", "ActorCritic", "quantile_taus", "gaussian_log_prob"]
+
+_ACTIVATIONS = {"elu": nn.ELU, "relu": nn.ReLU, "tanh": nn.Tanh, "silu": nn.SiLU}
+_LOG_2PI = math.log(2.0 * math.pi)
+
+
+class RunningNorm(nn.Module):
+    """Running mean / variance over a batch axis (Chan et al.'s parallel Welford update).
+
+    State lives in buffers (``mean[D]``, ``var[D]``, ``count[]``) so it is saved with the
+    module's state_dict. ``forward(x[..., D])`` returns ``clamp((x - mean) / sqrt(var + eps),
+    -clip, clip)``; ``update(x[B, D])`` folds a batch into the statistics.
+    """
+
+    def __init__(self, dim: int, eps: float = 1e-8, clip: float = 10.0):
+        super().__init__()
+        self.dim, self.eps, self.clip = int(dim), float(eps), float(clip)
+        self.register_buffer("mean", torch.zeros(dim, dtype=torch.float64))
+        self.register_buffer("var", torch.ones(dim, dtype=torch.float64))
+        self.register_buffer("count", torch.zeros((), dtype=torch.float64))
+
+    @torch.no_grad()
+    def update(self, x: Tensor) -> None:
+        """Fold x[B, D] (or [B]) into the running statistics."""
+        x = x.reshape(-1, self.dim).double()
+        b = x.shape[0]
+        if b == 0:
+            return
+        b_mean = x.mean(0)
+        b_var = x.var(0, unbiased=False)
+        tot = self.count + b
+        delta = b_mean - self.mean
+        new_mean = self.mean + delta * (b / tot)
+        m2 = self.var * self.count + b_var * b + delta.pow(2) * self.count * b / tot
+        self.mean.copy_(new_mean)
+        self.var.copy_(m2 / tot)
+        self.count.copy_(tot)
+
+    def std(self) -> Tensor:
+        return torch.sqrt(self.var + self.eps)
+
+    def forward(self, x: Tensor) -> Tensor:
+        mean = self.mean.to(x.dtype)
+        std = self.std().to(x.dtype)
+        return torch.clamp((x - mean) / std, -self.clip, self.clip)
+
+    def normalize(self, x: Tensor) -> Tensor:
+        """Affine map without clipping (value normalisation)."""
+        return (x - self.mean.to(x.dtype)) / self.std().to(x.dtype)
+
+    def denormalize(self, x: Tensor) -> Tensor:
+        return x * self.std().to(x.dtype) + self.mean.to(x.dtype)
+
+
+def mlp(in_dim: int, hidden: Sequence[int], out_dim: int, activation: str = "elu") -> nn.Sequential:
+    """in_dim -> hidden... (activation after each) -> out_dim (linear)."""
+    if activation not in _ACTIVATIONS:
+        raise ValueError(f"activation must be one of {sorted(_ACTIVATIONS)}, got {activation!r}")
+    layers: list[nn.Module] = []
+    d = in_dim
+    for h in hidden:
+        layers += [nn.Linear(d, int(h)), _ACTIVATIONS[activation]()]
+        d = int(h)
+    layers.append(nn.Linear(d, out_dim))
+    return nn.Sequential(*layers)
+
+
+def quantile_taus(n: int) -> Tensor:
+    """Quantile midpoints tau_i = (2i + 1) / (2n), i = 0..n-1. Returns [n]."""
+    return (2 * torch.arange(n, dtype=torch.float32) + 1) / (2 * n)
+
+
+def gaussian_log_prob(actions: Tensor, mean: Tensor, log_std: Tensor) -> Tensor:
+    """Diagonal Gaussian log-density summed over the action axis.
+
+    Args: actions[B, A], mean[B, A], log_std[A]. Returns [B].
+    """
+    z = (actions - mean) * torch.exp(-log_std)
+    return -0.5 * (z * z).sum(-1) - log_std.sum() - 0.5 * _LOG_2PI * actions.shape[-1]
+
+
+class ActorCritic(nn.Module):
+    """Separate MLP actor and critic. The actor reads (normalised) obs, the critic reads
+    (normalised) critic_obs: asymmetric actor-critic.
+
+    ``critic_outputs`` = 1 for a scalar value, K for a K-quantile critic (DPPO).
+    """
+
+    def __init__(
+        self,
+        num_obs: int,
+        num_critic_obs: int,
+        num_actions: int,
+        actor_hidden: Sequence[int] = (128, 128, 128),
+        critic_hidden: Sequence[int] = (128, 128, 128),
+        activation: str = "elu",
+        init_std: float = 1.0,
+        critic_outputs: int = 1,
+    ):
+        super().__init__()
+        self.num_obs, self.num_critic_obs, self.num_actions = num_obs, num_critic_obs, num_actions
+        self.critic_outputs = int(critic_outputs)
+        self.actor = mlp(num_obs, actor_hidden, num_actions, activation)
+        self.critic = mlp(num_critic_obs, critic_hidden, self.critic_outputs, activation)
+        self.log_std = nn.Parameter(torch.full((num_actions,), math.log(init_std)))
+        # small last actor layer: actions start near 0 with the exploration set by the std
+        with torch.no_grad():
+            self.actor[-1].weight.mul_(0.01)
+            self.actor[-1].bias.zero_()
+
+    def act_mean(self, obs: Tensor) -> Tensor:
+        """obs[B, O] -> action mean [B, A]."""
+        return self.actor(obs)
+
+    def critic_out(self, critic_obs: Tensor) -> Tensor:
+        """critic_obs[B, C] -> [B, K] raw critic outputs (K = critic_outputs)."""
+        return self.critic(critic_obs)
+
+    def sample(self, obs: Tensor) -> tuple[Tensor, Tensor, Tensor]:
+        """obs[B, O] -> (actions[B, A], log_prob[B], mean[B, A]) from the Gaussian policy."""
+        mean = self.actor(obs)
+        std = torch.exp(self.log_std)
+        actions = mean + std * torch.randn_like(mean)
+        return actions, gaussian_log_prob(actions, mean, self.log_std), mean
+
+    def entropy(self) -> Tensor:
+        """Entropy of the state-independent diagonal Gaussian, [] (same for every state)."""
+        return self.log_std.sum() + 0.5 * self.num_actions * (1.0 + _LOG_2PI)

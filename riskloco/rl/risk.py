@@ -1,0 +1,300 @@
+"""Tail-risk estimators and the CVaR Lagrangian state (pure functions).
+
+Conventions: returns are rewards (higher is better), so the *lower* tail is the risky one.
+
+* ``var(x, alpha)``  = inf{eta : P(X <= eta) >= alpha}, the lower alpha-quantile.
+* ``cvar(x, alpha)`` = mean of the worst alpha-fraction of the empirical distribution, with the
+  boundary sample carrying the fractional weight, so it equals the Rockafellar-Uryasev form
+  ``sup_eta eta - E[(eta - X)^+] / alpha`` (``cvar_ru``) exactly on any sample.
+
+The Lagrangian of Eq. (cvarunconstraint) keeps three scalars, eta (a learned VaR estimate),
+lambda (the multiplier) and beta (the constraint level). Their updates follow Algorithm 1:
+
+    grad_eta = -lam + lam / alpha * mean(1{D <= eta})                 Eq. (eta)
+    grad_lam = beta - eta + mean((eta - D)^+) / alpha                 Eq. (lambda)
+    eta  <- eta - lr_eta * grad_eta        (plain SGD, or Adam on eta as the authors do)
+    lam  <- clamp(lam + lr_lam * grad_lam, 0, lam_max)   (grad_lam taken at the new eta:
+                                                          Algorithm 1 updates eta first)
+    beta <- w * VaR_alpha(D) + (1 - w) * beta            Eq. (beta), w = 0.3
+
+Note that Eq. (eta) scales eta's gradient by lambda, so eta does not move while lambda = 0
+(e.g. during the warm-up); ``eta_grad="unscaled"`` drops that factor (eta then always tracks
+VaR_alpha) and is offered as an option only.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+from typing import Literal
+
+import torch
+from torch import Tensor
+
+__all__ = [
+    "check_alpha",
+    "var",
+    "cvar",
+    "cvar_ru",
+    "tail_count",
+    "LagrangianConfig",
+    "LagrangianState",
+    "lagrangian_grads",
+    "update_eta",
+    "update_lambda",
+    "update_beta",
+    "init_from_batch",
+    "lagrangian_step",
+]
+
+
+def check_alpha(alpha: float) -> float:
+    """Validate a risk level: alpha must lie in (0, 1]. Returns it as float."""
+    a = float(alpha)
+    if not (0.0 < a <= 1.0) or math.isnan(a):
+        raise ValueError(f"risk level alpha must be in (0, 1], got {alpha!r}")
+    return a
+
+
+def tail_count(n: int, alpha: float) -> int:
+    """k = ceil(alpha * n), at least 1, robust to float noise (0.3 * 10 -> 3, not 4)."""
+    return max(1, min(n, math.ceil(round(alpha * n, 9))))
+
+
+def var(samples: Tensor, alpha: float) -> Tensor:
+    """Lower-tail Value-at-Risk of an empirical sample.
+
+    Args:
+        samples: [N] returns.
+        alpha: risk level in (0, 1].
+    Returns:
+        [] tensor, inf{eta : (1/N) #{x_i <= eta} >= alpha} = x_(ceil(alpha N)) (1-based order
+        statistic).
+    """
+    alpha = check_alpha(alpha)
+    x = samples.reshape(-1)
+    if x.numel() == 0:
+        raise ValueError("var() of an empty sample")
+    k = tail_count(x.numel(), alpha)
+    return torch.kthvalue(x, k).values
+
+
+def cvar(samples: Tensor, alpha: float) -> Tensor:
+    """Lower-tail Conditional Value-at-Risk (sorted-tail form).
+
+    CVaR_alpha = (1 / alpha) * [ sum_{i < k} x_(i) / N + (alpha - (k - 1) / N) * x_(k) ],
+    k = ceil(alpha N): the worst floor-ish part at weight 1/N, the boundary sample at the
+    remaining fractional weight. Equals ``cvar_ru`` exactly; alpha = 1 gives the mean.
+
+    Args:
+        samples: [N] returns.
+        alpha: risk level in (0, 1].
+    Returns:
+        [] tensor.
+    """
+    alpha = check_alpha(alpha)
+    x = samples.reshape(-1)
+    n = x.numel()
+    if n == 0:
+        raise ValueError("cvar() of an empty sample")
+    k = tail_count(n, alpha)
+    xs = torch.sort(x).values[:k]
+    head = xs[: k - 1].sum() / n
+    frac = alpha - (k - 1) / n
+    return (head + frac * xs[k - 1]) / alpha
+
+
+def cvar_ru(samples: Tensor, alpha: float, eta: Tensor | float | None = None) -> Tensor:
+    """Rockafellar-Uryasev form: eta - mean((eta - x)^+) / alpha.
+
+    With ``eta=None`` the supremum over eta is taken (attained at eta = VaR_alpha), giving
+    CVaR_alpha; with a given eta it is the RU objective at that eta (a lower bound on CVaR).
+
+    Args:
+        samples: [N] returns.
+        alpha: risk level in (0, 1].
+        eta: optional [] threshold.
+    Returns:
+        [] tensor.
+    """
+    alpha = check_alpha(alpha)
+    x = samples.reshape(-1)
+    e = var(x, alpha) if eta is None else torch.as_tensor(eta, dtype=x.dtype)
+    return e - torch.clamp(e - x, min=0.0).mean() / alpha
+
+
+# --------------------------------------------------------------------------- Lagrangian
+
+
+@dataclass(frozen=True)
+class LagrangianConfig:
+    """Hyper-parameters of the eta / lambda / beta updates (Algorithm 1)."""
+
+    lr_eta: float = 0.05
+    """step size on eta (Adam's lr or the SGD step)."""
+    eta_optimizer: Literal["adam", "sgd"] = "adam"
+    """the authors use Adam on eta."""
+    eta_grad: Literal["paper", "unscaled"] = "paper"
+    """'paper': Eq. (eta), scaled by lambda; 'unscaled': -1 + mean(1{D<=eta})/alpha."""
+    lr_lam: float = 0.01
+    lam_max: float = 0.25
+    """upper clamp of lambda (the authors' public default 0.25)."""
+    lam_warmup_iters: int = 0
+    """lambda is held at 0 for this many iterations."""
+    beta_ema: float = 0.3
+    """weight of the new VaR in beta <- w VaR + (1 - w) beta (Eq. beta)."""
+    init_from_first_batch: bool = True
+    """set eta and beta to VaR_alpha of the first batch (the paper leaves the start open)."""
+    eta_init: float = 0.0
+    beta_init: float = 0.0
+    lam_init: float = 0.0
+    adam_betas: tuple[float, float] = (0.9, 0.999)
+    adam_eps: float = 1e-8
+
+
+@dataclass(frozen=True)
+class LagrangianState:
+    """eta (VaR estimate), lam (multiplier), beta (constraint level) and eta's Adam moments."""
+
+    eta: float = 0.0
+    lam: float = 0.0
+    beta: float = 0.0
+    eta_m: float = 0.0
+    eta_v: float = 0.0
+    eta_t: int = 0
+    initialized: bool = False
+
+    def to_dict(self) -> dict[str, float | int | bool]:
+        return {
+            "eta": self.eta,
+            "lam": self.lam,
+            "beta": self.beta,
+            "eta_m": self.eta_m,
+            "eta_v": self.eta_v,
+            "eta_t": self.eta_t,
+            "initialized": self.initialized,
+        }
+
+    @staticmethod
+    def from_dict(d: dict) -> LagrangianState:
+        return LagrangianState(
+            eta=float(d["eta"]),
+            lam=float(d["lam"]),
+            beta=float(d["beta"]),
+            eta_m=float(d.get("eta_m", 0.0)),
+            eta_v=float(d.get("eta_v", 0.0)),
+            eta_t=int(d.get("eta_t", 0)),
+            initialized=bool(d.get("initialized", True)),
+        )
+
+    @staticmethod
+    def initial(cfg: LagrangianConfig) -> LagrangianState:
+        return LagrangianState(eta=cfg.eta_init, lam=cfg.lam_init, beta=cfg.beta_init)
+
+
+def lagrangian_grads(
+    returns: Tensor, eta: float, lam: float, beta: float, alpha: float
+) -> tuple[float, float]:
+    """Gradients of L w.r.t. eta and lambda, Eqs. (eta) and (lambda).
+
+    Args:
+        returns: [N] samples of D (D~ in CVaR-PPO).
+        eta, lam, beta: current scalars; alpha: risk level in (0, 1].
+    Returns:
+        (grad_eta, grad_lam) as floats:
+        grad_eta = -lam + lam/alpha * mean(1{D <= eta});
+        grad_lam = beta - eta + mean((eta - D)^+) / alpha.
+    """
+    alpha = check_alpha(alpha)
+    d = returns.reshape(-1)
+    below = (d <= eta).float().mean().item()
+    shortfall = torch.clamp(eta - d, min=0.0).mean().item()
+    g_eta = -lam + lam / alpha * below
+    g_lam = beta - eta + shortfall / alpha
+    return g_eta, g_lam
+
+
+def update_eta(state: LagrangianState, grad_eta: float, cfg: LagrangianConfig) -> LagrangianState:
+    """One descent step on eta (SGD or Adam). Pure: returns a new state."""
+    if cfg.eta_optimizer == "sgd":
+        return replace(state, eta=state.eta - cfg.lr_eta * grad_eta)
+    if cfg.eta_optimizer != "adam":
+        raise ValueError(f"eta_optimizer must be 'adam' or 'sgd', got {cfg.eta_optimizer!r}")
+    b1, b2 = cfg.adam_betas
+    t = state.eta_t + 1
+    m = b1 * state.eta_m + (1 - b1) * grad_eta
+    v = b2 * state.eta_v + (1 - b2) * grad_eta * grad_eta
+    m_hat = m / (1 - b1**t)
+    v_hat = v / (1 - b2**t)
+    step = cfg.lr_eta * m_hat / (math.sqrt(v_hat) + cfg.adam_eps)
+    return replace(state, eta=state.eta - step, eta_m=m, eta_v=v, eta_t=t)
+
+
+def update_lambda(
+    state: LagrangianState, grad_lam: float, cfg: LagrangianConfig, iteration: int
+) -> LagrangianState:
+    """Projected ascent on lambda: clamp(lam + lr_lam * grad, 0, lam_max); 0 during warm-up."""
+    if iteration < cfg.lam_warmup_iters:
+        return replace(state, lam=0.0)
+    lam = min(max(state.lam + cfg.lr_lam * grad_lam, 0.0), cfg.lam_max)
+    return replace(state, lam=lam)
+
+
+def update_beta(state: LagrangianState, var_alpha: float, cfg: LagrangianConfig) -> LagrangianState:
+    """Eq. (beta): beta <- w VaR_alpha + (1 - w) beta."""
+    return replace(state, beta=cfg.beta_ema * var_alpha + (1 - cfg.beta_ema) * state.beta)
+
+
+def init_from_batch(
+    state: LagrangianState, returns: Tensor, alpha: float, cfg: LagrangianConfig
+) -> LagrangianState:
+    """Mark the state initialised; with cfg.init_from_first_batch set eta = beta = VaR_alpha."""
+    if state.initialized:
+        return state
+    state = replace(state, initialized=True)
+    if cfg.init_from_first_batch:
+        v = var(returns.detach().reshape(-1).float(), alpha).item()
+        state = replace(state, eta=v, beta=v)
+    return state
+
+
+def lagrangian_step(
+    state: LagrangianState,
+    returns: Tensor,
+    alpha: float,
+    cfg: LagrangianConfig,
+    iteration: int,
+) -> tuple[LagrangianState, dict[str, float]]:
+    """The per-iteration update of Algorithm 1 (lines 5, 7, 8, 9) on a batch of returns.
+
+    Order: (first batch only: eta, beta <- VaR if cfg.init_from_first_batch); eta step with
+    grad_eta at (eta, lam); lambda step with grad_lam at the *new* eta; clamp; beta EMA.
+
+    Args:
+        state: current state.
+        returns: [N] return samples of this iteration.
+        alpha: risk level; cfg: hyper-parameters; iteration: 0-based iteration (warm-up).
+    Returns:
+        (new_state, logs) with logs holding the gradients, VaR and CVaR of the batch.
+    """
+    alpha = check_alpha(alpha)
+    d = returns.detach().reshape(-1).float()
+    v = var(d, alpha).item()
+    state = init_from_batch(state, d, alpha, cfg)
+    g_eta, _ = lagrangian_grads(d, state.eta, state.lam, state.beta, alpha)
+    if cfg.eta_grad == "unscaled":
+        g_eta = -1.0 + (d <= state.eta).float().mean().item() / alpha
+    elif cfg.eta_grad != "paper":
+        raise ValueError(f"eta_grad must be 'paper' or 'unscaled', got {cfg.eta_grad!r}")
+    state = update_eta(state, g_eta, cfg)
+    _, g_lam = lagrangian_grads(d, state.eta, state.lam, state.beta, alpha)
+    state = update_lambda(state, g_lam, cfg, iteration)
+    state = update_beta(state, v, cfg)
+    logs = {
+        "grad_eta": g_eta,
+        "grad_lambda": g_lam,
+        "var": v,
+        "cvar": cvar(d, alpha).item(),
+        "mean": d.mean().item(),
+    }
+    return state, logs

@@ -1,0 +1,399 @@
+"""BatchSim: N Go2 worlds on one MuJoCo model, stepped together on a thread pool.
+
+Engine: ``mujoco.batch.Batch`` (MuJoCo >= 4.0), the engine's own many-simulations API: each
+world is a row of mjSTATE_INTEGRATION (qpos, qvel, ctrl, qacc_warmstart, ...), stepped by
+``nthread`` C threads (the GIL is released), with per-world model fields (``expand``) for
+the parameters that differ between worlds. It replaced ``mujoco.rollout.Rollout``, which
+the design first named, after measuring both here (benchmarks/bench_sim.py, 2 cores, N =
+1024: fast 26.4k vs 26.7k env steps/s, accurate 8.4k vs 7.6k): the same step rate within
+noise, but Batch keeps each world's solver warm start between calls (rollout returns none,
+so passing one means a zero or stale array) and gives per-world model fields (friction)
+without N model copies. The warm start carried between control steps was measured to
+matter little (Newton iterations of the first substep 5.94 vs 6.03, accurate; 1.87 vs 1.90,
+fast); it is kept, as it makes a batch step exactly a continuous mj_step sequence.
+
+Position control: the model's 36 actuators (riskloco.robots.go2) make MuJoCo compute
+tau = clip(kp (q_target - q) - kd qdot, +-limit) at every physics step from ctrl =
+[kp*q_target, kp, kd], so per-world gains need no per-world model.
+
+No Python loop over worlds runs in step, reset_worlds or frame: everything is array math.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass, fields
+
+import mujoco
+import numpy as np
+import torch
+from mujoco.batch import Batch
+
+from riskloco.robots import go2
+from riskloco.sim.config import SimConfig, check_gains
+from riskloco.sim.scenes import build_scene, ground_height
+
+__all__ = ["BatchSim", "SimFrame", "quat_rotate", "quat_rotate_inverse", "foot_positions"]
+
+# MuJoCo's instability warnings: on any of them it resets that world's data to the model
+# defaults (so the state alone would look fine); a rise in their count marks the world
+_BAD_WARNINGS = [
+    int(w)
+    for w in (
+        mujoco.mjtWarning.mjWARN_BADQPOS,
+        mujoco.mjtWarning.mjWARN_BADQVEL,
+        mujoco.mjtWarning.mjWARN_BADQACC,
+        mujoco.mjtWarning.mjWARN_BADCTRL,
+    )
+]
+MAX_ABS_QVEL = 1e3
+
+
+@dataclass
+class SimFrame:
+    """State of all worlds after a control step (torch, float32 on CPU unless noted; [N, ...])."""
+
+    base_pos_w: torch.Tensor  # [N,3]
+    base_quat_w: torch.Tensor  # [N,4] (w,x,y,z)
+    base_lin_vel_b: torch.Tensor  # [N,3]
+    base_ang_vel_b: torch.Tensor  # [N,3]
+    projected_gravity_b: torch.Tensor  # [N,3], (0,0,-1) when level
+    joint_pos: torch.Tensor  # [N,12]
+    joint_vel: torch.Tensor  # [N,12]
+    joint_torque: torch.Tensor  # [N,12] actuator torque at the last physics step
+    joint_torque_sq: torch.Tensor  # [N,12] mean over the substeps of torque^2
+    foot_contact: torch.Tensor  # [N,4] bool
+    foot_pos_w: torch.Tensor  # [N,4,3]
+    base_contact: torch.Tensor  # [N] bool, trunk touches anything but the robot
+    diverged: torch.Tensor  # [N] bool: NaN/inf, |qvel| > 1e3, or MuJoCo reset it last step
+
+    def __repr__(self) -> str:
+        parts = ", ".join(f"{f.name}{list(getattr(self, f.name).shape)}" for f in fields(self))
+        return f"SimFrame({parts})"
+
+
+# ---------------------------------------------------------------- vectorised kinematics
+
+
+def quat_rotate(q: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """Rotate v[..., 3] by unit quaternions q[..., 4] (w, x, y, z): R(q) v."""
+    w = q[..., :1]
+    u = q[..., 1:4]
+    t = 2.0 * np.cross(u, v)
+    return v + w * t + np.cross(u, t)
+
+
+def quat_rotate_inverse(q: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """R(q)^T v for unit quaternions q[..., 4] (w, x, y, z) and v[..., 3]."""
+    w = q[..., :1]
+    u = -q[..., 1:4]
+    t = 2.0 * np.cross(u, v)
+    return v + w * t + np.cross(u, t)
+
+
+# leg geometry from GO2-FACTS (FL, FR, RL, RR)
+_HIP_POS = np.array(
+    [[0.1934, 0.0465, 0.0], [0.1934, -0.0465, 0.0], [-0.1934, 0.0465, 0.0], [-0.1934, -0.0465, 0.0]]
+)
+_THIGH_Y = np.array([0.0955, -0.0955, 0.0955, -0.0955])
+_CALF_Z = -0.213
+_FOOT_POS = np.array([-0.002, 0.0, -0.213])
+
+
+def foot_positions(qpos: np.ndarray) -> np.ndarray:
+    """World positions [N, 4, 3] of the foot sphere centres from qpos[N, 19] (forward
+    kinematics of the hip (x axis), thigh and calf (y axis) chain)."""
+    q = qpos[:, 7:19].reshape(-1, 4, 3)
+    ch, sh = np.cos(q[..., 0]), np.sin(q[..., 0])
+    ct, st = np.cos(q[..., 1]), np.sin(q[..., 1])
+    cc, sc = np.cos(q[..., 2]), np.sin(q[..., 2])
+    fx, fz = _FOOT_POS[0], _FOOT_POS[2]
+    # foot in the thigh frame: calf offset + Ry(qc) foot
+    x1 = fx * cc + fz * sc
+    z1 = _CALF_Z - fx * sc + fz * cc
+    # in the hip frame: thigh offset + Ry(qt) (x1, 0, z1)
+    x2 = x1 * ct + z1 * st
+    y2 = _THIGH_Y + 0.0 * x2
+    z2 = -x1 * st + z1 * ct
+    # in the base frame: hip offset + Rx(qh) (x2, y2, z2)
+    p = np.stack([x2, y2 * ch - z2 * sh, y2 * sh + z2 * ch], axis=-1) + _HIP_POS
+    quat = qpos[:, None, 3:7]
+    quat = quat / np.linalg.norm(quat, axis=-1, keepdims=True)
+    return qpos[:, None, 0:3] + quat_rotate(quat, p)
+
+
+def _as_numpy(x, dtype=np.float64) -> np.ndarray:
+    if isinstance(x, torch.Tensor):
+        x = x.detach().cpu().numpy()
+    return np.asarray(x, dtype=dtype)
+
+
+def _t(x: np.ndarray) -> torch.Tensor:
+    return torch.from_numpy(np.ascontiguousarray(x, dtype=np.float32))
+
+
+class BatchSim:
+    """N Go2 worlds sharing one model (see docs/CONTRACTS.md).
+
+    ``BatchSim(SimConfig(...), num_worlds=N, seed=0)``; every world starts at
+    ``default_qpos``. ``seed`` is recorded for reproducibility; the simulator itself draws
+    nothing at random (the scene's own seed fixes its terrain), so equal inputs give equal
+    outputs, whatever the thread count.
+    """
+
+    def __init__(self, cfg: SimConfig, num_worlds: int, seed: int = 0):
+        if not isinstance(cfg, SimConfig):
+            raise TypeError(f"cfg must be a SimConfig, got {type(cfg).__name__}")
+        if not (isinstance(num_worlds, int | np.integer) and num_worlds >= 1):
+            raise ValueError(f"num_worlds must be an integer >= 1, got {num_worlds!r}")
+        self.cfg = cfg
+        self.seed = int(seed)
+        self.num_worlds = int(num_worlds)
+        self.dt = float(cfg.dt)
+        self.decimation = int(cfg.decimation)
+        self.control_dt = self.dt * self.decimation
+        self.nthread = int(cfg.nthread or os.cpu_count() or 1)
+
+        spec = go2.load_spec(
+            cfg.variant,
+            joint_damping=cfg.joint_damping,
+            joint_frictionloss=cfg.joint_frictionloss,
+            foot_condim=cfg.foot_condim,
+        )
+        spec.option.timestep = self.dt
+        build_scene(spec, cfg.scene)
+        self.spec = spec
+        self.model: mujoco.MjModel = spec.compile()
+        m = self.model
+        self.nq, self.nv = int(m.nq), int(m.nv)
+        assert self.nq == 19 and self.nv == 18 and m.nu == go2.NUM_CTRL
+
+        # sensor layout
+        def sens(name: str) -> slice:
+            s = m.sensor(name)
+            return slice(int(s.adr[0]), int(s.adr[0] + s.dim[0]))
+
+        self._s_foot = [sens(f"{f}_contact").start for f in go2.FOOT_NAMES]
+        self._s_base = sens("base_contact").start
+        self._s_tau = np.array([sens(f"{j}_torque").start for j in go2.JOINT_NAMES])
+
+        N = self.num_worlds
+        self._batch = Batch(m, N, nthread=self.nthread)
+        self._qpos = self._batch.bind("qpos")
+        self._qvel = self._batch.bind("qvel")
+        self._ctrl = self._batch.bind("ctrl")
+        self._warm = self._batch.bind("qacc_warmstart")
+        self._warn_seen = np.zeros(N, dtype=np.int64)
+        self._rec_out: dict | None = None
+
+        q0 = np.zeros(self.nq)
+        q0[2] = float(self.spawn_height(np.zeros((1, 2)))[0])
+        q0[3] = 1.0
+        q0[7:] = go2.DEFAULT_JOINT_POS
+        self._default_qpos = q0
+        self._qpos[:] = q0
+        self._qvel[:] = 0.0
+
+        self._kp = np.full((N, 12), cfg.kp)
+        self._kd = np.full((N, 12), cfg.kd)
+        self._targets = np.broadcast_to(go2.DEFAULT_JOINT_POS, (N, 12)).copy()
+        self._write_ctrl()
+
+        # per-substep outputs of the last step (zeros until the first step)
+        self._sensor_last = np.zeros((N, m.nsensordata))
+        self._tau_sq = np.zeros((N, 12))
+        self._contact_valid = np.zeros(N, dtype=bool)
+        self._unstable = np.zeros(N, dtype=bool)  # an instability warning rose last step
+        self._friction = None  # per-world geom_friction, expanded on first set_friction
+
+    # ------------------------------------------------------------------ properties
+
+    @property
+    def default_qpos(self) -> torch.Tensor:
+        """[19]: level base at (0, 0) at ``spawn_height`` (INIT_BASE_HEIGHT = 0.4 m on flat
+        ground), home joint pose."""
+        return torch.from_numpy(self._default_qpos.astype(np.float32))
+
+    @property
+    def kp(self) -> torch.Tensor:
+        return _t(self._kp)
+
+    @property
+    def kd(self) -> torch.Tensor:
+        return _t(self._kd)
+
+    # ------------------------------------------------------------------ terrain helpers
+
+    def ground_height_np(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+        return ground_height(self.cfg.scene, x, y)
+
+    def ground_height(self, xy) -> torch.Tensor:
+        """Terrain height [n] under xy[n, 2] (world frame; grass obstacles ignored)."""
+        xy = _as_numpy(xy)
+        return _t(ground_height(self.cfg.scene, xy[..., 0], xy[..., 1]))
+
+    def spawn_height(self, xy, clearance: float = 0.0) -> torch.Tensor:
+        """Base z [n] to spawn a level robot in the home pose at xy[n, 2] so that no foot
+        starts below the terrain: INIT_BASE_HEIGHT above the ground under the base, raised
+        by how much the ground under any nominal foot position rises above it."""
+        xy = _as_numpy(xy)
+        x, y = xy[..., 0], xy[..., 1]
+        g0 = ground_height(self.cfg.scene, x, y)
+        rise = np.zeros_like(g0)
+        for fx, fy in ((0.2, 0.14), (0.2, -0.14), (-0.2, 0.14), (-0.2, -0.14), (0.29, 0.0)):
+            rise = np.maximum(rise, ground_height(self.cfg.scene, x + fx, y + fy) - g0)
+        return _t(g0 + go2.INIT_BASE_HEIGHT + rise + clearance)
+
+    # ------------------------------------------------------------------ control
+
+    def _write_ctrl(self, ids: np.ndarray | None = None) -> None:
+        if ids is None:
+            go2.pd_ctrl(self._targets, self._kp, self._kd, out=self._ctrl)
+        else:
+            self._ctrl[ids] = go2.pd_ctrl(self._targets[ids], self._kp[ids], self._kd[ids])
+
+    def set_pd_gains(self, kp, kd) -> None:
+        """Per-world PD gains kp[N,12] in (0, 500], kd[N,12] in [0, 50] (or broadcastable)."""
+        N = self.num_worlds
+        kp = np.broadcast_to(_as_numpy(kp), (N, 12))
+        kd = np.broadcast_to(_as_numpy(kd), (N, 12))
+        check_gains(kp, kd)
+        self._kp[:] = kp
+        self._kd[:] = kd
+        self._write_ctrl()
+
+    def set_friction(self, mu) -> None:
+        """Per-world sliding friction mu[N] > 0: every geom of world i gets sliding friction
+        mu[i], so every contact in world i has mu[i] (MuJoCo takes the larger of the pair's
+        coefficients). Torsional and rolling coefficients stay as modelled."""
+        mu = np.broadcast_to(_as_numpy(mu), (self.num_worlds,))
+        if not np.all(np.isfinite(mu)) or np.any(mu <= 0):
+            raise ValueError("friction coefficients must be finite and > 0")
+        if self._friction is None:
+            self._friction = self._batch.expand("geom_friction")
+        self._friction[:, :, 0] = mu[:, None]
+
+    @property
+    def friction(self) -> torch.Tensor:
+        """[N, ngeom, 3] per-world geom friction (the model's when never set)."""
+        if self._friction is None:
+            return _t(
+                np.broadcast_to(
+                    self.model.geom_friction, (self.num_worlds, *self.model.geom_friction.shape)
+                )
+            )
+        return _t(self._friction)
+
+    # ------------------------------------------------------------------ state writes
+
+    def _ids(self, ids) -> np.ndarray:
+        ids = _as_numpy(ids, np.int64).reshape(-1)
+        if ids.size and (ids.min() < 0 or ids.max() >= self.num_worlds):
+            raise IndexError(
+                f"world ids must lie in [0, {self.num_worlds}), got {ids.min()}..{ids.max()}"
+            )
+        return ids
+
+    def reset_worlds(self, ids, qpos, qvel) -> None:
+        """Set qpos[n,19], qvel[n,18] of worlds ids[n]; clears their warm start; the next
+        frame has contact fields False for them. The base quaternion is normalised."""
+        ids = self._ids(ids)
+        if ids.size == 0:
+            return
+        qpos = _as_numpy(qpos).reshape(ids.size, self.nq).copy()
+        qvel = _as_numpy(qvel).reshape(ids.size, self.nv)
+        qpos[:, 3:7] /= np.linalg.norm(qpos[:, 3:7], axis=1, keepdims=True)
+        self._qpos[ids] = qpos
+        self._qvel[ids] = qvel
+        self._warm[ids] = 0.0
+        self._targets[ids] = qpos[:, 7:19]
+        self._write_ctrl(ids)
+        self._contact_valid[ids] = False
+        self._unstable[ids] = False
+        self._tau_sq[ids] = 0.0
+        self._sensor_last[ids] = 0.0
+
+    def add_base_velocity(self, ids, dv) -> None:
+        """Add dv[n,3] (world frame, m/s) to the base linear velocity of worlds ids[n]."""
+        ids = self._ids(ids)
+        if ids.size == 0:
+            return
+        np.add.at(self._qvel, (ids, slice(0, 3)), _as_numpy(dv).reshape(ids.size, 3))
+
+    # ------------------------------------------------------------------ stepping
+
+    def step(self, joint_targets) -> SimFrame:
+        """Hold joint_targets[N,12] for ``decimation`` physics steps (PD by MuJoCo each step)."""
+        N = self.num_worlds
+        tgt = _as_numpy(joint_targets).reshape(N, 12)
+        self._targets[:] = tgt
+        self._write_ctrl()
+        if not self.cfg.warmstart:
+            self._warm[:] = 0.0
+        out = self._batch.rollout(self.decimation, record=("sensordata",), out=self._rec_out)
+        self._rec_out = out
+        sd = out["sensordata"]  # [N, decimation, nsensordata]
+        self._sensor_last[:] = sd[:, -1]
+        tau = sd[:, :, self._s_tau]
+        self._tau_sq[:] = np.mean(tau * tau, axis=1)
+        self._contact_valid[:] = True
+        warn = self._batch.warning[:, _BAD_WARNINGS, 1].astype(np.int64).sum(axis=1)
+        self._unstable[:] = warn > self._warn_seen
+        self._warn_seen[:] = warn
+        return self.frame()
+
+    def frame(self) -> SimFrame:
+        """The current state as a SimFrame, without stepping."""
+        qpos = self._qpos.copy()
+        qvel = self._qvel.copy()
+        quat = qpos[:, 3:7]
+        nrm = np.linalg.norm(quat, axis=1, keepdims=True)
+        quat = quat / np.where(nrm > 0, nrm, 1.0)
+        lin_b = quat_rotate_inverse(quat, qvel[:, 0:3])
+        grav = quat_rotate_inverse(quat, np.broadcast_to([0.0, 0.0, -1.0], (qpos.shape[0], 3)))
+        sd = self._sensor_last
+        valid = self._contact_valid
+        foot_contact = (sd[:, self._s_foot] > 0.5) & valid[:, None]
+        base_contact = (sd[:, self._s_base] > 0.5) & valid
+        unstable = self._unstable
+        finite = np.isfinite(qpos).all(axis=1) & np.isfinite(qvel).all(axis=1)
+        with np.errstate(invalid="ignore"):
+            fast = np.abs(qvel).max(axis=1) > MAX_ABS_QVEL
+        diverged = ~finite | fast | unstable
+        feet = foot_positions(np.nan_to_num(qpos))
+        return SimFrame(
+            base_pos_w=_t(qpos[:, 0:3]),
+            base_quat_w=_t(quat),
+            base_lin_vel_b=_t(lin_b),
+            base_ang_vel_b=_t(qvel[:, 3:6]),
+            projected_gravity_b=_t(grav),
+            joint_pos=_t(qpos[:, 7:19]),
+            joint_vel=_t(qvel[:, 6:18]),
+            joint_torque=_t(sd[:, self._s_tau]),
+            joint_torque_sq=_t(self._tau_sq),
+            foot_contact=torch.from_numpy(foot_contact),
+            foot_pos_w=_t(feet),
+            base_contact=torch.from_numpy(base_contact),
+            diverged=torch.from_numpy(diverged),
+        )
+
+    # ------------------------------------------------------------------ raw access
+
+    @property
+    def qpos(self) -> np.ndarray:
+        """Live [N,19] view of the worlds' qpos (write through reset_worlds)."""
+        return self._qpos
+
+    @property
+    def qvel(self) -> np.ndarray:
+        """Live [N,18] view of the worlds' qvel."""
+        return self._qvel
+
+    def get_data(self, world: int) -> mujoco.MjData:
+        """One world's MjData with mj_forward run (for rendering, debugging)."""
+        d = self._batch.get_data(int(world))
+        mujoco.mj_forward(self._batch.get_model(int(world)), d)
+        return d
+
+    def close(self) -> None:
+        self._batch = None

@@ -1,0 +1,191 @@
+"""The Go2 velocity-tracking MDP on its own terms: shapes, rewards at known states,
+randomisation ranges, time-outs vs terminations, determinism, bad input."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+
+import numpy as np
+import pytest
+import torch
+
+from riskloco.envs.config import VelocityEnvConfig
+from riskloco.envs.mdp import rewards as R
+from riskloco.envs.mdp.observations import OBS_DIM, obs_slices
+from riskloco.envs.velocity import VelocityEnv
+
+
+def make(n=8, **kw) -> VelocityEnv:
+    return VelocityEnv(VelocityEnvConfig(num_envs=n, **kw))
+
+
+def test_shapes_and_dtypes():
+    env = make(4)
+    obs, critic, info = env.reset()
+    assert obs.shape == (4, 48) and critic.shape == (4, 48) and OBS_DIM == 48
+    obs, critic, rew, term, trunc, info = env.step(torch.zeros(4, 12))
+    assert obs.dtype == torch.float32 and rew.shape == (4,)
+    assert term.dtype == torch.bool and trunc.dtype == torch.bool
+    assert info["final_critic_obs"].shape == (4, 48)
+    assert isinstance(info["log"], dict)
+
+
+def test_noise_only_on_actor_obs_and_within_table_ranges():
+    env = make(64)
+    obs, critic, _ = env.reset()
+    d = (obs - critic).abs()
+    sl = obs_slices()
+    assert d[:, sl["base_lin_vel"]].max() <= 0.1 + 1e-6
+    assert d[:, sl["base_ang_vel"]].max() <= 0.2 + 1e-6
+    assert d[:, sl["projected_gravity"]].max() <= 0.05 + 1e-6
+    assert d[:, sl["joint_pos"]].max() <= 0.01 + 1e-6
+    assert d[:, sl["joint_vel"]].max() <= 1.5 + 1e-6
+    assert d[:, sl["joint_vel"]].max() > 0.5  # noise is really there
+    assert d[:, sl["velocity_command"]].max() == 0.0
+
+
+def test_standing_robot_zero_command_tracks_perfectly():
+    env = make(2)
+    env.reset()
+    # a robot at rest and a zero command: tracking terms at their maximum (1)
+    env.commands_mgr.commands.zero_()
+    env.frame.base_lin_vel_b.zero_()
+    env.frame.base_ang_vel_b.zero_()
+    assert torch.allclose(R.track_lin_vel_xy(env, env.cfg.rewards), torch.ones(2))
+    assert torch.allclose(R.track_ang_vel_z(env, env.cfg.rewards), torch.ones(2))
+    # a 0.5 m/s error on x: exp(-0.25 / 0.25) = e^-1
+    env.frame.base_lin_vel_b[:, 0] = 0.5
+    assert torch.allclose(R.track_lin_vel_xy(env, env.cfg.rewards), torch.full((2,), math.exp(-1.0)))
+
+
+def test_action_rate_is_a_difference():
+    env = make(2)
+    env.reset()
+    env.actions = torch.ones(2, 12)
+    env.last_actions = torch.ones(2, 12)
+    assert torch.all(R.action_rate_l2(env, env.cfg.rewards) == 0)
+    env.last_actions = torch.zeros(2, 12)
+    assert torch.allclose(R.action_rate_l2(env, env.cfg.rewards), torch.full((2,), 12.0))
+
+
+def test_feet_air_time_paid_on_first_contact_only_when_moving():
+    env = make(2)
+    env.reset()
+    env.feet_last_air_time = torch.tensor([[0.7, 0.0, 0.0, 0.0], [0.7, 0.0, 0.0, 0.0]])
+    env.feet_first_contact = torch.tensor([[1.0, 0, 0, 0], [1.0, 0, 0, 0]])
+    env.commands_mgr.commands[:] = torch.tensor([[1.0, 0, 0], [0.0, 0, 0]])
+    v = R.feet_air_time(env, env.cfg.rewards)
+    assert torch.allclose(v, torch.tensor([0.2, 0.0]))
+
+
+def test_flipped_robot_terminates():
+    env = make(2)
+    env.reset()
+    ids = torch.tensor([0])
+    qpos = torch.zeros(1, 19)
+    qpos[0, 2] = 0.3
+    qpos[0, 3:7] = torch.tensor([0.0, 1.0, 0.0, 0.0])  # upside down
+    qpos[0, 7:] = env.default_joint_pos
+    env.sim.reset_worlds(ids, qpos, torch.zeros(1, 18))
+    _, _, _, term, trunc, info = env.step(torch.zeros(2, 12))
+    assert bool(term[0]) and not bool(trunc[0])
+    assert "episode" in info and bool(info["episode"]["terminated"][0])
+
+
+def test_timeout_is_truncation_not_termination():
+    cfg = VelocityEnvConfig(num_envs=4, episode_length_s=0.1)  # 5 control steps
+    env = VelocityEnv(cfg)
+    env.reset()
+    for k in range(5):
+        _, _, _, term, trunc, info = env.step(torch.zeros(4, 12))
+    assert trunc.all() and not term.any()
+    assert torch.all(info["episode"]["length"] == 5)
+    # after the auto-reset the counters restart
+    assert torch.all(env.episode_step == 0)
+
+
+def test_randomised_gains_in_range_and_differ_between_worlds():
+    env = make(64)
+    env.reset()
+    kp, kd = env.kp[:, 0], env.kd[:, 0]
+    assert kp.min() >= 22.0 and kp.max() <= 27.0 and kp.std() > 0.5
+    assert kd.min() >= 0.3 and kd.max() <= 0.7 and kd.std() > 0.05
+
+
+def test_same_seed_same_trajectory_different_seed_differs():
+    def run(seed):
+        env = VelocityEnv(VelocityEnvConfig(num_envs=4, seed=seed))
+        env.reset()
+        g = torch.Generator().manual_seed(123)
+        out = []
+        for _ in range(10):
+            obs, _, rew, *_ = env.step(torch.randn(4, 12, generator=g) * 0.5)
+            out.append(torch.cat([obs, rew[:, None]], 1))
+        return torch.stack(out)
+
+    a, b, c = run(1), run(1), run(2)
+    assert torch.equal(a, b)
+    assert not torch.allclose(a, c)
+
+
+def test_commands_resample_and_curriculum_level():
+    env = make(256)
+    env.reset()
+    lvl = env.commands_mgr.level
+    assert lvl == pytest.approx(0.3)
+    c = env.commands
+    assert c.abs().max() <= lvl + 1e-6
+    env.commands_mgr.update_curriculum(0.9)
+    assert env.commands_mgr.level == pytest.approx(0.4)
+    env.commands_mgr.update_curriculum(0.1)
+    assert env.commands_mgr.level == pytest.approx(0.4)
+
+
+@pytest.mark.parametrize(
+    "kw, match",
+    [
+        ({"num_envs": 0}, "num_envs"),
+        ({"scenario": "lava"}, "valid scenarios"),
+        ({"episode_length_s": -1.0}, "episode_length_s"),
+    ],
+)
+def test_bad_config_raises(kw, match):
+    with pytest.raises(ValueError, match=match):
+        VelocityEnv(VelocityEnvConfig(**kw))
+
+
+def test_bad_gain_range_raises():
+    cfg = VelocityEnvConfig(num_envs=2)
+    cfg = replace(cfg, randomization=replace(cfg.randomization, kp_range=(-5.0, 10.0)))
+    with pytest.raises(ValueError, match="kp_range"):
+        VelocityEnv(cfg)
+
+
+def test_diverged_world_is_reset_and_counted():
+    env = make(3)
+    env.reset()
+    # blow one world up: absurd velocity
+    f = env.sim.frame()
+    qpos = torch.cat([f.base_pos_w[1:2], f.base_quat_w[1:2], f.joint_pos[1:2]], 1)
+    qvel = torch.zeros(1, 18)
+    qvel[0, :3] = 1e6
+    env.sim.reset_worlds(torch.tensor([1]), qpos, qvel)
+    _, _, rew, term, _, info = env.step(torch.zeros(3, 12))
+    assert bool(term[1])
+    assert info["log"]["env/diverged_total"] >= 1
+    assert torch.isfinite(rew).all()
+
+
+def test_gymnasium_adapter():
+    import gymnasium
+
+    import riskloco  # noqa: F401  (registers the id)
+
+    venv = gymnasium.make_vec("riskloco/Go2Velocity-v0", num_envs=3)
+    obs, info = venv.reset(seed=0)
+    assert obs.shape == (3, 48) and obs.dtype == np.float32
+    assert venv.single_action_space.shape == (12,)
+    obs, rew, term, trunc, info = venv.step(np.zeros((3, 12), np.float32))
+    assert rew.shape == (3,) and term.dtype == bool
+    venv.close()

@@ -1,0 +1,50 @@
+"""Shared helpers for the rl tests: small configs on the tiny envs."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+
+from riskloco.envs.tiny import make_batched
+from riskloco.rl.config import EnvConfig, PolicyConfig, PPOConfig, RiskConfig, RunnerConfig, TrainConfig
+
+
+@pytest.fixture(autouse=True, scope="session")
+def _one_thread():
+    old = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(old)
+
+
+def small_cfg(
+    algo: str = "ppo",
+    env_id: str = "riskloco/Tiny-v0",
+    num_envs: int = 16,
+    iters: int = 3,
+    seed: int = 0,
+    num_steps: int = 8,
+    alpha: float = 0.25,
+    ppo: dict | None = None,
+    risk: dict | None = None,
+    runner: dict | None = None,
+    **kw,
+) -> TrainConfig:
+    return TrainConfig(
+        algo=algo,
+        seed=seed,
+        env=EnvConfig(id=env_id, num_envs=num_envs),
+        policy=PolicyConfig(hidden_dims=(16, 16)),
+        ppo=PPOConfig(num_steps=num_steps, **(ppo or {})),
+        risk=RiskConfig(alpha=alpha, **(risk or {})),
+        runner=RunnerConfig(**{"max_iterations": iters, "progress": False, "tensorboard": False, **(runner or {})}),
+        **kw,
+    )
+
+
+def tiny_env(cfg: TrainConfig, **kwargs):
+    return make_batched(cfg.env.id, cfg.env.num_envs, cfg.seed, **kwargs)
+
+
+def params_vector(model: torch.nn.Module) -> torch.Tensor:
+    return torch.cat([p.detach().reshape(-1) for p in model.parameters()])

@@ -1,0 +1,228 @@
+from types import SimpleNamespace
+
+import pytest
+import torch
+
+from riskloco.rl.algorithms import REGISTRY, make_algorithm
+from riskloco.rl.algorithms.capped_ppo import capped_increments, update_cap
+from riskloco.rl.algorithms.cppo import episode_return_estimates
+from riskloco.rl.algorithms.dppo import cvar_weights, quantile_cvar, quantile_huber_loss, sr_lambda_targets
+from riskloco.rl.config import RiskConfig, TrainConfig
+from riskloco.rl.risk import LagrangianConfig, cvar
+
+from .conftest import small_cfg
+
+
+def test_registry_names():
+    assert sorted(REGISTRY) == sorted(["ppo", "cvar-ppo", "cppo", "capped-ppo", "dppo"])
+    with pytest.raises(ValueError, match="unknown algo"):
+        make_algorithm(SimpleNamespace(algo="nope"), 2)
+
+
+@pytest.mark.parametrize("algo", ["cvar-ppo", "cppo", "capped-ppo", "dppo", "ppo"])
+@pytest.mark.parametrize("alpha", [0.0, 1.2, -0.5])
+def test_alpha_outside_unit_interval_raises(algo, alpha):
+    with pytest.raises(ValueError, match=r"alpha must be in \(0, 1\]"):
+        make_algorithm(TrainConfig(algo=algo, risk=RiskConfig(alpha=alpha)), 2)
+
+
+# ----------------------------------------------------------------------------- DPPO
+
+
+def test_quantile_huber_hand_computed():
+    pred = torch.tensor([[0.0, 1.0]])
+    target = torch.tensor([[0.5, 3.0]])
+    taus = torch.tensor([0.25, 0.75])
+    # tau .25: u = .5, 3 -> huber .125, 2.5, weight .25 -> mean .328125
+    # tau .75: u = -.5, 2 -> huber .125, 1.5, weights .25, .75 -> mean .578125
+    assert quantile_huber_loss(pred, target, taus, 1.0).item() == pytest.approx(0.90625)
+    # kappa 2: huber u^2/2 for |u| <= 2, else 2(|u| - 1), divided by kappa
+    v = (0.25 * (0.125 + 4.0) / 2 + (0.25 * 0.125 + 0.75 * 2.0) / 2) / 2.0
+    assert quantile_huber_loss(pred, target, taus, 2.0).item() == pytest.approx(v)
+
+
+def test_quantile_loss_recovers_quantiles():
+    torch.manual_seed(0)
+    K = 8
+    taus = (2 * torch.arange(K) + 1) / (2 * K)
+    pred = torch.zeros(1, K, requires_grad=True)
+    opt = torch.optim.Adam([pred], lr=0.05)
+    samples = torch.rand(1, 512) * 4.0  # U(0, 4): quantile tau is 4 tau
+    for _ in range(600):
+        opt.zero_grad()
+        quantile_huber_loss(pred, samples, taus, 0.1).backward()
+        opt.step()
+    assert torch.allclose(pred.detach()[0], 4 * taus, atol=0.15)
+
+
+def test_quantile_cvar_weights():
+    q = torch.tensor([3.0, -1.0, 2.0, 0.0])  # unsorted
+    assert quantile_cvar(q, 0.25).item() == pytest.approx(-1.0)
+    assert quantile_cvar(q, 0.375).item() == pytest.approx((-1.0 * 0.25 + 0.0 * 0.125) / 0.375)
+    assert quantile_cvar(q, 1.0).item() == pytest.approx(1.0)
+    assert quantile_cvar(q, 0.375).item() == pytest.approx(cvar(q, 0.375).item())
+    assert cvar_weights(32, 0.1).sum().item() == pytest.approx(1.0)
+
+
+def _sr_inputs(T=5, N=3, K=4, seed=0):
+    g = torch.Generator().manual_seed(seed)
+    r = torch.randn(T, N, generator=g)
+    q = torch.randn(T, N, K, generator=g)
+    fq = torch.randn(T, N, K, generator=g)
+    lq = torch.randn(N, K, generator=g)
+    z = torch.zeros(T, N, dtype=torch.bool)
+    return r, q, fq, lq, z
+
+
+def test_sr_lambda_zero_is_one_step_target():
+    r, q, fq, lq, z = _sr_inputs()
+    term, trunc = z.clone(), z.clone()
+    term[1, 0] = True
+    trunc[2, 1] = True
+    Z = sr_lambda_targets(r, term, trunc, q, fq, lq, 0.9, 0.0)
+    nxt = torch.cat([q[1:], lq[None]])
+    expected = r[..., None] + 0.9 * nxt
+    expected[1, 0] = r[1, 0]  # termination
+    expected[2, 1] = r[2, 1] + 0.9 * fq[2, 1]  # time-out bootstraps with the final quantiles
+    assert torch.allclose(Z, expected)
+
+
+def test_sr_lambda_one_is_bootstrapped_monte_carlo():
+    r, q, fq, lq, z = _sr_inputs()
+    T = r.shape[0]
+    Z = sr_lambda_targets(r, z, z, q, fq, lq, 0.9, 1.0)
+    for t in range(T):
+        disc = 0.9 ** torch.arange(T - t, dtype=torch.float32)
+        mc = (r[t:] * disc[:, None]).sum(0)
+        assert torch.allclose(Z[t], mc[:, None] + 0.9 ** (T - t) * lq, atol=1e-5)
+
+
+def test_sr_lambda_mixture_elements():
+    r, q, fq, lq, z = _sr_inputs(K=64)
+    Z = sr_lambda_targets(r, z, z, q, fq, lq, 0.9, 0.5, generator=torch.Generator().manual_seed(1))
+    t = 2
+    one_step = r[t, :, None] + 0.9 * q[t + 1]
+    recursive = r[t, :, None] + 0.9 * Z[t + 1]
+    is_one = torch.isclose(Z[t], one_step)
+    is_rec = torch.isclose(Z[t], recursive)
+    assert bool((is_one | is_rec).all())
+    frac = is_rec.float().mean().item()
+    assert 0.3 < frac < 0.7
+
+
+# ----------------------------------------------------------------------------- capped
+
+
+def test_capped_rewards_sum_to_capped_return():
+    rewards = [3.0, 4.0, -2.0, 5.0]
+    cap = 6.0
+    R = torch.zeros(1)
+    out = []
+    for r in rewards:
+        new, R = capped_increments(R, torch.tensor([r]), cap)
+        out.append(new.item())
+    # running return 3, 7, 5, 10 -> capped 3, 6, 5, 6 -> increments 3, 3, -1, 1
+    assert out == pytest.approx([3.0, 3.0, -1.0, 1.0])
+    assert sum(out) == pytest.approx(min(sum(rewards), cap))
+    same, _ = capped_increments(torch.zeros(2), torch.tensor([1.0, -2.0]), float("inf"))
+    assert same.tolist() == [1.0, -2.0]
+
+
+def test_capped_algorithm_resets_and_moves_cap():
+    cfg = small_cfg("capped-ppo", alpha=0.5)
+    algo = make_algorithm(cfg, 2)
+    algo.cap = 6.0
+    algo.begin_rollout(3)
+    done = torch.tensor([False, True])
+    no = torch.zeros(2, dtype=torch.bool)
+    r1 = algo.on_step(0, torch.tensor([5.0, 8.0]), no, done)  # env 1 ends at 8 -> capped 6
+    assert r1.tolist() == [5.0, 6.0]
+    r2 = algo.on_step(1, torch.tensor([5.0, 2.0]), no, no)  # env 1 starts afresh
+    assert r2.tolist() == [1.0, 2.0]
+    algo.after_update(0)
+    # completed returns [8]: q_0.5 = 8 -> C = 6 + 0.2 (8 - 6)
+    assert algo.cap == pytest.approx(6.4)
+    assert update_cap(None, torch.tensor([1.0, 2.0, 3.0, 4.0]), 0.5, 0.2) == 2.0
+
+
+# ----------------------------------------------------------------------------- CPPO
+
+
+def test_cppo_penalty_worked_example():
+    lcfg = LagrangianConfig(init_from_first_batch=False, eta_init=4.0, lam_init=0.2)
+    cfg = small_cfg("cppo", alpha=0.5, ppo={"gamma": 0.5}, risk={"lagrangian": lcfg})
+    algo = make_algorithm(cfg, 1)
+    # an episode that began two steps before this rollout: return so far 1.0, next discount 0.25
+    algo.run_ret = torch.tensor([1.0])
+    algo.run_disc = torch.tensor([0.25])
+    term = torch.tensor([[False], [True], [False], [False]])
+    no = torch.zeros(4, 1, dtype=torch.bool)
+    algo.begin_rollout(4)
+    for t, r in enumerate([1.0, 2.0, 3.0, 4.0]):
+        algo.on_step(t, torch.tensor([r]), term[t], no[t])
+    ro = SimpleNamespace(
+        values=torch.zeros(4, 1), terminated=term, truncated=no,
+        last_values=torch.tensor([8.0]), final_values=torch.zeros(4, 1),
+    )
+    # episode 1 (terminated at t=1): 1 + 0.25*1 + 0.125*2 = 1.5 (Monte Carlo, completed)
+    # episode 2 (running at the end): 3 + 0.5*4 + 0.25*V(s_T)=8 -> 7
+    per, at_end, done = episode_return_estimates(
+        algo._so_far, algo._disc_next, ro.values, term, no, ro.last_values, ro.final_values
+    )
+    assert per[:, 0].tolist() == pytest.approx([1.5, 1.5, 7.0, 7.0])
+    adv = torch.zeros(4, 1)
+    _, _, extras = algo.process_rollout(ro, adv, adv, 0.5)
+    assert algo._samples.tolist() == pytest.approx([1.5])  # only the completed episode
+    assert extras["penalty"][:, 0].tolist() == pytest.approx([2.5, 2.5, 0.0, 0.0])
+    ratio = torch.tensor([1.5, 0.5, 2.0, 1.0])
+    loss, _ = algo.extra_loss({"penalty": extras["penalty"][:, 0]}, ratio)
+    # unclipped: (lam/alpha) mean(P r) = 0.4 * (3.75 + 1.25) / 4
+    assert loss.item() == pytest.approx(0.4 * 5.0 / 4)
+
+
+# ----------------------------------------------------------------------------- CVaR-PPO
+
+
+def test_cvar_ppo_lagrangian_forms():
+    P = torch.tensor([2.0, 0.0, 1.0])
+    ratio = torch.tensor([1.5, 0.5, 0.7], requires_grad=True)
+    for form, expected in (("pessimistic", (3.0 + 0.0 + 0.8) / 3), ("literal", (2.4 + 0.0 + 0.7) / 3)):
+        cfg = small_cfg("cvar-ppo", alpha=0.5, risk={"lagrangian_form": form, "lagrangian_clip": 0.2})
+        algo = make_algorithm(cfg, 1)
+        algo._coef = 0.25 / 0.5
+        loss, logs = algo.extra_loss({"penalty": P}, ratio)
+        assert loss.item() == pytest.approx(0.5 * expected)
+        g = torch.autograd.grad(loss, ratio)[0]
+        if form == "pessimistic":  # r = 0.7 < 1 - delta: clipped, no gradient
+            assert g.tolist() == pytest.approx([0.5 * 2.0 / 3, 0.0, 0.0])
+        else:  # r = 1.5 > 1 + delta: clipped
+            assert g.tolist() == pytest.approx([0.0, 0.0, 0.5 * 1.0 / 3])
+    with pytest.raises(ValueError, match="lagrangian_form"):
+        make_algorithm(small_cfg("cvar-ppo", risk={"lagrangian_form": "bogus"}), 1)
+
+
+def test_cvar_ppo_dtilde_per_piece():
+    lcfg = LagrangianConfig(init_from_first_batch=False, eta_init=2.0, lam_init=0.1)
+    cfg = small_cfg("cvar-ppo", alpha=0.5, risk={"lagrangian": lcfg})
+    algo = make_algorithm(cfg, 1)
+    term = torch.tensor([[False], [True], [False], [False]])
+    no = torch.zeros(4, 1, dtype=torch.bool)
+    ro = SimpleNamespace(
+        rewards=torch.ones(4, 1), terminated=term, truncated=no,
+        last_values=torch.tensor([5.0]), final_values=torch.zeros(4, 1),
+    )
+    adv = torch.zeros(4, 1)
+    _, _, extras = algo.process_rollout(ro, adv, adv, 0.5)
+    # pieces: steps 0-1 (terminated): 1 + .5 = 1.5; steps 2-3: 1 + .5 (1 + .5 * 5) = 2.75
+    assert algo._samples.tolist() == pytest.approx([1.5, 2.75])
+    assert extras["penalty"][:, 0].tolist() == pytest.approx([0.5, 0.5, 0.0, 0.0])
+    assert algo._coef == pytest.approx(0.1 / 0.5)
+    logs = algo.after_update(0)
+    assert {"risk/eta", "risk/lambda", "risk/beta", "risk/dtilde_var", "risk/dtilde_cvar"} <= set(logs)
+    # GAE-return option: one sample per step
+    cfg2 = small_cfg("cvar-ppo", alpha=0.5, risk={"lagrangian": lcfg, "dtilde": "gae_return"})
+    algo2 = make_algorithm(cfg2, 1)
+    ret = torch.arange(4.0).unsqueeze(-1)
+    _, _, ex2 = algo2.process_rollout(ro, adv, ret, 0.5)
+    assert ex2["penalty"][:, 0].tolist() == pytest.approx([2.0, 1.0, 0.0, 0.0])
+    assert algo2._samples.numel() == 4

@@ -1,0 +1,199 @@
+import json
+import signal
+from dataclasses import replace
+
+import pytest
+import torch
+
+from riskloco.rl.algorithms import REGISTRY
+from riskloco.rl.checkpoint import FORMAT, load_checkpoint, load_policy
+from riskloco.rl.config import TrainConfig, config_from_dict, config_to_dict
+from riskloco.rl.ppo import NonFiniteError
+from riskloco.rl.runner import Runner, train
+
+from .conftest import params_vector, small_cfg, tiny_env
+
+
+@pytest.mark.parametrize("algo", sorted(REGISTRY))
+@pytest.mark.parametrize("env_id", ["riskloco/Tiny-v0", "riskloco/RiskChoice-v0"])
+def test_every_algorithm_runs(algo, env_id):
+    cfg = small_cfg(algo, env_id=env_id, iters=3)
+    r = Runner(tiny_env(cfg), cfg, None)
+    r.learn()
+    assert r.iteration == 3 and r.env_steps == 3 * 8 * 16
+    h = r.history[-1]
+    for k in ("loss/surrogate", "loss/value", "policy/kl", "policy/learning_rate", "perf/steps_per_s"):
+        assert k in h and h[k] == h[k]
+    assert torch.isfinite(params_vector(r.model)).all()
+    if algo in ("cvar-ppo", "cppo"):
+        assert {"risk/eta", "risk/lambda", "risk/beta"} <= set(h)
+
+
+def test_same_seed_same_parameters_and_different_seed_differs():
+    def run(seed):
+        cfg = small_cfg("cvar-ppo", iters=3, seed=seed)
+        r = Runner(tiny_env(cfg), cfg, None)
+        r.learn()
+        return params_vector(r.model), r.algo.state
+    a, sa = run(0)
+    b, sb = run(0)
+    c, _ = run(1)
+    assert torch.equal(a, b) and sa == sb
+    assert not torch.equal(a, c)
+
+
+@pytest.mark.parametrize("algo", ["cvar-ppo", "dppo", "capped-ppo", "cppo"])
+def test_resume_equals_uninterrupted(tmp_path, algo):
+    cfg = small_cfg(algo, iters=6, runner={"save_interval": 3, "log_dir": str(tmp_path)})
+    full = Runner(tiny_env(cfg), cfg, tmp_path / "full")
+    full.learn()
+    half = Runner(tiny_env(cfg), cfg, tmp_path / "split")
+    half.learn(3)
+    ck = tmp_path / "split" / "checkpoints" / "ckpt_000003.pt"
+    assert ck.exists()
+    torch.manual_seed(1234)  # garbage the global RNG: resume must restore it
+    resumed = Runner(tiny_env(cfg), cfg, tmp_path / "split")
+    resumed.load(ck)
+    assert resumed.iteration == 3
+    resumed.learn()
+    assert resumed.iteration == 6
+    assert torch.equal(params_vector(full.model), params_vector(resumed.model))
+    assert full.core.lr == resumed.core.lr
+    assert full.algo.state_dict() == resumed.algo.state_dict()
+    assert torch.equal(full.core.obs_norm.mean, resumed.core.obs_norm.mean)
+
+
+def test_train_resume_via_config(tmp_path):
+    cfg = small_cfg("cvar-ppo", iters=4, runner={"save_interval": 2, "log_dir": str(tmp_path), "run_name": "a"})
+    run_dir = train(cfg, env_factory=tiny_env)
+    ref = load_checkpoint(run_dir / "checkpoints" / "last.pt")
+    cfg_b = replace(cfg, runner=replace(cfg.runner, run_name="b", max_iterations=2))
+    b_dir = train(cfg_b, env_factory=tiny_env)
+    cfg_c = replace(cfg, runner=replace(cfg.runner, run_name=None, resume=str(b_dir / "checkpoints" / "last.pt")))
+    c_dir = train(cfg_c, env_factory=tiny_env)
+    assert c_dir == b_dir  # resumes into the checkpoint's run folder
+    got = load_checkpoint(c_dir / "checkpoints" / "last.pt")
+    assert got["iteration"] == 4
+    for k, v in ref["model"].items():
+        assert torch.equal(v, got["model"][k]), k
+
+
+def test_run_folder_checkpoint_and_roundtrip(tmp_path):
+    cfg = small_cfg("cvar-ppo", iters=2, runner={"save_interval": 1, "log_dir": str(tmp_path), "tensorboard": True})
+    run_dir = train(cfg, env_factory=tiny_env)
+    assert (run_dir / "config.json").exists()
+    assert list(run_dir.glob("events.out.tfevents.*"))
+    assert (run_dir / "checkpoints" / "ckpt_000001.pt").exists()
+    saved = json.loads((run_dir / "config.json").read_text())
+    assert config_from_dict(saved["config"]) == replace(cfg, runner=replace(cfg.runner, run_name=run_dir.name))
+    ck = load_checkpoint(run_dir / "checkpoints" / "last.pt")
+    assert ck["format"] == FORMAT and ck["algo"] == "cvar-ppo" and ck["iteration"] == 2
+    for key in ("model", "optimizer", "obs_normalizer", "value_normalizer", "algo_state", "env_steps",
+                "rng", "config", "env_spec"):
+        assert key in ck
+    assert set(ck["rng"]) == {"torch", "numpy", "python"}
+    assert ck["env_spec"]["num_obs"] == 4 and ck["env_spec"]["env_id"] == "riskloco/Tiny-v0"
+    # restoring into a fresh runner gives identical actions and risk state
+    r2 = Runner(tiny_env(cfg), cfg, None)
+    r2.load(ck)
+    assert r2.algo.state.to_dict() == ck["algo_state"]["lagrangian"]
+    pol = load_policy(run_dir / "checkpoints" / "last.pt")
+    obs = torch.randn(7, 4)
+    with torch.no_grad():
+        ref = r2.model.act_mean(r2.core.obs_norm(obs))
+    assert torch.equal(pol(obs), ref)
+    assert pol.alpha == 0.25 and pol.algo == "cvar-ppo" and pol.env_spec["num_actions"] == 2
+    assert pol.name == run_dir.name
+
+
+def test_config_dict_roundtrip_and_alpha_property():
+    cfg = TrainConfig()
+    assert config_from_dict(json.loads(json.dumps(config_to_dict(cfg)))) == cfg
+    assert TrainConfig(algo="ppo").alpha == 1.0
+    assert cfg.ppo.num_steps == 24 and cfg.ppo.num_epochs == 5 and cfg.ppo.num_minibatches == 4
+    assert cfg.policy.hidden_dims == (128, 128, 128) and cfg.risk.lagrangian.lam_max == 0.25
+
+
+def test_tyro_parses_train_config():
+    tyro = pytest.importorskip("tyro")
+    cfg = tyro.cli(
+        TrainConfig,
+        args=["--algo", "dppo", "--risk.alpha", "0.1", "--policy.hidden-dims", "256", "256", "256",
+              "--risk.lagrangian.lam-max", "0.5", "--env.id", "riskloco/Tiny-v0"],
+    )
+    assert cfg.algo == "dppo" and cfg.risk.alpha == 0.1 and cfg.policy.hidden_dims == (256, 256, 256)
+    assert cfg.risk.lagrangian.lam_max == 0.5 and cfg.env.id == "riskloco/Tiny-v0"
+
+
+class _NaNAfter:
+    """Wraps a tiny env and returns NaN observations after k steps."""
+
+    def __init__(self, env, k):
+        self.env, self.k, self.n = env, k, 0
+
+    def __getattr__(self, name):
+        return getattr(self.env, name)
+
+    def step(self, a):
+        self.n += 1
+        out = list(self.env.step(a))
+        if self.n > self.k:
+            out[0] = out[0] * float("nan")
+            out[1] = out[1] * float("nan")
+        return tuple(out)
+
+
+def test_nan_guard_stops_and_keeps_last_good_checkpoint(tmp_path):
+    cfg = small_cfg("cvar-ppo", iters=10, runner={"save_interval": 1})
+    env = _NaNAfter(tiny_env(cfg), k=2 * 8)  # two clean iterations
+    r = Runner(env, cfg, tmp_path / "run")
+    with pytest.raises(NonFiniteError, match="last good checkpoint"):
+        r.learn()
+    assert r.iteration == 2
+    ck = load_checkpoint(tmp_path / "run" / "checkpoints" / "last.pt")
+    assert ck["iteration"] == 2
+    assert all(torch.isfinite(v).all() for v in ck["model"].values())
+    assert not (tmp_path / "run" / "checkpoints" / "ckpt_000003.pt").exists()
+
+
+def test_nan_loss_raises():
+    cfg = small_cfg("ppo", iters=2)
+    r = Runner(tiny_env(cfg), cfg, None)
+    with torch.no_grad():
+        r.model.critic[0].weight[0, 0] = float("nan")
+    with pytest.raises(NonFiniteError):
+        r.learn()
+
+
+class _CtrlCAt:
+    def __init__(self, env, k):
+        self.env, self.k, self.n = env, k, 0
+
+    def __getattr__(self, name):
+        return getattr(self.env, name)
+
+    def step(self, a):
+        self.n += 1
+        if self.n == self.k:
+            signal.raise_signal(signal.SIGINT)
+        return self.env.step(a)
+
+
+def test_ctrl_c_saves_then_exits(tmp_path):
+    cfg = small_cfg("cvar-ppo", iters=50, runner={"save_interval": 100})
+    r = Runner(_CtrlCAt(tiny_env(cfg), k=8 + 3), cfg, tmp_path / "run")  # inside iteration 2
+    with pytest.raises(KeyboardInterrupt):
+        r.learn()
+    ck = load_checkpoint(tmp_path / "run" / "checkpoints" / "last.pt")
+    assert ck["iteration"] == 2 == r.iteration
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+
+
+def test_learning_threshold_tiny_reach():
+    cfg = small_cfg("ppo", num_envs=64, iters=40, num_steps=16)
+    r = Runner(tiny_env(cfg), cfg, None)
+    r.learn()
+    rets = [h["train/mean_episode_return"] for h in r.history if "train/mean_episode_return" in h]
+    first, last = rets[0], sum(rets[-3:]) / 3
+    assert first < -25.0  # the random policy wanders (~ -38)
+    assert last > -12.0, rets
