@@ -64,8 +64,12 @@ def bench_env(sizes=(256, 1024, 4096), seconds: float = 3.0, variant: str = "fas
             sim.step(targets)
         stand_sps = n * steps / (time.perf_counter() - t0)
         rows.append((n, full_sps, phys_sps, full_sps / phys_sps, stand_sps))
-    print(f"env throughput, variant '{variant}', rollout threads = {env.sim.nthread}, torch threads = 1")
-    print(f"{'N':>6} | {'full env steps/s':>16} | {'physics steps/s':>15} | {'ratio':>6} | {'standing, sim only':>18}")
+    print(
+        f"env throughput, variant '{variant}', rollout threads = {env.sim.nthread}, torch threads = 1"
+    )
+    print(
+        f"{'N':>6} | {'full env steps/s':>16} | {'physics steps/s':>15} | {'ratio':>6} | {'standing, sim only':>18}"
+    )
     for n, f, p, q, s in rows:
         print(f"{n:>6} | {f:>16,.0f} | {p:>15,.0f} | {q:>6.1%} | {s:>18,.0f}")
     return rows

@@ -46,13 +46,17 @@ def evaluate(
     _check_files(checkpoints)
     names = parse_scenarios(scenarios)
     proto = get_protocol(protocol)
-    print(f"evaluating {len(checkpoints)} checkpoint(s) in {len(names)} scenario(s); {proto.describe()}")
+    print(
+        f"evaluating {len(checkpoints)} checkpoint(s) in {len(names)} scenario(s); {proto.describe()}"
+    )
     eps = run_eval(checkpoints, names, proto, variant=variant, seed=seed)
     summ = summarize(eps, cvar_alpha)
     o = Path(out)
     atomic_write_csv(eps, o / "episodes.csv")
     atomic_write_csv(summ, o / "summary.csv")
-    atomic_write_text(o / "summary.md", f"# Evaluation\n\n{proto.describe()}\n\n{markdown_table(summ)}\n")
+    atomic_write_text(
+        o / "summary.md", f"# Evaluation\n\n{proto.describe()}\n\n{markdown_table(summ)}\n"
+    )
     print(markdown_table(summ))
     print(f"wrote {o}/episodes.csv, summary.csv, summary.md")
 
@@ -127,12 +131,21 @@ def study(cfg: StudyArg) -> None:
         from riskloco.studies.robustness import run_robustness
 
         ckpts = _family_or(cfg.checkpoints)
-        paths = run_robustness(ckpts, parse_scenarios(cfg.scenarios), cfg.out, cfg.protocol, cfg.cvar_alpha, cfg.variant)
+        paths = run_robustness(
+            ckpts,
+            parse_scenarios(cfg.scenarios),
+            cfg.out,
+            cfg.protocol,
+            cfg.cvar_alpha,
+            cfg.variant,
+        )
     elif isinstance(cfg, HardwareStudy):
         from riskloco.studies.hardware import run_hardware
 
         _positive("trials", cfg.trials)
-        paths = run_hardware(_family_or(cfg.checkpoints), cfg.out, cfg.scenes.split(","), cfg.trials, cfg.variant)
+        paths = run_hardware(
+            _family_or(cfg.checkpoints), cfg.out, cfg.scenes.split(","), cfg.trials, cfg.variant
+        )
     elif isinstance(cfg, BanditStudy):
         from riskloco.studies.bandit_study import run_bandit_study
 
@@ -164,7 +177,9 @@ def scenarios() -> None:
         print(f"{name:>9s}  {describe(name)}")
 
 
-def bench(what: tyro.conf.Positional[Literal["env", "update", "bandit"]], seconds: float = 3.0) -> None:
+def bench(
+    what: tyro.conf.Positional[Literal["env", "update", "bandit"]], seconds: float = 3.0
+) -> None:
     """Benchmarks that print measured figures: env throughput beside raw physics, the PPO
     update cost, bandit regret and decision cost."""
     import importlib.util
@@ -209,7 +224,9 @@ def _check_files(paths) -> None:
     from pathlib import Path
 
     if not paths:
-        raise ValueError("no checkpoint given; pass one or more .pt files written by `riskloco train`")
+        raise ValueError(
+            "no checkpoint given; pass one or more .pt files written by `riskloco train`"
+        )
     for p in paths:
         if not Path(p).is_file():
             raise ValueError(f"checkpoint not found: {p}")

@@ -1,31 +1,44 @@
-"""``riskloco play``: a short video of the Go2 under a checkpoint or under zero action."""
+"""``riskloco play``: a short video of the Go2 under a checkpoint or under zero action.
+
+One world walks with a constant forward command ``vx`` in ``scenario``; the camera tracks
+the base. The video (``.mp4`` or ``.gif``) is rendered offscreen (see
+:mod:`riskloco.sim.render` for the GL backend) and written atomically.
+"""
 
 from __future__ import annotations
 
 from dataclasses import replace
 from pathlib import Path
 
+import numpy as np
 import torch
+
+__all__ = ["play", "play_trajectory"]
 
 
 @torch.no_grad()
-def play(
+def play_trajectory(
     checkpoint: str | None,
     scenario: str = "nominal",
     variant: str = "fast",
     seconds: float = 6.0,
     vx: float = 0.5,
-    out: str = "results/play.mp4",
-) -> Path:
+    seed: int = 0,
+):
+    """Run the policy (zero action when ``checkpoint`` is None) for ``seconds``; returns
+    ``(env, qpos[T, 19])``, the states at the start of every control step (a fall resets
+    the world and the clip goes on)."""
     from riskloco.envs.config import VelocityEnvConfig
     from riskloco.envs.mdp.observations import obs_slices
     from riskloco.envs.velocity import VelocityEnv
-    from riskloco.sim.render import render_video
 
+    if not seconds > 0:
+        raise ValueError(f"seconds must be > 0, got {seconds}")
     base = VelocityEnvConfig()
     cfg = replace(
         base,
         num_envs=1,
+        seed=seed,
         scenario=scenario,
         episode_length_s=seconds + 1.0,
         sim=replace(base.sim, variant=variant),
@@ -38,20 +51,46 @@ def play(
 
         policy = load_policy(checkpoint)
     else:
-        policy = lambda obs: torch.zeros(obs.shape[0], 12)  # noqa: E731
+
+        def policy(obs: torch.Tensor) -> torch.Tensor:
+            return torch.zeros(obs.shape[0], env.num_actions)
+
     obs, _, _ = env.reset()
-    cmd = torch.tensor([[vx, 0.0, 0.0]])
+    cmd = torch.tensor([[float(vx), 0.0, 0.0]])
     sl = obs_slices()["velocity_command"]
-    frames = []
-    steps = int(seconds / env.control_dt)
-    for _ in range(steps):
+    steps = max(1, int(round(seconds / env.control_dt)))
+    qpos = np.empty((steps, 19))
+    for k in range(steps):
         env.commands_mgr.commands[:] = cmd
         obs[:, sl] = cmd
         f = env.frame
-        frames.append(torch.cat([f.base_pos_w[0], f.base_quat_w[0], f.joint_pos[0]]).numpy())
+        qpos[k] = torch.cat([f.base_pos_w[0], f.base_quat_w[0], f.joint_pos[0]]).numpy()
         obs, *_ = env.step(policy(obs))
-    import numpy as np
+    return env, qpos
+
+
+def play(
+    checkpoint: str | None,
+    scenario: str = "nominal",
+    variant: str = "fast",
+    seconds: float = 6.0,
+    vx: float = 0.5,
+    out: str | Path = "results/play.mp4",
+    width: int = 640,
+    height: int = 480,
+    seed: int = 0,
+) -> Path:
+    """Write a video of :func:`play_trajectory` to ``out`` (``.mp4`` or ``.gif``) at the
+    control rate (50 frames/s); returns the path."""
+    from riskloco.sim.render import render_video
+    from riskloco.studies.common import atomic_path
 
     out_path = Path(out)
-    out_path.parent.mkdir(parents=True, exist_ok=True)
-    return Path(render_video(env.sim.model, np.stack(frames), str(out_path), fps=int(round(1 / env.control_dt))))
+    if out_path.suffix.lower() not in (".mp4", ".gif"):
+        raise ValueError(f"out must end in .mp4 or .gif, got {out_path.name!r}")
+    env, qpos = play_trajectory(checkpoint, scenario, variant, seconds, vx, seed)
+    fps = int(round(1 / env.control_dt))
+    with atomic_path(out_path) as tmp:
+        render_video(env.sim.model, qpos, str(tmp), fps=fps, width=width, height=height)
+    env.close()
+    return out_path

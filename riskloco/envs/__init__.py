@@ -19,11 +19,16 @@ def register_batched(env_id: str, ctor: Callable[..., Any]) -> None:
     _BATCHED[env_id] = ctor
 
 
-def _make_go2(num_envs: int, seed: int = 0, **kwargs):
+def _make_go2(num_envs: int, seed: int = 0, variant: str = "fast", **kwargs):
+    """The Go2 env; ``variant`` picks the contact model, other keywords are
+    :class:`~riskloco.envs.config.VelocityEnvConfig` fields (``scenario="push"``, ...)."""
+    from dataclasses import replace
+
     from riskloco.envs.config import VelocityEnvConfig
     from riskloco.envs.velocity import VelocityEnv
 
     cfg = kwargs.pop("cfg", None) or VelocityEnvConfig()
+    cfg = replace(cfg, sim=replace(cfg.sim, variant=variant))
     return VelocityEnv(cfg, num_envs=num_envs, seed=seed, **kwargs)
 
 

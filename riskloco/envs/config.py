@@ -196,9 +196,13 @@ class VelocityEnvConfig:
             raise ValueError("perturbations.push_interval_s and push_velocity must be >= 0")
         c = self.commands
         if not 0.0 <= c.standing_fraction <= 1.0:
-            raise ValueError(f"commands.standing_fraction must be in [0, 1], got {c.standing_fraction}")
+            raise ValueError(
+                f"commands.standing_fraction must be in [0, 1], got {c.standing_fraction}"
+            )
         if not 0.0 < c.curriculum_start <= 1.0:
-            raise ValueError(f"commands.curriculum_start must be in (0, 1], got {c.curriculum_start}")
+            raise ValueError(
+                f"commands.curriculum_start must be in (0, 1], got {c.curriculum_start}"
+            )
         if c.resample_s <= 0:
             raise ValueError(f"commands.resample_s must be > 0, got {c.resample_s}")
 

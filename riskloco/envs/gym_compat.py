@@ -89,14 +89,19 @@ class GymBatchedEnv:
         mask = info.get("_final_obs")
         if mask is not None and np.any(mask):
             idx = np.nonzero(mask)[0]
-            fin = np.stack([np.asarray(info["final_obs"][i], dtype=np.float32).reshape(-1) for i in idx])
+            fin = np.stack(
+                [np.asarray(info["final_obs"][i], dtype=np.float32).reshape(-1) for i in idx]
+            )
             final[torch.as_tensor(idx)] = torch.as_tensor(fin)
         out_info: dict[str, Any] = {"final_critic_obs": final, "log": {}}
         self._ep_ret += reward
         self._ep_len += 1
         done = terminated | truncated
         if bool(done.any()):
-            out_info["episode"] = {"return": self._ep_ret[done].clone(), "length": self._ep_len[done].clone()}
+            out_info["episode"] = {
+                "return": self._ep_ret[done].clone(),
+                "length": self._ep_len[done].clone(),
+            }
             self._ep_ret[done] = 0.0
             self._ep_len[done] = 0
         return o, o.clone(), reward, terminated, truncated, out_info
@@ -121,7 +126,10 @@ def make_gym_batched(env_id: str, num_envs: int = 1, seed: int = 0, **kwargs: An
     from gymnasium.vector import AutoresetMode
 
     vec = gym.make_vec(
-        env_id, num_envs=num_envs, vectorization_mode="sync",
-        vector_kwargs={"autoreset_mode": AutoresetMode.SAME_STEP}, **kwargs,
+        env_id,
+        num_envs=num_envs,
+        vectorization_mode="sync",
+        vector_kwargs={"autoreset_mode": AutoresetMode.SAME_STEP},
+        **kwargs,
     )
     return GymBatchedEnv(vec, env_id=env_id)

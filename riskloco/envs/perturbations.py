@@ -49,7 +49,9 @@ class ObservationJitter(ObsTransform):
     History is per world; right after a reset only the new episode's observations are used.
     """
 
-    def __init__(self, num_envs: int, obs_dim: int, prob: float, max_lag: int, gen: torch.Generator):
+    def __init__(
+        self, num_envs: int, obs_dim: int, prob: float, max_lag: int, gen: torch.Generator
+    ):
         self.prob, self.max_lag, self.gen = prob, max_lag, gen
         self.history = torch.zeros(max_lag + 1, num_envs, obs_dim)  # ring buffer, [0] = newest
         self.filled = torch.zeros(num_envs, dtype=torch.long)  # how many valid past entries

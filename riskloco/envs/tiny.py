@@ -116,7 +116,14 @@ class TinyReachEnv(_TinyBase):
     num_critic_obs = 5
     num_actions = 2
 
-    def __init__(self, num_envs: int = 64, seed: int = 0, max_steps: int = 40, step_size: float = 0.1, arena: float = 2.0):
+    def __init__(
+        self,
+        num_envs: int = 64,
+        seed: int = 0,
+        max_steps: int = 40,
+        step_size: float = 0.1,
+        arena: float = 2.0,
+    ):
         super().__init__(num_envs, seed)
         self.max_steps, self.step_size, self.arena = int(max_steps), float(step_size), float(arena)
         self.pos = torch.zeros(self.num_envs, 2)
@@ -166,8 +173,12 @@ class TinyReachEnv(_TinyBase):
 
     def state_dict(self) -> dict:
         return {
-            "pos": self.pos.clone(), "goal": self.goal.clone(), "t": self.t.clone(),
-            "gen": self.gen.get_state(), "ep_ret": self.tracker.ret.clone(), "ep_len": self.tracker.len.clone(),
+            "pos": self.pos.clone(),
+            "goal": self.goal.clone(),
+            "t": self.t.clone(),
+            "gen": self.gen.get_state(),
+            "ep_ret": self.tracker.ret.clone(),
+            "ep_len": self.tracker.len.clone(),
         }
 
     def load_state_dict(self, s: dict) -> None:
@@ -192,9 +203,17 @@ class RiskChoiceEnv(_TinyBase):
     num_critic_obs = 4
     num_actions = 1
 
-    def __init__(self, num_envs: int = 64, seed: int = 0, safe: float = 1.0, win: float = 8.0,
-                 p_loss: float = 0.2, loss_low: float = -40.0, loss_high: float = 0.0,
-                 wait_steps: int = 6):
+    def __init__(
+        self,
+        num_envs: int = 64,
+        seed: int = 0,
+        safe: float = 1.0,
+        win: float = 8.0,
+        p_loss: float = 0.2,
+        loss_low: float = -40.0,
+        loss_high: float = 0.0,
+        wait_steps: int = 6,
+    ):
         super().__init__(num_envs, seed)
         self.safe, self.win, self.p_loss = float(safe), float(win), float(p_loss)
         self.loss_low, self.loss_high = float(loss_low), float(loss_high)
@@ -204,8 +223,14 @@ class RiskChoiceEnv(_TinyBase):
         self.c = torch.zeros(self.num_envs, dtype=torch.long)
 
     def config(self) -> dict:
-        return {"safe": self.safe, "win": self.win, "p_loss": self.p_loss, "loss_low": self.loss_low,
-                "loss_high": self.loss_high, "wait_steps": self.wait_steps}
+        return {
+            "safe": self.safe,
+            "win": self.win,
+            "p_loss": self.p_loss,
+            "loss_low": self.loss_low,
+            "loss_high": self.loss_high,
+            "wait_steps": self.wait_steps,
+        }
 
     def _obs(self):
         oh = torch.nn.functional.one_hot(self.phase, 3).float()
@@ -231,7 +256,9 @@ class RiskChoiceEnv(_TinyBase):
         risky_pay = torch.where(lose, loss, torch.tensor(self.win))
         pay = torch.where(self.phase == 1, torch.tensor(self.safe), risky_pay)
         reward = torch.where(paying, pay, torch.zeros(self.num_envs))
-        risky_frac = (a[choosing] > 0).float().mean().item() if bool(choosing.any()) else float("nan")
+        risky_frac = (
+            (a[choosing] > 0).float().mean().item() if bool(choosing.any()) else float("nan")
+        )
         terminated = paying
         truncated = torch.zeros(self.num_envs, dtype=torch.bool)
         # advance
@@ -246,8 +273,13 @@ class RiskChoiceEnv(_TinyBase):
         return obs, cobs, reward, terminated, truncated, info
 
     def state_dict(self) -> dict:
-        return {"phase": self.phase.clone(), "c": self.c.clone(), "gen": self.gen.get_state(),
-                "ep_ret": self.tracker.ret.clone(), "ep_len": self.tracker.len.clone()}
+        return {
+            "phase": self.phase.clone(),
+            "c": self.c.clone(),
+            "gen": self.gen.get_state(),
+            "ep_ret": self.tracker.ret.clone(),
+            "ep_len": self.tracker.len.clone(),
+        }
 
     def load_state_dict(self, s: dict) -> None:
         self.phase, self.c = s["phase"].clone(), s["c"].clone()

@@ -152,9 +152,7 @@ class VelocityEnv:
             ep_s = self.episode_step[ended].float() * self.control_dt
             for k, v in self.episode_sums.items():
                 log[f"episode_reward/{k}"] = float((v[ended] / ep_s).mean())
-            track = float(
-                (self.episode_sums["track_lin_vel_xy"][ended] / self.max_tracking).mean()
-            )
+            track = float((self.episode_sums["track_lin_vel_xy"][ended] / self.max_tracking).mean())
             # The curriculum judges tracking on episodes that ran to their time-out.
             full = ended[truncated[ended]]
             if full.numel() > 0:
@@ -240,7 +238,9 @@ class VelocityEnv:
         self.feet_air_time += dt
         self.feet_last_air_time = torch.where(first, self.feet_air_time, self.feet_last_air_time)
         self.feet_first_contact = first.float()
-        self.feet_air_time = torch.where(contact, torch.zeros_like(self.feet_air_time), self.feet_air_time)
+        self.feet_air_time = torch.where(
+            contact, torch.zeros_like(self.feet_air_time), self.feet_air_time
+        )
         self.last_contacts = contact
 
     def _push(self) -> None:
@@ -302,4 +302,3 @@ def _yaw_quat(yaw: torch.Tensor) -> torch.Tensor:
     q[:, 0] = torch.cos(yaw / 2)
     q[:, 3] = torch.sin(yaw / 2)
     return q
-

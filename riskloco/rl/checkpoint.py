@@ -61,7 +61,11 @@ def load_checkpoint(path: str | Path) -> dict[str, Any]:
 
 
 def rng_state() -> dict[str, Any]:
-    return {"torch": torch.get_rng_state(), "numpy": np.random.get_state(), "python": random.getstate()}
+    return {
+        "torch": torch.get_rng_state(),
+        "numpy": np.random.get_state(),
+        "python": random.getstate(),
+    }
 
 
 def set_rng_state(state: dict[str, Any]) -> None:
@@ -77,12 +81,26 @@ class Policy(nn.Module):
     Attributes: ``alpha`` (1.0 for plain PPO), ``algo``, ``name``, ``env_spec``, ``config``.
     """
 
-    def __init__(self, actor: nn.Module, obs_norm: RunningNorm | None, alpha: float, algo: str,
-                 name: str, env_spec: dict, config: TrainConfig | None = None):
+    def __init__(
+        self,
+        actor: nn.Module,
+        obs_norm: RunningNorm | None,
+        alpha: float,
+        algo: str,
+        name: str,
+        env_spec: dict,
+        config: TrainConfig | None = None,
+    ):
         super().__init__()
         self.actor = actor
         self.obs_norm = obs_norm if obs_norm is not None else nn.Identity()
-        self.alpha, self.algo, self.name, self.env_spec, self.config = alpha, algo, name, env_spec, config
+        self.alpha, self.algo, self.name, self.env_spec, self.config = (
+            alpha,
+            algo,
+            name,
+            env_spec,
+            config,
+        )
         self.eval()
 
     def forward(self, obs: Tensor) -> Tensor:
@@ -97,7 +115,7 @@ def policy_from_checkpoint(ckpt: dict[str, Any]) -> Policy:
     cfg = config_from_dict(ckpt["config"])
     spec = ckpt["env_spec"]
     actor = mlp(spec["num_obs"], cfg.policy.hidden_dims, spec["num_actions"], cfg.policy.activation)
-    actor_sd = {k[len("actor."):]: v for k, v in ckpt["model"].items() if k.startswith("actor.")}
+    actor_sd = {k[len("actor.") :]: v for k, v in ckpt["model"].items() if k.startswith("actor.")}
     actor.load_state_dict(actor_sd)
     norm = None
     if ckpt.get("obs_normalizer") is not None:

@@ -104,7 +104,9 @@ class RiskConfig:
     penalty_scale: Literal["none", "advantage_std"] = "none"
     """'advantage_std' divides P by the std of the raw advantages, the factor advantage
     normalisation applies to the PPO term, so both terms keep the Lagrangian's relative weight;
-    'none' leaves P in return units (the paper's Eq. as printed)."""
+    'none' leaves P in return units (the paper's Eq. as printed; default). Experimental: on
+    riskloco/RiskChoice-v0 at lam_max 0.25 'advantage_std' weakens the term enough that the
+    risky branch wins."""
     dtilde: Literal["segment", "gae_return"] = "segment"
     """'segment': Eq. (bootstrap) per env per rollout piece; 'gae_return': the per-step GAE
     return (the authors' public code)."""

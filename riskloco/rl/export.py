@@ -3,6 +3,7 @@ onnxruntime."""
 
 from __future__ import annotations
 
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -24,7 +25,9 @@ class _Wrapped(torch.nn.Module):
         return self.actor(self.obs_norm(obs))
 
 
-def check_onnx(policy: Policy, onnx_path: str | Path, num_samples: int = 256, seed: int = 0) -> float:
+def check_onnx(
+    policy: Policy, onnx_path: str | Path, num_samples: int = 256, seed: int = 0
+) -> float:
     """Max |torch - onnxruntime| over random observations ([num_samples, O], N(0, 2^2))."""
     import onnxruntime as ort
 
@@ -36,7 +39,9 @@ def check_onnx(policy: Policy, onnx_path: str | Path, num_samples: int = 256, se
     return float(np.max(np.abs(out - ref)))
 
 
-def export_onnx(checkpoint: str | Path, out_path: str | Path, opset: int = 17, verbose: bool = True) -> Path:
+def export_onnx(
+    checkpoint: str | Path, out_path: str | Path, opset: int = 17, verbose: bool = True
+) -> Path:
     """Write ``out_path`` (input ``obs[N, O]`` float32, output ``actions[N, A]``, dynamic N),
     then compare with the PyTorch policy on random inputs and print the max abs difference.
 
@@ -47,16 +52,26 @@ def export_onnx(checkpoint: str | Path, out_path: str | Path, opset: int = 17, v
     out_path = Path(out_path)
     out_path.parent.mkdir(parents=True, exist_ok=True)
     dummy = torch.zeros(1, policy.env_spec["num_obs"])
-    with torch.no_grad():
+    with torch.no_grad(), warnings.catch_warnings():
+        warnings.simplefilter(
+            "ignore", DeprecationWarning
+        )  # the TorchScript exporter (no onnxscript)
         torch.onnx.export(
-            module, (dummy,), str(out_path), input_names=["obs"], output_names=["actions"],
-            dynamic_axes={"obs": {0: "batch"}, "actions": {0: "batch"}}, opset_version=opset,
+            module,
+            (dummy,),
+            str(out_path),
+            input_names=["obs"],
+            output_names=["actions"],
+            dynamic_axes={"obs": {0: "batch"}, "actions": {0: "batch"}},
+            opset_version=opset,
             dynamo=False,
         )
     diff = check_onnx(policy, out_path)
     if verbose:
-        print(f"exported {out_path} ({policy.name}, algo={policy.algo}, alpha={policy.alpha}); "
-              f"max abs diff vs torch on random inputs: {diff:.3g}")
+        print(
+            f"exported {out_path} ({policy.name}, algo={policy.algo}, alpha={policy.alpha}); "
+            f"max abs diff vs torch on random inputs: {diff:.3g}"
+        )
     if diff > 1e-4:
         raise RuntimeError(f"ONNX output differs from torch by {diff}")
     return out_path

@@ -261,7 +261,12 @@ def gaussian_kl(mean_old: Tensor, log_std_old: Tensor, mean: Tensor, log_std: Te
 
 
 def adapt_lr(
-    lr: float, kl: float, target: float, factor: float = 1.5, lr_min: float = 1e-5, lr_max: float = 1e-2
+    lr: float,
+    kl: float,
+    target: float,
+    factor: float = 1.5,
+    lr_min: float = 1e-5,
+    lr_max: float = 1e-2,
 ) -> float:
     """KL-adaptive step: lr / factor if kl > 2 target, lr * factor if kl < target / 2."""
     if kl > 2.0 * target:
@@ -322,8 +327,14 @@ class PPOCore:
         """GAE -> algorithm hooks -> epochs x minibatches of the clipped PPO loss."""
         cfg, algo = self.cfg, self.algo
         adv, ret = compute_gae(
-            ro.rewards, ro.values, ro.terminated, ro.truncated, ro.last_values, ro.final_values,
-            cfg.gamma, cfg.gae_lambda,
+            ro.rewards,
+            ro.values,
+            ro.terminated,
+            ro.truncated,
+            ro.last_values,
+            ro.final_values,
+            cfg.gamma,
+            cfg.gae_lambda,
         )
         adv, ret, extras = algo.process_rollout(ro, adv, ret, cfg.gamma)
         if self.value_norm is not None:
@@ -386,7 +397,9 @@ class PPOCore:
                     raise NonFiniteError(f"non-finite gradient norm at iteration {iteration}")
                 self.optimizer.step()
                 with torch.no_grad():
-                    kl = gaussian_kl(mb["means"], log_std_old, mean.detach(), log_std.detach()).mean()
+                    kl = gaussian_kl(
+                        mb["means"], log_std_old, mean.detach(), log_std.detach()
+                    ).mean()
                     kl_sum += kl.item()
                     clip_frac += ((ratio - 1.0).abs() > cfg.clip_param).float().mean().item()
                 sums["loss/surrogate"] += surr.item()

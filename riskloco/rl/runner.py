@@ -31,7 +31,13 @@ import numpy as np
 import torch
 
 from riskloco.rl.algorithms import make_algorithm
-from riskloco.rl.checkpoint import FORMAT, load_checkpoint, rng_state, save_checkpoint, set_rng_state
+from riskloco.rl.checkpoint import (
+    FORMAT,
+    load_checkpoint,
+    rng_state,
+    save_checkpoint,
+    set_rng_state,
+)
 from riskloco.rl.config import (
     CappedConfig,
     DPPOConfig,
@@ -140,8 +146,13 @@ class _Progress:
         )
 
         self.bar = Progress(
-            TextColumn("[bold]train"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
-            TextColumn("eta"), TimeRemainingColumn(), TextColumn("{task.fields[info]}"),
+            TextColumn("[bold]train"),
+            BarColumn(),
+            MofNCompleteColumn(),
+            TimeElapsedColumn(),
+            TextColumn("eta"),
+            TimeRemainingColumn(),
+            TextColumn("{task.fields[info]}"),
         )
         self.task = self.bar.add_task("train", total=total, completed=start, info="")
         self.bar.start()
@@ -176,9 +187,14 @@ class Runner:
         self.algo = make_algorithm(cfg, N)
         spec = self.env_spec
         self.model = ActorCritic(
-            spec["num_obs"], spec["num_critic_obs"], spec["num_actions"],
-            cfg.policy.hidden_dims, cfg.policy.critic_dims, cfg.policy.activation,
-            cfg.policy.init_std, self.algo.critic_outputs,
+            spec["num_obs"],
+            spec["num_critic_obs"],
+            spec["num_actions"],
+            cfg.policy.hidden_dims,
+            cfg.policy.critic_dims,
+            cfg.policy.activation,
+            cfg.policy.init_std,
+            self.algo.critic_outputs,
         )
         p = cfg.ppo
         if p.num_minibatches < 1 or (p.num_steps * N) // p.num_minibatches < 1:
@@ -188,7 +204,11 @@ class Runner:
         value_norm = RunningNorm(1) if p.normalize_value else None
         self.core = PPOCore(self.model, p, self.algo, obs_norm, cobs_norm, value_norm)
         self.storage = RolloutStorage(
-            p.num_steps, N, spec["num_obs"], spec["num_critic_obs"], spec["num_actions"],
+            p.num_steps,
+            N,
+            spec["num_obs"],
+            spec["num_critic_obs"],
+            spec["num_actions"],
             self.algo.critic_outputs,
         )
         self.iteration = 0
@@ -241,24 +261,39 @@ class Runner:
             term = term.bool().reshape(-1)
             trunc = trunc.bool().reshape(-1) & ~term
             if not bool(torch.isfinite(rew).all()):
-                raise NonFiniteError(f"env returned non-finite rewards at iteration {self.iteration}")
+                raise NonFiniteError(
+                    f"env returned non-finite rewards at iteration {self.iteration}"
+                )
             if not bool(torch.isfinite(obs).all() and torch.isfinite(cobs).all()):
-                raise NonFiniteError(f"env returned non-finite observations at iteration {self.iteration}")
+                raise NonFiniteError(
+                    f"env returned non-finite observations at iteration {self.iteration}"
+                )
             train_rew = algo.on_step(t, rew, term, trunc)
             fvo = ro.final_value_out[t]
             fvo.zero_()
             if bool(trunc.any()):
                 fc = info.get("final_critic_obs")
                 if fc is None:
-                    raise KeyError("env info lacks 'final_critic_obs' needed to bootstrap time-outs")
+                    raise KeyError(
+                        "env info lacks 'final_critic_obs' needed to bootstrap time-outs"
+                    )
                 idx = trunc.nonzero().squeeze(-1)
                 with torch.no_grad():
                     fvo[idx] = core.critic_out_units(core.normalize_critic_obs(fc[idx].float()))
             ro.final_values[t] = algo.value_from_output(fvo)
             self.storage.add(
-                t, obs=o, critic_obs=c, actions=actions, log_probs=logp, means=mean,
-                rewards=train_rew, raw_rewards=rew, terminated=term, truncated=trunc,
-                value_out=vout, values=values,
+                t,
+                obs=o,
+                critic_obs=c,
+                actions=actions,
+                log_probs=logp,
+                means=mean,
+                rewards=train_rew,
+                raw_rewards=rew,
+                terminated=term,
+                truncated=trunc,
+                value_out=vout,
+                values=values,
             )
             done = term | trunc
             self._ep_ret += rew
@@ -293,8 +328,8 @@ class Runner:
             stats["train/mean_episode_return"] = r.mean().item()
             stats["train/mean_episode_length"] = L.mean().item()
             stats["train/episodes"] = float(r.numel())
-        for k, s in log_sums.items():
-            stats[f"env/{k}"] = s / log_counts[k]
+        for k, s in log_sums.items():  # env keys keep their own "group/" prefix
+            stats[k if "/" in k else f"env/{k}"] = s / log_counts[k]
         return ro, stats
 
     # ------------------------------------------------------------------ loop
@@ -334,7 +369,9 @@ class Runner:
                 logs["perf/learn_fraction"] = (t2 - t1) / max(t2 - t0, 1e-9)
                 self.history.append(logs)
                 self._log(logs)
-                info = f"it/s {1.0 / max(t2 - t0, 1e-9):.2f}  steps/s {logs['perf/steps_per_s']:.0f}"
+                info = (
+                    f"it/s {1.0 / max(t2 - t0, 1e-9):.2f}  steps/s {logs['perf/steps_per_s']:.0f}"
+                )
                 if "train/mean_episode_return" in logs:
                     info += f"  return {logs['train/mean_episode_return']:.3g}"
                 prog.update(self.iteration, info)
@@ -343,7 +380,10 @@ class Runner:
                 ):
                     self.save()
                 if self._stop:
-                    if self.run_dir is not None and self.last_checkpoint_iteration() != self.iteration:
+                    if (
+                        self.run_dir is not None
+                        and self.last_checkpoint_iteration() != self.iteration
+                    ):
                         self.save()
                     raise KeyboardInterrupt(
                         f"interrupted at iteration {self.iteration}; checkpoint: {self.last_checkpoint}"
@@ -425,7 +465,9 @@ class Runner:
             "optimizer": core.optimizer.state_dict(),
             "learning_rate": core.lr,
             "obs_normalizer": None if core.obs_norm is None else core.obs_norm.state_dict(),
-            "critic_obs_normalizer": None if core.critic_obs_norm is None else core.critic_obs_norm.state_dict(),
+            "critic_obs_normalizer": None
+            if core.critic_obs_norm is None
+            else core.critic_obs_norm.state_dict(),
             "value_normalizer": None if core.value_norm is None else core.value_norm.state_dict(),
             "algo": self.cfg.algo,
             "algo_state": self.algo.state_dict(),
@@ -474,8 +516,11 @@ class Runner:
         core.lr = float(ckpt.get("learning_rate", core.optimizer.param_groups[0]["lr"]))
         for g in core.optimizer.param_groups:
             g["lr"] = core.lr
-        for norm, key in ((core.obs_norm, "obs_normalizer"), (core.critic_obs_norm, "critic_obs_normalizer"),
-                          (core.value_norm, "value_normalizer")):
+        for norm, key in (
+            (core.obs_norm, "obs_normalizer"),
+            (core.critic_obs_norm, "critic_obs_normalizer"),
+            (core.value_norm, "value_normalizer"),
+        ):
             if norm is not None and ckpt.get(key) is not None:
                 norm.load_state_dict(ckpt[key])
         self.algo.load_state_dict(ckpt.get("algo_state") or {})

@@ -323,14 +323,35 @@ class BatchSim:
     # ------------------------------------------------------------------ stepping
 
     def step(self, joint_targets) -> SimFrame:
-        """Hold joint_targets[N,12] for ``decimation`` physics steps (PD by MuJoCo each step)."""
+        """Hold joint_targets[N,12] for ``decimation`` physics steps (PD by MuJoCo each step),
+        or apply joint_targets[N,decimation,12], one row per physics step (used for delays
+        that are not a whole number of control steps)."""
         N = self.num_worlds
-        tgt = _as_numpy(joint_targets).reshape(N, 12)
-        self._targets[:] = tgt
+        tgt = _as_numpy(joint_targets)
+        control = None
+        if tgt.ndim == 3:
+            if tgt.shape != (N, self.decimation, 12):
+                raise ValueError(
+                    f"per-substep joint targets must have shape ({N}, {self.decimation}, 12), "
+                    f"got {tgt.shape}"
+                )
+            control = go2.pd_ctrl(tgt, self._kp[:, None, :], self._kd[:, None, :])
+            self._targets[:] = tgt[:, -1]
+        else:
+            self._targets[:] = tgt.reshape(N, 12)
         self._write_ctrl()
         if not self.cfg.warmstart:
             self._warm[:] = 0.0
-        out = self._batch.rollout(self.decimation, record=("sensordata",), out=self._rec_out)
+        if control is None:
+            out = self._batch.rollout(self.decimation, record=("sensordata",), out=self._rec_out)
+        else:
+            out = self._batch.rollout(
+                self.decimation,
+                control=control,
+                control_spec=int(mujoco.mjtState.mjSTATE_CTRL),
+                record=("sensordata",),
+                out=self._rec_out,
+            )
         self._rec_out = out
         sd = out["sensordata"]  # [N, decimation, nsensordata]
         self._sensor_last[:] = sd[:, -1]

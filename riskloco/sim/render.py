@@ -3,7 +3,8 @@
 Backend: EGL on Mesa's software rasteriser (llvmpipe), chosen when MUJOCO_GL is unset
 (``render_video`` sets MUJOCO_GL=egl before MuJoCo's GL context is first made; set
 MUJOCO_GL yourself to override, e.g. ``osmesa``). Checked on Debian 12 (bookworm),
-Mesa 22.3.6, no GPU: about 30 frames/s at 640x480. Debian packages it needs:
+Mesa 22.3.6, no GPU: about 6 frames/s at 640x480 with shadows on the shared 2-core box.
+Debian packages it needs:
 
     apt-get install -y libegl1 libegl-mesa0 libopengl0 libgl1-mesa-dri
 

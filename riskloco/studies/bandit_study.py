@@ -15,9 +15,13 @@ obstacles and is put back every 12 s. Any scenario name of ``riskloco scenarios`
 
 from __future__ import annotations
 
+import os
+import uuid
 from collections.abc import Callable, Sequence
 from dataclasses import replace
+from functools import partial
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pandas as pd
@@ -25,17 +29,38 @@ import torch
 
 from riskloco.envs.config import VelocityEnvConfig
 from riskloco.envs.scenarios import check_scenario
-from riskloco.studies.common import atomic_write_csv, atomic_write_text, family_order, markdown_table
+from riskloco.studies.common import (
+    atomic_write_csv,
+    atomic_write_text,
+    family_order,
+    markdown_table,
+    unique_labels,
+)
+
+__all__ = [
+    "PAPER_STEPS",
+    "BANDIT_SCENES",
+    "bandit_env_config",
+    "arm_means",
+    "run_bandit_study",
+    "convergence_step",
+]
 
 PAPER_STEPS = (1250, 2500, 3750, 5000)
 
 
-def _forward(cfg: VelocityEnvConfig, vx: tuple[float, float], episode_s: float) -> VelocityEnvConfig:
+def _forward(
+    cfg: VelocityEnvConfig, vx: tuple[float, float], episode_s: float
+) -> VelocityEnvConfig:
     return replace(
         cfg,
         episode_length_s=episode_s,
         commands=replace(
-            cfg.commands, lin_vel_x=vx, lin_vel_y=(0.0, 0.0), ang_vel_z=(0.0, 0.0), standing_fraction=0.0
+            cfg.commands,
+            lin_vel_x=vx,
+            lin_vel_y=(0.0, 0.0),
+            ang_vel_z=(0.0, 0.0),
+            standing_fraction=0.0,
         ),
         randomization=replace(cfg.randomization, yaw_range=(-0.05, 0.05), xy_range=0.2),
     )
@@ -48,7 +73,10 @@ BANDIT_SCENES: dict[str, Callable[[VelocityEnvConfig], VelocityEnvConfig]] = {
 }
 
 
-def bandit_env_config(scene: str, num_envs: int, variant: str = "fast", seed: int = 0) -> VelocityEnvConfig:
+def bandit_env_config(
+    scene: str, num_envs: int, variant: str = "fast", seed: int = 0
+) -> VelocityEnvConfig:
+    """The env of one bandit scene (see the module docstring), ``num_envs`` worlds."""
     base = VelocityEnvConfig()
     base = replace(
         base,
@@ -64,28 +92,52 @@ def bandit_env_config(scene: str, num_envs: int, variant: str = "fast", seed: in
 
 
 @torch.no_grad()
-def arm_means(policies, scene: str, block_steps: int, blocks: int, worlds: int, variant: str, seed: int) -> pd.DataFrame:
-    """Each arm run alone: mean and std of its block return (the regret's reference)."""
+def arm_means(
+    policies, scene: str, block_steps: int, blocks: int, worlds: int, variant: str, seed: int
+) -> pd.DataFrame:
+    """Each arm run alone in ``worlds`` worlds for ``blocks`` blocks of ``block_steps``
+    steps (the same worlds for every arm): mean and std (ddof 1) of its block return, the
+    regret's reference. Columns arm, mean, std, blocks."""
     from riskloco.envs.velocity import VelocityEnv
 
     rows = []
     for k, pol in enumerate(policies):
         env = VelocityEnv(bandit_env_config(scene, worlds, variant, seed + 1000))
         obs, _, _ = env.reset()
-        rets = []
-        for _ in range(blocks):
-            r = torch.zeros(worlds, dtype=torch.float64)
+        rets = torch.zeros(blocks, worlds, dtype=torch.float64)
+        for b in range(blocks):
             for _ in range(block_steps):
                 obs, _, rew, *_ = env.step(pol(obs))
-                r += rew.double()
-            rets.append(r)
-        x = torch.cat(rets).numpy()
-        rows.append({"arm": k, "mean": float(x.mean()), "std": float(x.std(ddof=1)), "blocks": len(x)})
+                rets[b] += rew.double()
+        env.close()
+        x = rets.reshape(-1).numpy()
+        std = float(x.std(ddof=1)) if x.size > 1 else float("nan")
+        rows.append({"arm": k, "mean": float(x.mean()), "std": std, "blocks": int(x.size)})
     return pd.DataFrame(rows)
 
 
+def _atomic_figure(plot: Callable[[Path], list[Path]], stem: Path) -> list[Path]:
+    """Run ``plot(tmp_stem)`` (a function that writes ``<tmp_stem>.png`` and ``.svg`` and
+    returns their paths), then rename each onto ``<stem>.<ext>``."""
+    stem.parent.mkdir(parents=True, exist_ok=True)
+    tmp_stem = stem.with_name(f".{stem.name}.{uuid.uuid4().hex[:8]}.tmp")
+    written: list[Path] = []
+    try:
+        written = [Path(p) for p in plot(tmp_stem)]
+        final = []
+        for p in written:
+            dst = stem.with_name(stem.name + p.suffix)
+            os.replace(p, dst)
+            final.append(dst)
+        return final
+    finally:
+        for p in written:
+            if p.exists():
+                p.unlink()
+
+
 def run_bandit_study(
-    checkpoints: Sequence[str],
+    checkpoints: Sequence[Any],
     out_dir: str | Path,
     scenes: Sequence[str] = ("flat", "ramp", "grass"),
     trials: int = 7,
@@ -96,59 +148,122 @@ def run_bandit_study(
     seed: int = 0,
     reference_worlds: int = 64,
     bandit_params: dict | None = None,
+    reference_steps: int = 2000,
+    progress: bool = True,
 ) -> dict[str, Path]:
+    """Run the bandit study and write, under ``out_dir``: ``bandit_history.csv`` (one row per
+    scene, trial and block), ``bandit_arm_means.csv`` (each arm alone, the regret's
+    reference, over ``reference_steps`` steps in ``reference_worlds`` worlds),
+    ``bandit_selection_probability.csv`` (scene, policy, one column per step of
+    :data:`PAPER_STEPS` reached, else the last step), ``bandit_regret.csv`` (mean and std of
+    the cumulative regret per scene and step), per scene ``cumulative_selection_<scene>`` and
+    ``regret_<scene>`` figures (PNG and SVG), and ``bandit.md``.
+
+    ``checkpoints`` are files or policy objects; policies with the same label get their seed
+    appended. Returns the paths by kind.
+    """
     from riskloco.bandit import NAMES
-    from riskloco.bandit.analysis import plot_cumulative_selection, plot_regret, regret_summary, selection_probability
+    from riskloco.bandit.analysis import (
+        plot_cumulative_selection,
+        plot_regret,
+        regret_summary,
+        selection_probability,
+    )
     from riskloco.bandit.selector import OnlineSelector
     from riskloco.envs.velocity import VelocityEnv
-    from riskloco.rl.checkpoint import load_policy
-    from riskloco.studies.evaluate import policy_label
+    from riskloco.studies.evaluate import _load, policy_label, policy_seed
 
     if bandit not in NAMES:
         raise ValueError(f"unknown bandit {bandit!r}; valid: {', '.join(NAMES)}")
+    for name, v in (
+        ("trials", trials),
+        ("block_steps", block_steps),
+        ("reference_worlds", reference_worlds),
+        ("reference_steps", reference_steps),
+    ):
+        if isinstance(v, bool) or not isinstance(v, int) or v < 1:
+            raise ValueError(f"{name} must be an integer >= 1, got {v!r}")
     if total_steps < block_steps:
         raise ValueError(f"total_steps ({total_steps}) must be >= block_steps ({block_steps})")
+    scenes = list(scenes)
+    if not scenes:
+        raise ValueError("need at least one scene")
+    for scene in scenes:
+        if scene not in BANDIT_SCENES:
+            check_scenario(scene)
+    if len(checkpoints) < 1:
+        raise ValueError("need at least one policy (arm)")
     out = Path(out_dir)
-    policies = [load_policy(c) for c in checkpoints]
-    names = [policy_label(p) for p in policies]
+    policies = [_load(c)[0] for c in checkpoints]
+    names = unique_labels([policy_label(p) for p in policies], [policy_seed(p) for p in policies])
     n_blocks = total_steps // block_steps
-    steps = [s for s in PAPER_STEPS if s <= n_blocks * block_steps] or [n_blocks * block_steps]
-    histories, refs, probs = [], [], []
+    last_step = n_blocks * block_steps
+    steps = [s for s in PAPER_STEPS if s <= last_step] or [last_step]
+    ref_blocks = max(1, reference_steps // block_steps)
+    histories, refs, probs, regrets = [], [], [], []
     paths: dict[str, Path] = {}
     for scene in scenes:
-        print(f"bandit study: scene {scene}, {trials} trials, K={len(policies)}, T={block_steps}, {n_blocks} blocks")
-        ref = arm_means(policies, scene, block_steps, max(1, 2000 // block_steps), reference_worlds, variant, seed)
+        if progress:
+            print(
+                f"bandit study: scene {scene}, {trials} trials, K={len(policies)}, "
+                f"T={block_steps}, {n_blocks} blocks",
+                flush=True,
+            )
+        ref = arm_means(policies, scene, block_steps, ref_blocks, reference_worlds, variant, seed)
         ref.insert(0, "policy", names)
         ref.insert(0, "scene", scene)
         refs.append(ref)
-        env = VelocityEnv(bandit_env_config(scene, trials, variant, seed))
-        sel = OnlineSelector(env, policies, bandit, block_steps=block_steps, policy_names=names, seed=seed, **(bandit_params or {}))
-        hist = sel.run(n_blocks)
-        hist.insert(0, "scene", scene)
-        histories.append(hist)
         best = float(ref["mean"].max())
-        p = selection_probability(hist.drop(columns="scene"), steps, policies=names)
+        env = VelocityEnv(bandit_env_config(scene, trials, variant, seed))
+        sel = OnlineSelector(
+            env,
+            policies,
+            bandit,
+            block_steps=block_steps,
+            policy_names=names,
+            seed=seed,
+            **(bandit_params or {}),
+        )
+        hist = sel.run(n_blocks)
+        env.close()
+        p = selection_probability(hist, steps, policies=names)
         p = p.reset_index() if "policy" not in p.columns else p
+        p.columns = [str(c) for c in p.columns]
         p.insert(0, "scene", scene)
         probs.append(p)
-        paths[f"cumulative_{scene}"] = plot_cumulative_selection(
-            hist.drop(columns="scene"), out / f"cumulative_selection_{scene}", trial=0, policies=names,
-            title=f"Cumulative selection, one {scene} trial ({bandit}, T={block_steps})",
+        reg = regret_summary(hist, best)
+        regrets.append(reg.reset_index().assign(scene=scene))
+        cum_title = f"Cumulative selection, one {scene} trial ({bandit}, T={block_steps})"
+        paths[f"cumulative_{scene}"] = _atomic_figure(
+            partial(plot_cumulative_selection, hist, trial=0, policies=names, title=cum_title),
+            out / f"cumulative_selection_{scene}",
         )[0]
-        paths[f"regret_{scene}"] = plot_regret(
-            hist.drop(columns="scene"), best, out / f"regret_{scene}", title=f"Mean regret over {trials} {scene} trials"
+        reg_title = f"Mean regret over {trials} {scene} trials"
+        paths[f"regret_{scene}"] = _atomic_figure(
+            partial(plot_regret, hist, best, title=reg_title), out / f"regret_{scene}"
         )[0]
-        reg = regret_summary(hist.drop(columns="scene"), best)
-        final = reg.iloc[-1]
-        print(f"  best arm {names[int(ref['mean'].idxmax())]} (mean block return {best:.3f}); final regret {final['mean']:.2f} ± {final['std']:.2f}")
+        hist.insert(0, "scene", scene)
+        histories.append(hist)
+        if progress:
+            final = reg.iloc[-1]
+            print(
+                f"  best arm {names[int(ref['mean'].to_numpy().argmax())]} (mean block return "
+                f"{best:.3f}); final regret {final['mean']:.2f} ± {final['std']:.2f}",
+                flush=True,
+            )
     history = pd.concat(histories, ignore_index=True)
     reference = pd.concat(refs, ignore_index=True)
     prob = pd.concat(probs, ignore_index=True)
+    regret = pd.concat(regrets, ignore_index=True).loc[:, ["scene", "step", "mean", "std", "n"]]
     paths["history"] = atomic_write_csv(history, out / "bandit_history.csv")
     paths["arm_means"] = atomic_write_csv(reference, out / "bandit_arm_means.csv")
-    paths["selection_probability"] = atomic_write_csv(prob, out / "bandit_selection_probability.csv")
+    paths["selection_probability"] = atomic_write_csv(
+        prob, out / "bandit_selection_probability.csv"
+    )
+    paths["regret"] = atomic_write_csv(regret, out / "bandit_regret.csv")
     paths["report"] = atomic_write_text(
-        out / "bandit.md", _report(history, reference, prob, bandit, block_steps, trials, names)
+        out / "bandit.md",
+        _report(history, reference, prob, regret, bandit, block_steps, trials, names),
     )
     return paths
 
@@ -163,9 +278,7 @@ def convergence_step(history: pd.DataFrame, best_policy: str, share: float = 0.9
     return float(g.index[idx[0]]) if idx.size else float("nan")
 
 
-def _report(history, reference, prob, bandit, block_steps, trials, names) -> str:
-    from riskloco.bandit.analysis import regret_summary
-
+def _report(history, reference, prob, regret, bandit, block_steps, trials, names) -> str:
     lines = [
         "# Bandit study: online policy selection",
         "",
@@ -176,21 +289,31 @@ def _report(history, reference, prob, bandit, block_steps, trials, names) -> str
     ]
     order = family_order(names)
     for scene, h in history.groupby("scene", sort=False):
-        ref = reference[reference["scene"] == scene]
-        best = ref.loc[ref["mean"].idxmax(), "policy"]
+        ref = reference[reference["scene"] == scene].drop(columns="scene")
+        best = str(ref.loc[ref["mean"].idxmax(), "policy"])
+        ref = ref.set_index("policy").reindex(order).reset_index()
         p = prob[prob["scene"] == scene].drop(columns="scene")
-        lines += [f"## {scene}", "", "Arm means (each arm alone):", "", markdown_table(ref.drop(columns="scene")), ""]
-        lines += ["Selection probability by control step:", "", markdown_table(p), ""]
-        reg = regret_summary(h.drop(columns="scene"), float(ref["mean"].max()))
+        p = p.set_index("policy").reindex(order).reset_index()
+        reg = regret[regret["scene"] == scene]
         last = reg.iloc[-1]
         conv = convergence_step(h, best)
         lines += [
+            f"## {scene}",
+            "",
+            "Arm means (each arm alone):",
+            "",
+            markdown_table(ref),
+            "",
+            "Selection probability by control step:",
+            "",
+            markdown_table(p),
+            "",
             f"Best arm: **{best}**. Final cumulative regret {last['mean']:.2f} ± {last['std']:.2f} "
-            f"after {int(reg.index[-1])} steps; 90% of trials on the best arm from step "
+            f"after {int(last['step'])} steps; 90% of trials on the best arm from step "
             f"{'never' if np.isnan(conv) else int(conv)} on.",
             "",
-            f"![cumulative selection](cumulative_selection_{scene}.png) ![regret](regret_{scene}.png)",
+            f"![cumulative selection](cumulative_selection_{scene}.png) "
+            f"![regret](regret_{scene}.png)",
             "",
         ]
-    _ = order
     return "\n".join(lines)

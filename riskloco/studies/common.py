@@ -1,27 +1,57 @@
-"""Small shared helpers for studies: atomic writes, family ordering, Markdown tables."""
+"""Small shared helpers for studies: atomic writes, family ordering and labels, Markdown
+tables.
+
+Every file a study writes goes through :func:`atomic_path` (a temporary file in the target
+folder, then ``os.replace``), so a reader never sees a half-written CSV, figure or video.
+"""
 
 from __future__ import annotations
 
+import math
 import os
+import re
 import tempfile
+from collections.abc import Iterable, Iterator, Sequence
+from contextlib import contextmanager
+from numbers import Integral, Real
 from pathlib import Path
 
 import pandas as pd
 
+__all__ = [
+    "atomic_path",
+    "atomic_write_text",
+    "atomic_write_csv",
+    "save_figure",
+    "family_order",
+    "unique_labels",
+    "markdown_table",
+]
 
-def atomic_write_text(path: str | Path, text: str) -> Path:
-    """Write ``text`` to ``path`` through a temporary file in the same folder and a rename."""
+
+@contextmanager
+def atomic_path(path: str | Path) -> Iterator[Path]:
+    """Yield a temporary path beside ``path`` with the same suffix (writers that pick the
+    format from the suffix keep working); on a clean exit it is renamed onto ``path``, on an
+    error it is removed. The parent folder is created."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}.", suffix=path.suffix)
+    os.close(fd)
     try:
-        with os.fdopen(fd, "w") as f:
-            f.write(text)
+        yield Path(tmp)
         os.replace(tmp, path)
     except BaseException:
         if os.path.exists(tmp):
             os.unlink(tmp)
         raise
+
+
+def atomic_write_text(path: str | Path, text: str) -> Path:
+    """Write ``text`` to ``path`` through a temporary file in the same folder and a rename."""
+    path = Path(path)
+    with atomic_path(path) as tmp:
+        tmp.write_text(text)
     return path
 
 
@@ -29,40 +59,73 @@ def atomic_write_csv(df: pd.DataFrame, path: str | Path) -> Path:
     return atomic_write_text(path, df.to_csv(index=False))
 
 
-def save_figure(fig, path_stem: str | Path) -> list[Path]:
-    """Save a matplotlib figure as PNG and SVG (atomically); returns the paths."""
+def save_figure(fig, path_stem: str | Path, dpi: int = 130) -> list[Path]:
+    """Save a matplotlib figure as ``<stem>.png`` and ``<stem>.svg`` (each atomically);
+    returns the two paths, PNG first."""
     stem = Path(path_stem)
-    stem.parent.mkdir(parents=True, exist_ok=True)
+    if stem.suffix.lower() in (".png", ".svg"):
+        stem = stem.with_suffix("")
     out = []
     for ext in ("png", "svg"):
-        final = stem.with_suffix(f".{ext}")
-        tmp = final.with_name(f".{final.name}.tmp.{ext}")
-        fig.savefig(tmp, dpi=130, bbox_inches="tight")
-        os.replace(tmp, final)
+        final = stem.with_name(f"{stem.name}.{ext}")
+        with atomic_path(final) as tmp:
+            fig.savefig(tmp, dpi=dpi, bbox_inches="tight", format=ext)
         out.append(final)
     return out
 
 
-def family_order(labels) -> list[str]:
-    """Order family members as the paper does: alpha ascending, then PPO, then others."""
+_ALPHA = re.compile(r"^alpha=([0-9.eE+-]+)")
+
+
+def family_order(labels: Iterable[str]) -> list[str]:
+    """Order family members as the paper does: alpha ascending, then PPO, then others
+    (distinct labels only; ``"alpha=0.05 (seed 1)"`` sorts with ``alpha=0.05``)."""
 
     def key(s: str):
-        if s.startswith("alpha="):
-            return (0, float(s.split("=", 1)[1]), s)
-        if s == "PPO":
+        m = _ALPHA.match(s)
+        if m:
+            try:
+                return (0, float(m.group(1)), s)
+            except ValueError:
+                pass
+        if s == "PPO" or s.startswith("PPO "):
             return (1, 0.0, s)
         return (2, 0.0, s)
 
-    return sorted(set(labels), key=key)
+    return sorted({str(s) for s in labels}, key=key)
+
+
+def unique_labels(labels: Sequence[str], seeds: Sequence[int] | None = None) -> list[str]:
+    """Make repeated labels distinct: a label that occurs more than once gets
+    ``" (seed S)"`` appended when the seeds tell the copies apart, else ``" #i"``."""
+    labels = [str(s) for s in labels]
+    out = list(labels)
+    for lab in set(labels):
+        idx = [i for i, s in enumerate(labels) if s == lab]
+        if len(idx) < 2:
+            continue
+        seed_vals = [seeds[i] for i in idx] if seeds is not None else None
+        distinct = seed_vals is not None and len(set(seed_vals)) == len(idx)
+        for j, i in enumerate(idx):
+            out[i] = f"{lab} (seed {seed_vals[j]})" if distinct else f"{lab} #{j + 1}"
+    return out
+
+
+def _cell(v, floatfmt: str) -> str:
+    if isinstance(v, bool):
+        return str(v)
+    if isinstance(v, Integral):
+        return str(int(v))
+    if isinstance(v, Real):
+        v = float(v)
+        return "n/a" if math.isnan(v) else format(v, floatfmt)
+    return str(v)
 
 
 def markdown_table(df: pd.DataFrame, floatfmt: str = ".3f") -> str:
+    """A GitHub Markdown table of ``df``'s columns (the index is not written)."""
     cols = list(df.columns)
     lines = ["| " + " | ".join(str(c) for c in cols) + " |", "|" + "---|" * len(cols)]
-    for _, row in df.iterrows():
-        cells = []
-        for c in cols:
-            v = row[c]
-            cells.append(format(v, floatfmt) if isinstance(v, float) else str(v))
-        lines.append("| " + " | ".join(cells) + " |")
+    for row in df.itertuples(index=False, name=None):
+        lines.append("| " + " | ".join(_cell(v, floatfmt) for v in row) + " |")
     return "\n".join(lines)

@@ -18,35 +18,80 @@ be chosen, so fast-contact policies can be judged on accurate contacts (sim-to-s
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
+from typing import Any
 
-import matplotlib
+import numpy as np
+import pandas as pd
+import torch
 
-matplotlib.use("Agg")
-import numpy as np  # noqa: E402
-import pandas as pd  # noqa: E402
-import torch  # noqa: E402
-
-from riskloco.envs.config import VelocityEnvConfig  # noqa: E402
-from riskloco.envs.mdp.observations import obs_slices  # noqa: E402
-from riskloco.studies.common import (  # noqa: E402
+from riskloco.envs.config import VelocityEnvConfig
+from riskloco.envs.mdp.observations import obs_slices
+from riskloco.studies.common import (
     atomic_write_csv,
     atomic_write_text,
     family_order,
     markdown_table,
 )
-from riskloco.studies.evaluate import policy_label, policy_seed  # noqa: E402
+from riskloco.studies.evaluate import policy_label, policy_seed
+
+__all__ = [
+    "HardwareTask",
+    "TASKS",
+    "TRIAL_COLUMNS",
+    "TABLE_COLUMNS",
+    "task_env_config",
+    "run_task",
+    "run_hardware",
+    "hardware_table",
+    "hardware_markdown",
+]
+
+SCENE_KINDS = ("flat", "ramp", "grass")
+
+#: columns of :func:`run_task`'s frame (``run_hardware`` adds ``policy`` and ``seed`` first)
+TRIAL_COLUMNS = ("trial", "scene", "success", "fell", "time_s", "reward_per_s", "distance_m")
+#: columns of :func:`hardware_table`
+TABLE_COLUMNS = (
+    "scene",
+    "policy",
+    "trials",
+    "time_s",
+    "time_s_std",
+    "success_pct",
+    "reward_per_s",
+    "reward_per_s_std",
+    "distance_m",
+)
 
 
 @dataclass(frozen=True)
 class HardwareTask:
+    """One scene's task. ``scene`` is both the scenario (``riskloco scenarios``) and the task
+    logic: ``flat`` (out ``course_m`` and back), ``ramp`` (past the ramp's end) or ``grass``
+    (survive, reversing direction every ``swap_s`` seconds; 0 never reverses)."""
+
     scene: str
     speed: float
     time_limit_s: float
-    course_m: float = 0.0  # flat: out-and-back distance; ramp: x to pass
+    course_m: float = 0.0  # flat: out-and-back distance
     swap_s: float = 0.0  # grass: reverse direction every swap_s
+
+    def __post_init__(self) -> None:
+        if self.scene not in SCENE_KINDS:
+            raise ValueError(
+                f"unknown hardware scene {self.scene!r}; valid: {', '.join(SCENE_KINDS)}"
+            )
+        if not self.speed > 0:
+            raise ValueError(f"speed must be > 0, got {self.speed}")
+        if not self.time_limit_s > 0:
+            raise ValueError(f"time_limit_s must be > 0, got {self.time_limit_s}")
+        if self.scene == "flat" and not self.course_m > 0:
+            raise ValueError(f"the flat task needs course_m > 0, got {self.course_m}")
+        if self.swap_s < 0:
+            raise ValueError(f"swap_s must be >= 0, got {self.swap_s}")
 
 
 TASKS: dict[str, HardwareTask] = {
@@ -57,6 +102,8 @@ TASKS: dict[str, HardwareTask] = {
 
 
 def task_env_config(task: HardwareTask, trials: int, variant: str, seed: int) -> VelocityEnvConfig:
+    """The env of one task: ``trials`` worlds in ``task.scene``, facing +x at the origin,
+    training randomisation of gains and joint state, no time-out inside the task."""
     base = VelocityEnvConfig()
     return replace(
         base,
@@ -75,61 +122,90 @@ def _yaw(quat: torch.Tensor) -> torch.Tensor:
     return torch.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
 
 
+def _commands(task: HardwareTask, frame, phase: torch.Tensor, t: float) -> torch.Tensor:
+    """The scripted command [n, 3]: the task's forward speed (signed by the direction) and a
+    heading controller holding y = 0 and yaw = 0."""
+    n = phase.shape[0]
+    if task.scene == "flat":
+        direction = torch.where(phase == 0, 1.0, -1.0)
+    elif task.swap_s > 0:
+        direction = torch.full((n,), 1.0 if int(t // task.swap_s) % 2 == 0 else -1.0)
+    else:
+        direction = torch.ones(n)
+    cmd = torch.zeros(n, 3)
+    cmd[:, 0] = direction * task.speed
+    cmd[:, 1] = torch.clamp(-1.0 * frame.base_pos_w[:, 1], -0.3, 0.3)
+    cmd[:, 2] = torch.clamp(-1.5 * _yaw(frame.base_quat_w), -1.0, 1.0)
+    return cmd
+
+
 @torch.no_grad()
-def run_task(policy, task: HardwareTask, trials: int = 15, variant: str = "fast", seed: int = 0):
-    """Run one policy on one scene; one row per trial."""
+def run_task(
+    policy, task: HardwareTask, trials: int = 15, variant: str = "fast", seed: int = 0
+) -> pd.DataFrame:
+    """Run one policy on one scene, ``trials`` worlds at once; one row per trial with
+    :data:`TRIAL_COLUMNS`.
+
+    ``success``: flat and ramp, the course completed without a fall within the time limit;
+    grass, on its feet at the time limit. ``time_s``: the completion time (flat, ramp) or
+    the time-to-live (grass), i.e. when the trial ended: at completion, at a fall, or at
+    the time limit. ``reward_per_s``: the env reward collected until then, per second.
+    ``distance_m``: the path walked along x until then (sum of |dx|), which tells a trial
+    that survived by standing still from one that walked.
+    """
     from riskloco.envs.velocity import VelocityEnv
 
+    if isinstance(trials, bool) or not isinstance(trials, int) or trials < 1:
+        raise ValueError(f"trials must be an integer >= 1, got {trials!r}")
     env = VelocityEnv(task_env_config(task, trials, variant, seed))
     obs, _, _ = env.reset()
     n = env.num_envs
     dt = env.control_dt
     cmd_sl = obs_slices()["velocity_command"]
-    goal_x = task.course_m if task.scene == "flat" else float(_ramp_end(env))
+    ramp_end = _ramp_end(env) if task.scene == "ramp" else float("nan")
     phase = torch.zeros(n, dtype=torch.long)  # flat: 0 out, 1 back
-    alive = torch.ones(n, dtype=torch.bool)
-    done = torch.zeros(n, dtype=torch.bool)
-    t_end = torch.full((n,), float("nan"))
+    alive = torch.ones(n, dtype=torch.bool)  # not fallen
+    done = torch.zeros(n, dtype=torch.bool)  # course completed
+    t_end = torch.full((n,), float("nan"), dtype=torch.float64)
     reward = torch.zeros(n, dtype=torch.float64)
-    start_x = env.frame.base_pos_w[:, 0].clone()
-    steps = int(math.ceil(task.time_limit_s / dt))
+    frame = env.frame
+    start_x = frame.base_pos_w[:, 0].clone()
+    prev_x = start_x.clone()
+    distance = torch.zeros(n, dtype=torch.float64)
+    steps = max(1, int(math.floor(task.time_limit_s / dt + 1e-9)))
     for k in range(steps):
-        t = k * dt
-        f = env.frame
-        x = f.base_pos_w[:, 0] - start_x
-        yaw = _yaw(f.base_quat_w)
-        direction = torch.ones(n)
-        if task.scene == "flat":
-            phase = torch.where((phase == 0) & (x >= goal_x), torch.ones_like(phase), phase)
-            direction = torch.where(phase == 0, 1.0, -1.0)
-        elif task.swap_s > 0:
-            direction = torch.full((n,), 1.0 if int(t // task.swap_s) % 2 == 0 else -1.0)
-        cmd = torch.zeros(n, 3)
-        cmd[:, 0] = direction * task.speed
-        cmd[:, 1] = torch.clamp(-1.0 * f.base_pos_w[:, 1], -0.3, 0.3)
-        cmd[:, 2] = torch.clamp(-1.5 * yaw, -1.0, 1.0)
+        cmd = _commands(task, frame, phase, k * dt)
         env.commands_mgr.commands[:] = cmd
         obs[:, cmd_sl] = cmd
-        act = policy(obs)
-        obs, _, rew, term, _, _ = env.step(act)
+        obs, _, rew, term, _, _ = env.step(policy(obs))
+        t_now = (k + 1) * dt
         live = alive & ~done
-        reward += torch.where(live, rew.double(), torch.zeros_like(rew.double()))
+        reward += torch.where(live, rew.double(), 0.0)
         fell = live & term
         alive &= ~fell
-        t_end = torch.where(fell, torch.full_like(t_end, t + dt), t_end)
+        t_end = torch.where(fell, t_now, t_end)
+        # worlds that fell were reset inside step: their frame is a new episode's, ignored
+        frame = env.frame
+        going = live & ~fell
+        x = frame.base_pos_w[:, 0]
+        distance += torch.where(going, (x - prev_x).abs().double(), 0.0)
+        prev_x = x.clone()
         if task.scene == "flat":
-            finished = live & ~fell & (phase == 1) & (x <= 0.0)
+            rel = x - start_x
+            phase = torch.where(going & (phase == 0) & (rel >= task.course_m), 1, phase)
+            finished = going & (phase == 1) & (rel <= 0.0)
         elif task.scene == "ramp":
-            finished = live & ~fell & (x >= goal_x)
+            finished = going & (x >= ramp_end)
         else:
             finished = torch.zeros(n, dtype=torch.bool)
-        t_end = torch.where(finished, torch.full_like(t_end, t + dt), t_end)
+        t_end = torch.where(finished, t_now, t_end)
         done |= finished
         if not bool((alive & ~done).any()):
             break
-    horizon = task.time_limit_s
-    success = alive & (done if task.scene in ("flat", "ramp") else torch.ones(n, dtype=torch.bool))
-    t_end = torch.where(torch.isnan(t_end), torch.full_like(t_end, horizon), t_end)
+    env.close()
+    horizon = steps * dt
+    success = alive & done if task.scene in ("flat", "ramp") else alive.clone()
+    t_end = torch.where(torch.isnan(t_end), horizon, t_end)
     return pd.DataFrame(
         {
             "trial": np.arange(n),
@@ -137,9 +213,10 @@ def run_task(policy, task: HardwareTask, trials: int = 15, variant: str = "fast"
             "success": success.numpy(),
             "fell": (~alive).numpy(),
             "time_s": t_end.numpy(),
-            "reward_per_s": (reward / t_end.double()).numpy(),
+            "reward_per_s": (reward / t_end).numpy(),
+            "distance_m": distance.numpy(),
         }
-    )
+    ).loc[:, list(TRIAL_COLUMNS)]
 
 
 def _ramp_end(env) -> float:
@@ -149,43 +226,75 @@ def _ramp_end(env) -> float:
     return sc.ramp_start + 2 * run + sc.plateau_length + 0.3
 
 
+def _resolve_tasks(
+    scenes: Sequence[str | HardwareTask], tasks: Mapping[str, HardwareTask] | None
+) -> list[HardwareTask]:
+    table = {**TASKS, **(tasks or {})}
+    out = []
+    for s in scenes:
+        if isinstance(s, HardwareTask):
+            out.append(s)
+        elif s in table:
+            out.append(table[s])
+        else:
+            raise ValueError(f"unknown hardware scene {s!r}; valid: {', '.join(table)}")
+    if not out:
+        raise ValueError("need at least one scene")
+    return out
+
+
 def run_hardware(
-    checkpoints: Sequence[str],
+    checkpoints: Sequence[Any],
     out_dir: str | Path,
-    scenes: Sequence[str] = ("flat", "ramp", "grass"),
+    scenes: Sequence[str | HardwareTask] = ("flat", "ramp", "grass"),
     trials: int = 15,
     variant: str = "fast",
     seed: int = 0,
+    tasks: Mapping[str, HardwareTask] | None = None,
+    progress: bool = True,
 ) -> dict[str, Path]:
-    from riskloco.rl.checkpoint import load_policy
+    """Run every checkpoint on every scene and write, under ``out_dir``,
+    ``hardware_trials_<variant>.csv`` (one row per trial), ``hardware_table_<variant>.csv``
+    (the paper's table: one row per scene and policy) and ``hardware_<variant>.md``.
 
+    ``scenes``: names of :data:`TASKS` (or of ``tasks``, which override or add entries) or
+    :class:`HardwareTask` objects. ``checkpoints``: files or policy objects. Returns the
+    paths by kind: ``trials``, ``table``, ``report``.
+    """
+    from riskloco.studies.evaluate import _load
+
+    todo = _resolve_tasks(scenes, tasks)
     out = Path(out_dir)
     frames = []
     for ckpt in checkpoints:
-        pol = load_policy(ckpt)
-        for s in scenes:
-            if s not in TASKS:
-                raise ValueError(f"unknown hardware scene {s!r}; valid: {', '.join(TASKS)}")
-            df = run_task(pol, TASKS[s], trials=trials, variant=variant, seed=seed)
-            df.insert(0, "seed", policy_seed(pol))
-            df.insert(0, "policy", policy_label(pol))
+        pol, _ = _load(ckpt)
+        label, pseed = policy_label(pol), policy_seed(pol)
+        for task in todo:
+            df = run_task(pol, task, trials=trials, variant=variant, seed=seed)
+            df.insert(0, "seed", pseed)
+            df.insert(0, "policy", label)
             frames.append(df)
-            print(
-                f"  {policy_label(pol):>12s} | {s:>5s}: success {df['success'].mean():.0%}, "
-                f"time {df['time_s'].mean():.1f}s, reward/s {df['reward_per_s'].mean():.3f}",
-                flush=True,
-            )
+            if progress:
+                print(
+                    f"  {label:>12s} | {task.scene:>5s}: success {df['success'].mean():.0%}, "
+                    f"time {df['time_s'].mean():.1f}s, reward/s {df['reward_per_s'].mean():.3f}",
+                    flush=True,
+                )
     trials_df = pd.concat(frames, ignore_index=True)
     table = hardware_table(trials_df)
     paths = {
         "trials": atomic_write_csv(trials_df, out / f"hardware_trials_{variant}.csv"),
         "table": atomic_write_csv(table, out / f"hardware_table_{variant}.csv"),
     }
-    paths["report"] = atomic_write_text(out / f"hardware_{variant}.md", hardware_markdown(table, trials, variant))
+    paths["report"] = atomic_write_text(
+        out / f"hardware_{variant}.md", hardware_markdown(table, trials, variant, todo)
+    )
     return paths
 
 
 def hardware_table(trials_df: pd.DataFrame) -> pd.DataFrame:
+    """Per (scene, policy): trials, mean and std (ddof 0) of time and reward/s, success %.
+    Rows in scene order flat, ramp, grass, then by family order."""
     rows = []
     for (scene, pol), g in trials_df.groupby(["scene", "policy"], sort=False):
         rows.append(
@@ -193,50 +302,80 @@ def hardware_table(trials_df: pd.DataFrame) -> pd.DataFrame:
                 "scene": scene,
                 "policy": pol,
                 "trials": len(g),
-                "time_s": g["time_s"].mean(),
-                "time_s_std": g["time_s"].std(ddof=0),
-                "success_pct": 100.0 * g["success"].mean(),
-                "reward_per_s": g["reward_per_s"].mean(),
-                "reward_per_s_std": g["reward_per_s"].std(ddof=0),
+                "time_s": float(g["time_s"].mean()),
+                "time_s_std": float(g["time_s"].std(ddof=0)),
+                "success_pct": 100.0 * float(g["success"].astype(float).mean()),
+                "reward_per_s": float(g["reward_per_s"].mean()),
+                "reward_per_s_std": float(g["reward_per_s"].std(ddof=0)),
+                "distance_m": float(g["distance_m"].mean()),
             }
         )
-    df = pd.DataFrame(rows)
-    order = {p: i for i, p in enumerate(family_order(df["policy"]))}
-    df["_o"] = df["policy"].map(order)
-    return df.sort_values(["scene", "_o"], key=lambda c: c if c.name == "_o" else c.map({"flat": 0, "ramp": 1, "grass": 2})).drop(columns="_o").reset_index(drop=True)
+    df = pd.DataFrame(rows, columns=list(TABLE_COLUMNS))
+    scenes = list(dict.fromkeys(df["scene"]))
+    scene_rank = {
+        s: (SCENE_KINDS.index(s) if s in SCENE_KINDS else len(SCENE_KINDS) + i)
+        for i, s in enumerate(scenes)
+    }
+    pol_rank = {p: i for i, p in enumerate(family_order(df["policy"]))}
+    key = df["scene"].map(scene_rank) * (len(pol_rank) + 1) + df["policy"].map(pol_rank)
+    return df.iloc[np.argsort(key.to_numpy(), kind="stable")].reset_index(drop=True)
 
 
+#: the paper's table "Policy performance across three environments" (a real Go2, 15 trials)
 PAPER_TABLE = pd.DataFrame(
     [
-        ("flat", "alpha=0.05", "18.0 ± 5.0", 100, "1.05 ± 0.20"),
-        ("flat", "alpha=0.25", "15.0 ± 7.0", 100, "1.31 ± 0.25"),
-        ("flat", "PPO", "12.0 ± 6.0", 100, "1.35 ± 0.30"),
-        ("ramp", "alpha=0.05", "19.0 ± 8.0", 55, "0.95 ± 0.35"),
-        ("ramp", "alpha=0.25", "12.5 ± 6.4", 70, "1.32 ± 0.32"),
-        ("ramp", "PPO", "7.4 ± 6.3", 30, "1.18 ± 0.46"),
-        ("grass", "alpha=0.05", "77.0 ± 9.4", 85, "1.01 ± 0.13"),
-        ("grass", "alpha=0.25", "59.2 ± 28.1", 60, "1.14 ± 0.32"),
-        ("grass", "PPO", "64.2 ± 36.0", 55, "1.09 ± 0.44"),
+        ("flat", "alpha=0.05", "18.0 ± 5.0", "100", "1.05 ± 0.20"),
+        ("flat", "alpha=0.25", "15.0 ± 7.0", "100", "1.31 ± 0.25"),
+        ("flat", "PPO", "12.0 ± 6.0", "100", "1.35 ± 0.30"),
+        ("ramp", "alpha=0.05", "19.0 ± 8.0", "55", "0.95 ± 0.35"),
+        ("ramp", "alpha=0.25", "12.5 ± 6.4", "70", "1.32 ± 0.32"),
+        ("ramp", "PPO", "7.4 ± 6.3", "30", "1.18 ± 0.46"),
+        ("grass", "alpha=0.05", "77.0 ± 9.4", "85", "1.01 ± 0.13"),
+        ("grass", "alpha=0.25", "59.2 ± 28.1", "60", "1.14 ± 0.32"),
+        ("grass", "PPO", "64.2 ± 36.0", "55", "1.09 ± 0.44"),
     ],
     columns=["scene", "policy", "paper time/TTL (s)", "paper succ (%)", "paper reward/s"],
 )
 
 
-def hardware_markdown(table: pd.DataFrame, trials: int, variant: str) -> str:
+def hardware_markdown(
+    table: pd.DataFrame,
+    trials: int,
+    variant: str,
+    tasks: Sequence[HardwareTask] | None = None,
+) -> str:
+    """The report: this project's table beside the paper's numbers (where the scene and
+    policy label match)."""
     t = table.copy()
     t["time/TTL (s)"] = [f"{a:.1f} ± {b:.1f}" for a, b in zip(t["time_s"], t["time_s_std"])]
-    t["succ (%)"] = t["success_pct"].round(0).astype(int)
+    t["succ (%)"] = [f"{v:.0f}" for v in t["success_pct"]]
     t["reward/s"] = [f"{a:.2f} ± {b:.2f}" for a, b in zip(t["reward_per_s"], t["reward_per_s_std"])]
-    t = t[["scene", "policy", "trials", "time/TTL (s)", "succ (%)", "reward/s"]]
-    merged = t.merge(PAPER_TABLE, on=["scene", "policy"], how="left").fillna("")
+    t["dist (m)"] = [f"{v:.1f}" for v in t["distance_m"]]
+    t = t[["scene", "policy", "trials", "time/TTL (s)", "succ (%)", "reward/s", "dist (m)"]]
+    merged = t.merge(PAPER_TABLE, on=["scene", "policy"], how="left")
+    for c in PAPER_TABLE.columns[2:]:
+        merged[c] = merged[c].fillna("")
     lines = [
         f"# Hardware-like study (sim-to-sim, contact variant `{variant}`)",
         "",
         f"{trials} trials per policy per scene, mean ± std. Time is the completion time for",
-        "flat and ramp and the time-to-live for grass (capped at the time limit). The paper's",
-        "numbers, measured on a real Go2, stand beside this project's simulated ones.",
-        "",
-        markdown_table(merged),
+        "flat and ramp and the time-to-live for grass (capped at the time limit; a trial that",
+        "falls ends at its fall). Dist is the mean path walked along x (a grass success with",
+        "a short distance stood still). The paper's numbers, measured on a real Go2, stand",
+        "beside this project's simulated ones.",
         "",
     ]
+    if tasks:
+        lines += ["Tasks:", ""]
+        for task in tasks:
+            extra = {"flat": f", course {task.course_m:g} m out and back", "grass": ""}.get(
+                task.scene, ""
+            )
+            if task.scene == "grass" and task.swap_s > 0:
+                extra = f", direction reversed every {task.swap_s:g} s"
+            lines.append(
+                f"- `{task.scene}`: {task.speed:g} m/s, time limit {task.time_limit_s:g} s{extra}"
+            )
+        lines.append("")
+    lines += [markdown_table(merged), ""]
     return "\n".join(lines)

@@ -10,87 +10,144 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
-import matplotlib
+import numpy as np
+import pandas as pd
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import pandas as pd  # noqa: E402
-
-from riskloco.studies.common import (  # noqa: E402
+from riskloco.studies.common import (
     atomic_write_csv,
     atomic_write_text,
     family_order,
     markdown_table,
     save_figure,
 )
-from riskloco.studies.evaluate import evaluate, get_protocol, summarize  # noqa: E402
+from riskloco.studies.evaluate import EvalProtocol, evaluate, get_protocol, summarize
+
+__all__ = ["run_robustness", "plot_robustness", "best_per_scenario", "report_markdown"]
 
 
 def run_robustness(
-    checkpoints: Sequence[str],
+    checkpoints: Sequence[Any],
     scenarios: Sequence[str],
     out_dir: str | Path,
-    protocol: str = "local",
+    protocol: str | EvalProtocol = "local",
     cvar_alpha: float = 0.25,
     variant: str = "fast",
     seed: int = 0,
+    progress: bool = True,
 ) -> dict[str, Path]:
+    """Evaluate ``checkpoints`` in ``scenarios`` and write, under ``out_dir``:
+    ``robustness_episodes.csv`` (one row per episode), ``robustness_summary.csv`` (one row
+    per policy and scenario), ``robustness.png``/``.svg`` and ``robustness.md``.
+
+    Returns the paths by kind: ``episodes``, ``summary``, ``figure`` (the PNG), ``figure_svg``,
+    ``report``.
+    """
     out = Path(out_dir)
     proto = get_protocol(protocol)
-    print(f"robustness study: {len(checkpoints)} policies x {len(scenarios)} scenarios, {proto.describe()}")
-    episodes = evaluate(checkpoints, scenarios, proto, variant=variant, seed=seed)
-    alphas = sorted({0.1, 0.25, cvar_alpha})
+    scenarios = list(scenarios)
+    if progress:
+        print(
+            f"robustness study: {len(checkpoints)} policies x {len(scenarios)} scenarios, "
+            f"{proto.describe()}"
+        )
+    episodes = evaluate(
+        checkpoints, scenarios, proto, variant=variant, seed=seed, progress=progress
+    )
+    alphas = sorted({0.1, 0.25, float(cvar_alpha)})
     summary = summarize(episodes, alphas)
     paths = {
         "episodes": atomic_write_csv(episodes, out / "robustness_episodes.csv"),
         "summary": atomic_write_csv(summary, out / "robustness_summary.csv"),
     }
     fig_paths = plot_robustness(summary, out / "robustness", cvar_alpha)
-    paths["figure"] = fig_paths[0]
+    paths["figure"], paths["figure_svg"] = fig_paths
     paths["report"] = atomic_write_text(
         out / "robustness.md", report_markdown(summary, proto.describe(), cvar_alpha, variant)
     )
     return paths
 
 
-def plot_robustness(summary: pd.DataFrame, stem: Path, cvar_alpha: float) -> list[Path]:
-    scen = list(dict.fromkeys(summary["scenario"]))
+def _scenarios(summary: pd.DataFrame) -> list[str]:
+    return list(dict.fromkeys(summary["scenario"]))
+
+
+def plot_robustness(summary: pd.DataFrame, stem: str | Path, cvar_alpha: float) -> list[Path]:
+    """One panel per scenario: mean and CVaR bars per policy with 95% error bars; saved as
+    ``<stem>.png`` and ``<stem>.svg``. Drawn on a bare Agg canvas (no pyplot state)."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    scen = _scenarios(summary)
     pols = family_order(summary["policy"])
     ncol = min(3, len(scen))
     nrow = (len(scen) + ncol - 1) // ncol
-    fig, axes = plt.subplots(nrow, ncol, figsize=(4.2 * ncol, 3.0 * nrow), squeeze=False)
+    fig = Figure(figsize=(4.2 * ncol, 3.0 * nrow))
+    FigureCanvasAgg(fig)
+    axes = fig.subplots(nrow, ncol, squeeze=False)
     cv = f"cvar_{cvar_alpha:g}"
-    x = range(len(pols))
+    x = np.arange(len(pols))
+    w = 0.38
     for i, s in enumerate(scen):
         ax = axes[i // ncol][i % ncol]
         g = summary[summary["scenario"] == s].set_index("policy").reindex(pols)
-        w = 0.38
-        ax.bar([v - w / 2 for v in x], g["mean"], w, yerr=g["mean_ci"], label="mean", capsize=2)
-        ax.bar([v + w / 2 for v in x], g[cv], w, yerr=g[f"{cv}_ci"], label=f"CVaR$_{{{cvar_alpha:g}}}$", capsize=2)
+        ax.bar(x - w / 2, g["mean"], w, yerr=g["mean_ci"].fillna(0.0), label="mean", capsize=2)
+        ax.bar(
+            x + w / 2,
+            g[cv],
+            w,
+            yerr=g[f"{cv}_ci"].fillna(0.0),
+            label=f"CVaR$_{{{cvar_alpha:g}}}$",
+            capsize=2,
+        )
         ax.set_title(s)
         ax.set_xticks(list(x))
         ax.set_xticklabels([p.replace("alpha=", "α=") for p in pols], rotation=30, fontsize=8)
         ax.set_ylabel("episode return")
+        ax.grid(axis="y", alpha=0.3)
         if i == 0:
             ax.legend(fontsize=8)
     for j in range(len(scen), nrow * ncol):
         axes[j // ncol][j % ncol].axis("off")
     fig.suptitle("Mean and CVaR of episode return per policy and scenario (95% CI)")
     fig.tight_layout()
-    paths = save_figure(fig, stem)
-    plt.close(fig)
-    return paths
+    return save_figure(fig, stem)
 
 
 def best_per_scenario(summary: pd.DataFrame, metric: str) -> pd.DataFrame:
-    idx = summary.groupby("scenario", sort=False)[metric].idxmax()
-    return summary.loc[idx, ["scenario", "policy", metric]].reset_index(drop=True)
+    """The policy with the highest ``metric`` in each scenario: columns scenario, policy,
+    metric (ties go to the first in family order; scenarios where it is all NaN drop out)."""
+    order = {p: i for i, p in enumerate(family_order(summary["policy"]))}
+    s = summary.dropna(subset=[metric]).copy()
+    s["_o"] = s["policy"].map(order)
+    s = s.sort_values(["_o"], kind="stable")
+    idx = s.groupby("scenario", sort=False)[metric].idxmax()
+    best = s.loc[idx, ["scenario", "policy", metric]]
+    scen = [x for x in _scenarios(summary) if x in set(best["scenario"])]
+    return best.set_index("scenario").loc[scen].reset_index()
+
+
+def _pm_table(
+    summary: pd.DataFrame, metric: str, pols: list[str], fmt: str = ".3f"
+) -> pd.DataFrame:
+    """scenario x policy table of 'value ± ci' strings."""
+    cell = summary.assign(
+        _txt=[
+            "n/a" if np.isnan(v) else (f"{v:{fmt}}" + ("" if np.isnan(c) else f" ± {c:{fmt}}"))
+            for v, c in zip(summary[metric], summary[f"{metric}_ci"])
+        ]
+    )
+    table = cell.pivot(index="scenario", columns="policy", values="_txt")
+    table = table.reindex(index=_scenarios(summary), columns=pols).fillna("n/a")
+    table.columns.name = None
+    return table.reset_index()
 
 
 def report_markdown(summary: pd.DataFrame, protocol: str, cvar_alpha: float, variant: str) -> str:
     cv = f"cvar_{cvar_alpha:g}"
     pols = family_order(summary["policy"])
+    seeds = summary.groupby("policy")["seeds"].max().reindex(pols)
     lines = [
         "# Robustness study",
         "",
@@ -98,17 +155,24 @@ def report_markdown(summary: pd.DataFrame, protocol: str, cvar_alpha: float, var
         "rewards of an episode; CVaR over the episodes of each policy; intervals are 95% over",
         "seeds (Student t) or, with one seed, a bootstrap over episodes.",
         "",
+        "Policies (seeds): " + ", ".join(f"{p} ({int(n)})" for p, n in seeds.items()) + ".",
+        "",
     ]
     for metric, title in (("mean", "Mean return"), (cv, f"CVaR_{cvar_alpha:g} of return")):
-        table = summary.pivot(index="scenario", columns="policy", values=metric)
-        table = table.reindex(columns=pols).reindex(list(dict.fromkeys(summary["scenario"])))
-        t = table.reset_index()
-        lines += [f"## {title}", "", markdown_table(t), ""]
-    falls = summary.pivot(index="scenario", columns="policy", values="fall_rate").reindex(columns=pols)
-    lines += ["## Fall rate (share of episodes ended by a fall)", "", markdown_table(falls.reset_index()), ""]
+        lines += [f"## {title}", "", markdown_table(_pm_table(summary, metric, pols)), ""]
+    lines += [
+        "## Fall rate (share of episodes ended by a fall)",
+        "",
+        markdown_table(_pm_table(summary, "fall_rate", pols, ".2f")),
+        "",
+    ]
     lines += ["## Best policy per scenario", ""]
     bm = best_per_scenario(summary, "mean").rename(columns={"policy": "best by mean"})
     bc = best_per_scenario(summary, cv).rename(columns={"policy": f"best by CVaR_{cvar_alpha:g}"})
-    both = bm.merge(bc, on="scenario")
-    lines += [markdown_table(both), ""]
+    both = bm.merge(bc, on="scenario", how="outer")
+    both = both.set_index("scenario").reindex(
+        [s for s in _scenarios(summary) if s in set(both["scenario"])]
+    )
+    lines += [markdown_table(both.reset_index()), ""]
+    lines += ["![robustness](robustness.png)", ""]
     return "\n".join(lines)

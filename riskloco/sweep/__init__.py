@@ -1,7 +1,7 @@
 """Sweeps over algorithm x alpha x seed with Ray: local by default, a cluster by address.
 
 Each trial is one training run (its own process, ``cpus_per_trial`` CPUs). A trial whose run
-folder already holds ``final.pt`` is skipped, so a sweep can be run again after a crash or
+folder already holds a ``DONE`` marker (written after training returned) is skipped, so a sweep can be run again after a crash or
 with more seeds; a trial that raises is retried (``max_retries``) and reported while the
 others go on.
 """
@@ -56,12 +56,12 @@ def trial_config(base, trial: Trial, root: str | Path):
 
 
 def is_finished(root: str | Path, trial: Trial) -> bool:
-    return (Path(root) / trial.name / "final.pt").is_file()
+    return (Path(root) / trial.name / "DONE").is_file()
 
 
 def _run_trial(cfg_dict: dict, fail_marker: str | None = None) -> dict:
     """Body of one trial (runs inside a Ray worker or in-process)."""
-    from riskloco.rl.config import TrainConfig, config_from_dict
+    from riskloco.rl.config import config_from_dict
     from riskloco.rl.runner import train
 
     if fail_marker is not None:  # test hook: fail once, succeed on retry
@@ -69,10 +69,14 @@ def _run_trial(cfg_dict: dict, fail_marker: str | None = None) -> dict:
         if not m.exists():
             m.write_text("failed once")
             raise RuntimeError(f"injected failure (marker {m})")
-    cfg = config_from_dict(TrainConfig, cfg_dict)
+    cfg = config_from_dict(cfg_dict)
     t0 = time.time()
     run_dir = train(cfg)
-    return {"run_dir": str(run_dir), "seconds": time.time() - t0}
+    from riskloco.studies.common import atomic_write_text
+
+    secs = time.time() - t0
+    atomic_write_text(Path(run_dir) / "DONE", json.dumps({"seconds": secs}))
+    return {"run_dir": str(run_dir), "seconds": secs}
 
 
 def run_sweep(
@@ -95,14 +99,23 @@ def run_sweep(
     root = Path(root)
     root.mkdir(parents=True, exist_ok=True)
     todo = [t for t in trials if not is_finished(root, t)]
-    status: dict[str, dict] = {t.name: {"status": "skipped (finished)"} for t in trials if t not in todo}
+    status: dict[str, dict] = {
+        t.name: {"status": "skipped (finished)"} for t in trials if t not in todo
+    }
     for name in status:
-        log(f"skip {name}: final.pt exists")
+        log(f"skip {name}: finished earlier (DONE marker)")
     if todo:
         started_here = not ray.is_initialized()
         if started_here:
-            ray.init(address=address, include_dashboard=False, log_to_driver=False, configure_logging=False)
-        remote = ray.remote(num_cpus=cpus_per_trial, max_retries=max_retries, retry_exceptions=True)(_run_trial)
+            ray.init(
+                address=address,
+                include_dashboard=False,
+                log_to_driver=False,
+                configure_logging=False,
+            )
+        remote = ray.remote(
+            num_cpus=cpus_per_trial, max_retries=max_retries, retry_exceptions=True
+        )(_run_trial)
         refs = {}
         for t in todo:
             marker = str(root / f".fail_once_{t.name}") if t.name in fail_once else None

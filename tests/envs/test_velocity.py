@@ -56,7 +56,9 @@ def test_standing_robot_zero_command_tracks_perfectly():
     assert torch.allclose(R.track_ang_vel_z(env, env.cfg.rewards), torch.ones(2))
     # a 0.5 m/s error on x: exp(-0.25 / 0.25) = e^-1
     env.frame.base_lin_vel_b[:, 0] = 0.5
-    assert torch.allclose(R.track_lin_vel_xy(env, env.cfg.rewards), torch.full((2,), math.exp(-1.0)))
+    assert torch.allclose(
+        R.track_lin_vel_xy(env, env.cfg.rewards), torch.full((2,), math.exp(-1.0))
+    )
 
 
 def test_action_rate_is_a_difference():
@@ -97,7 +99,7 @@ def test_timeout_is_truncation_not_termination():
     cfg = VelocityEnvConfig(num_envs=4, episode_length_s=0.1)  # 5 control steps
     env = VelocityEnv(cfg)
     env.reset()
-    for k in range(5):
+    for _k in range(5):
         _, _, _, term, trunc, info = env.step(torch.zeros(4, 12))
     assert trunc.all() and not term.any()
     assert torch.all(info["episode"]["length"] == 5)

@@ -6,7 +6,14 @@ import pytest
 import torch
 
 from riskloco.envs.tiny import make_batched
-from riskloco.rl.config import EnvConfig, PolicyConfig, PPOConfig, RiskConfig, RunnerConfig, TrainConfig
+from riskloco.rl.config import (
+    EnvConfig,
+    PolicyConfig,
+    PPOConfig,
+    RiskConfig,
+    RunnerConfig,
+    TrainConfig,
+)
 
 
 @pytest.fixture(autouse=True, scope="session")
@@ -37,7 +44,9 @@ def small_cfg(
         policy=PolicyConfig(hidden_dims=(16, 16)),
         ppo=PPOConfig(num_steps=num_steps, **(ppo or {})),
         risk=RiskConfig(alpha=alpha, **(risk or {})),
-        runner=RunnerConfig(**{"max_iterations": iters, "progress": False, "tensorboard": False, **(runner or {})}),
+        runner=RunnerConfig(
+            **{"max_iterations": iters, "progress": False, "tensorboard": False, **(runner or {})}
+        ),
         **kw,
     )
 

@@ -6,7 +6,12 @@ import torch
 from riskloco.rl.algorithms import REGISTRY, make_algorithm
 from riskloco.rl.algorithms.capped_ppo import capped_increments, update_cap
 from riskloco.rl.algorithms.cppo import episode_return_estimates
-from riskloco.rl.algorithms.dppo import cvar_weights, quantile_cvar, quantile_huber_loss, sr_lambda_targets
+from riskloco.rl.algorithms.dppo import (
+    cvar_weights,
+    quantile_cvar,
+    quantile_huber_loss,
+    sr_lambda_targets,
+)
 from riskloco.rl.config import RiskConfig, TrainConfig
 from riskloco.rl.risk import LagrangianConfig, cvar
 
@@ -39,6 +44,14 @@ def test_quantile_huber_hand_computed():
     # kappa 2: huber u^2/2 for |u| <= 2, else 2(|u| - 1), divided by kappa
     v = (0.25 * (0.125 + 4.0) / 2 + (0.25 * 0.125 + 0.75 * 2.0) / 2) / 2.0
     assert quantile_huber_loss(pred, target, taus, 2.0).item() == pytest.approx(v)
+
+
+def test_quantile_huber_gradient_matches_finite_differences():
+    g = torch.Generator().manual_seed(0)
+    pred = torch.randn(3, 4, generator=g, dtype=torch.float64, requires_grad=True)
+    target = torch.randn(3, 5, generator=g, dtype=torch.float64) * 2
+    taus = ((2 * torch.arange(4) + 1) / 8).double()
+    assert torch.autograd.gradcheck(lambda p: quantile_huber_loss(p, target, taus, 0.7), (pred,))
 
 
 def test_quantile_loss_recovers_quantiles():
@@ -161,8 +174,11 @@ def test_cppo_penalty_worked_example():
     for t, r in enumerate([1.0, 2.0, 3.0, 4.0]):
         algo.on_step(t, torch.tensor([r]), term[t], no[t])
     ro = SimpleNamespace(
-        values=torch.zeros(4, 1), terminated=term, truncated=no,
-        last_values=torch.tensor([8.0]), final_values=torch.zeros(4, 1),
+        values=torch.zeros(4, 1),
+        terminated=term,
+        truncated=no,
+        last_values=torch.tensor([8.0]),
+        final_values=torch.zeros(4, 1),
     )
     # episode 1 (terminated at t=1): 1 + 0.25*1 + 0.125*2 = 1.5 (Monte Carlo, completed)
     # episode 2 (running at the end): 3 + 0.5*4 + 0.25*V(s_T)=8 -> 7
@@ -186,8 +202,13 @@ def test_cppo_penalty_worked_example():
 def test_cvar_ppo_lagrangian_forms():
     P = torch.tensor([2.0, 0.0, 1.0])
     ratio = torch.tensor([1.5, 0.5, 0.7], requires_grad=True)
-    for form, expected in (("pessimistic", (3.0 + 0.0 + 0.8) / 3), ("literal", (2.4 + 0.0 + 0.7) / 3)):
-        cfg = small_cfg("cvar-ppo", alpha=0.5, risk={"lagrangian_form": form, "lagrangian_clip": 0.2})
+    for form, expected in (
+        ("pessimistic", (3.0 + 0.0 + 0.8) / 3),
+        ("literal", (2.4 + 0.0 + 0.7) / 3),
+    ):
+        cfg = small_cfg(
+            "cvar-ppo", alpha=0.5, risk={"lagrangian_form": form, "lagrangian_clip": 0.2}
+        )
         algo = make_algorithm(cfg, 1)
         algo._coef = 0.25 / 0.5
         loss, logs = algo.extra_loss({"penalty": P}, ratio)
@@ -208,8 +229,11 @@ def test_cvar_ppo_dtilde_per_piece():
     term = torch.tensor([[False], [True], [False], [False]])
     no = torch.zeros(4, 1, dtype=torch.bool)
     ro = SimpleNamespace(
-        rewards=torch.ones(4, 1), terminated=term, truncated=no,
-        last_values=torch.tensor([5.0]), final_values=torch.zeros(4, 1),
+        rewards=torch.ones(4, 1),
+        terminated=term,
+        truncated=no,
+        last_values=torch.tensor([5.0]),
+        final_values=torch.zeros(4, 1),
     )
     adv = torch.zeros(4, 1)
     _, _, extras = algo.process_rollout(ro, adv, adv, 0.5)
@@ -218,7 +242,9 @@ def test_cvar_ppo_dtilde_per_piece():
     assert extras["penalty"][:, 0].tolist() == pytest.approx([0.5, 0.5, 0.0, 0.0])
     assert algo._coef == pytest.approx(0.1 / 0.5)
     logs = algo.after_update(0)
-    assert {"risk/eta", "risk/lambda", "risk/beta", "risk/dtilde_var", "risk/dtilde_cvar"} <= set(logs)
+    assert {"risk/eta", "risk/lambda", "risk/beta", "risk/dtilde_var", "risk/dtilde_cvar"} <= set(
+        logs
+    )
     # GAE-return option: one sample per step
     cfg2 = small_cfg("cvar-ppo", alpha=0.5, risk={"lagrangian": lcfg, "dtilde": "gae_return"})
     algo2 = make_algorithm(cfg2, 1)

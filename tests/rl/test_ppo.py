@@ -20,13 +20,17 @@ def _col(*v):
 
 
 def _gae(rew, val, term, trunc, last, final, g=0.9, lam=0.8):
-    return compute_gae(rew, val, term, trunc, torch.tensor([last], dtype=torch.float64), final, g, lam)
+    return compute_gae(
+        rew, val, term, trunc, torch.tensor([last], dtype=torch.float64), final, g, lam
+    )
 
 
 def test_gae_hand_computed_no_done():
     adv, ret = _gae(_col(1, 2, 3), _col(0.5, 1, 1.5), F, F, 2.0, _col(0, 0, 0))
     # deltas 1.4, 2.35, 3.3; A = delta + 0.72 A_next
-    assert adv[:, 0].tolist() == pytest.approx([1.4 + 0.72 * (2.35 + 0.72 * 3.3), 2.35 + 0.72 * 3.3, 3.3])
+    assert adv[:, 0].tolist() == pytest.approx(
+        [1.4 + 0.72 * (2.35 + 0.72 * 3.3), 2.35 + 0.72 * 3.3, 3.3]
+    )
     assert ret[:, 0].tolist() == pytest.approx((adv[:, 0] + torch.tensor([0.5, 1, 1.5])).tolist())
 
 
@@ -66,9 +70,13 @@ def test_segment_returns_and_spreading():
     r = _col(1, 1, 1, 1)
     term = torch.tensor([[False], [True], [False], [False]])
     z = torch.zeros_like(term)
-    G = segment_returns(r, term, z, torch.tensor([5.0], dtype=torch.float64), torch.zeros_like(r), 0.5)
+    G = segment_returns(
+        r, term, z, torch.tensor([5.0], dtype=torch.float64), torch.zeros_like(r), 0.5
+    )
     assert G[:, 0].tolist() == pytest.approx([1.5, 1.0, 2.75, 3.5])
-    G2 = segment_returns(r, z, term, torch.tensor([5.0], dtype=torch.float64), _col(0, 4, 0, 0), 0.5)
+    G2 = segment_returns(
+        r, z, term, torch.tensor([5.0], dtype=torch.float64), _col(0, 4, 0, 0), 0.5
+    )
     assert G2[:, 0].tolist() == pytest.approx([2.5, 3.0, 2.75, 3.5])  # time-out: 1 + 0.5 * 4
     per, start = spread_from_segment_start(G, term)
     assert per[:, 0].tolist() == pytest.approx([1.5, 1.5, 2.75, 2.75])

@@ -22,7 +22,13 @@ def test_every_algorithm_runs(algo, env_id):
     r.learn()
     assert r.iteration == 3 and r.env_steps == 3 * 8 * 16
     h = r.history[-1]
-    for k in ("loss/surrogate", "loss/value", "policy/kl", "policy/learning_rate", "perf/steps_per_s"):
+    for k in (
+        "loss/surrogate",
+        "loss/value",
+        "policy/kl",
+        "policy/learning_rate",
+        "perf/steps_per_s",
+    ):
         assert k in h and h[k] == h[k]
     assert torch.isfinite(params_vector(r.model)).all()
     if algo in ("cvar-ppo", "cppo"):
@@ -35,6 +41,7 @@ def test_same_seed_same_parameters_and_different_seed_differs():
         r = Runner(tiny_env(cfg), cfg, None)
         r.learn()
         return params_vector(r.model), r.algo.state
+
     a, sa = run(0)
     b, sb = run(0)
     c, _ = run(1)
@@ -64,12 +71,17 @@ def test_resume_equals_uninterrupted(tmp_path, algo):
 
 
 def test_train_resume_via_config(tmp_path):
-    cfg = small_cfg("cvar-ppo", iters=4, runner={"save_interval": 2, "log_dir": str(tmp_path), "run_name": "a"})
+    cfg = small_cfg(
+        "cvar-ppo", iters=4, runner={"save_interval": 2, "log_dir": str(tmp_path), "run_name": "a"}
+    )
     run_dir = train(cfg, env_factory=tiny_env)
     ref = load_checkpoint(run_dir / "checkpoints" / "last.pt")
     cfg_b = replace(cfg, runner=replace(cfg.runner, run_name="b", max_iterations=2))
     b_dir = train(cfg_b, env_factory=tiny_env)
-    cfg_c = replace(cfg, runner=replace(cfg.runner, run_name=None, resume=str(b_dir / "checkpoints" / "last.pt")))
+    cfg_c = replace(
+        cfg,
+        runner=replace(cfg.runner, run_name=None, resume=str(b_dir / "checkpoints" / "last.pt")),
+    )
     c_dir = train(cfg_c, env_factory=tiny_env)
     assert c_dir == b_dir  # resumes into the checkpoint's run folder
     got = load_checkpoint(c_dir / "checkpoints" / "last.pt")
@@ -79,17 +91,32 @@ def test_train_resume_via_config(tmp_path):
 
 
 def test_run_folder_checkpoint_and_roundtrip(tmp_path):
-    cfg = small_cfg("cvar-ppo", iters=2, runner={"save_interval": 1, "log_dir": str(tmp_path), "tensorboard": True})
+    cfg = small_cfg(
+        "cvar-ppo",
+        iters=2,
+        runner={"save_interval": 1, "log_dir": str(tmp_path), "tensorboard": True},
+    )
     run_dir = train(cfg, env_factory=tiny_env)
     assert (run_dir / "config.json").exists()
     assert list(run_dir.glob("events.out.tfevents.*"))
     assert (run_dir / "checkpoints" / "ckpt_000001.pt").exists()
     saved = json.loads((run_dir / "config.json").read_text())
-    assert config_from_dict(saved["config"]) == replace(cfg, runner=replace(cfg.runner, run_name=run_dir.name))
+    assert config_from_dict(saved["config"]) == replace(
+        cfg, runner=replace(cfg.runner, run_name=run_dir.name)
+    )
     ck = load_checkpoint(run_dir / "checkpoints" / "last.pt")
     assert ck["format"] == FORMAT and ck["algo"] == "cvar-ppo" and ck["iteration"] == 2
-    for key in ("model", "optimizer", "obs_normalizer", "value_normalizer", "algo_state", "env_steps",
-                "rng", "config", "env_spec"):
+    for key in (
+        "model",
+        "optimizer",
+        "obs_normalizer",
+        "value_normalizer",
+        "algo_state",
+        "env_steps",
+        "rng",
+        "config",
+        "env_spec",
+    ):
         assert key in ck
     assert set(ck["rng"]) == {"torch", "numpy", "python"}
     assert ck["env_spec"]["num_obs"] == 4 and ck["env_spec"]["env_id"] == "riskloco/Tiny-v0"
@@ -118,10 +145,24 @@ def test_tyro_parses_train_config():
     tyro = pytest.importorskip("tyro")
     cfg = tyro.cli(
         TrainConfig,
-        args=["--algo", "dppo", "--risk.alpha", "0.1", "--policy.hidden-dims", "256", "256", "256",
-              "--risk.lagrangian.lam-max", "0.5", "--env.id", "riskloco/Tiny-v0"],
+        args=[
+            "--algo",
+            "dppo",
+            "--risk.alpha",
+            "0.1",
+            "--policy.hidden-dims",
+            "256",
+            "256",
+            "256",
+            "--risk.lagrangian.lam-max",
+            "0.5",
+            "--env.id",
+            "riskloco/Tiny-v0",
+        ],
     )
-    assert cfg.algo == "dppo" and cfg.risk.alpha == 0.1 and cfg.policy.hidden_dims == (256, 256, 256)
+    assert (
+        cfg.algo == "dppo" and cfg.risk.alpha == 0.1 and cfg.policy.hidden_dims == (256, 256, 256)
+    )
     assert cfg.risk.lagrangian.lam_max == 0.5 and cfg.env.id == "riskloco/Tiny-v0"
 
 

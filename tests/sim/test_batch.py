@@ -194,8 +194,9 @@ def test_bad_scene_and_world_count():
         BatchSim(SimConfig(), num_worlds=0)
 
 
-def test_diverged_flags_mujoco_auto_reset():
+def test_diverged_flags_mujoco_auto_reset(tmp_path, monkeypatch):
     """MuJoCo resets a world whose state blows up (its state then looks fine): still flagged."""
+    monkeypatch.chdir(tmp_path)  # MuJoCo appends its warning to ./MUJOCO_LOG.TXT
     sim = BatchSim(SimConfig(), num_worlds=3)
     qpos, qvel = _home(sim, 1)
     qvel[0, 8] = 1e12
@@ -203,3 +204,30 @@ def test_diverged_flags_mujoco_auto_reset():
     tgt = sim.default_qpos[7:].repeat(3, 1)
     assert sim.step(tgt).diverged.tolist() == [False, True, False]
     assert not sim.step(tgt).diverged.any()  # the flag covers the step it happened in
+
+
+def test_per_substep_targets_equal_held_targets_when_rows_agree():
+    import numpy as np
+    import torch
+
+    from riskloco.sim import BatchSim, SimConfig
+
+    a = BatchSim(SimConfig(), num_worlds=3)
+    b = BatchSim(SimConfig(), num_worlds=3)
+    gen = torch.Generator().manual_seed(0)
+    for _ in range(5):
+        tgt = a.default_qpos[7:] + 0.2 * torch.randn(3, 12, generator=gen)
+        fa = a.step(tgt)
+        fb = b.step(tgt[:, None, :].expand(3, a.decimation, 12))
+    assert np.allclose(fa.joint_pos.numpy(), fb.joint_pos.numpy(), atol=1e-6)
+
+
+def test_per_substep_targets_bad_shape_raises():
+    import pytest
+    import torch
+
+    from riskloco.sim import BatchSim, SimConfig
+
+    s = BatchSim(SimConfig(), num_worlds=2)
+    with pytest.raises(ValueError, match="per-substep"):
+        s.step(torch.zeros(2, 3, 12))

@@ -45,7 +45,9 @@ def last_action(env: VelocityEnv) -> torch.Tensor:
 
 
 # (name, function, size, name of the noise field in ObservationNoiseConfig or None)
-OBSERVATION_TERMS: tuple[tuple[str, Callable[[VelocityEnv], torch.Tensor], int, str | None], ...] = (
+OBSERVATION_TERMS: tuple[
+    tuple[str, Callable[[VelocityEnv], torch.Tensor], int, str | None], ...
+] = (
     ("base_lin_vel", base_lin_vel, 3, "base_lin_vel"),
     ("base_ang_vel", base_ang_vel, 3, "base_ang_vel"),
     ("projected_gravity", projected_gravity, 3, "projected_gravity"),

@@ -70,7 +70,9 @@ class Algorithm:
         return adv, ret, {}
 
     def value_loss(self, v_out: Tensor, mb: dict[str, Tensor], ppo: PPOConfig) -> Tensor:
-        return clipped_value_loss(v_out[:, 0], mb["value_out_old"][:, 0], mb["returns"], ppo.value_clip)
+        return clipped_value_loss(
+            v_out[:, 0], mb["value_out_old"][:, 0], mb["returns"], ppo.value_clip
+        )
 
     def extra_loss(self, mb: dict[str, Tensor], ratio: Tensor) -> tuple[Tensor | None, dict]:
         return None, {}
@@ -100,7 +102,9 @@ class Algorithm:
         """D~ of Eq. (bootstrap) per env per episode piece of the rollout.
 
         Returns (samples[M] one per piece, per_step[T, N] each step's piece value)."""
-        G = segment_returns(ro.rewards, ro.terminated, ro.truncated, ro.last_values, ro.final_values, gamma)
+        G = segment_returns(
+            ro.rewards, ro.terminated, ro.truncated, ro.last_values, ro.final_values, gamma
+        )
         per_step, is_start = spread_from_segment_start(G, ro.terminated | ro.truncated)
         return G[is_start], per_step
 

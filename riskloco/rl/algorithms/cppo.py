@@ -53,7 +53,9 @@ def episode_return_estimates(
         Monte-Carlo episode return)).
     """
     next_values = torch.cat([values[1:], last_values.unsqueeze(0)], 0)
-    boot = torch.where(terminated, torch.zeros_like(values), torch.where(truncated, final_values, next_values))
+    boot = torch.where(
+        terminated, torch.zeros_like(values), torch.where(truncated, final_values, next_values)
+    )
     at_end = so_far + disc_next * boot
     done = terminated | truncated
     per_step, _ = spread_from_segment_end(at_end, done)
@@ -85,8 +87,13 @@ class CPPO(CVaRPPO):
 
     def process_rollout(self, ro, adv, ret, gamma):
         per_step, at_end, done = episode_return_estimates(
-            self._so_far, self._disc_next, ro.values, ro.terminated, ro.truncated,
-            ro.last_values, ro.final_values,
+            self._so_far,
+            self._disc_next,
+            ro.values,
+            ro.terminated,
+            ro.truncated,
+            ro.last_values,
+            ro.final_values,
         )
         samples = at_end[done]
         self._samples = samples

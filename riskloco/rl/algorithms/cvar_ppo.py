@@ -42,7 +42,9 @@ class CVaRPPO(Algorithm):
         self.state = LagrangianState.initial(self.lcfg)
         self.clip_form = cfg.risk.lagrangian_form
         if self.clip_form not in ("pessimistic", "literal"):
-            raise ValueError(f"lagrangian_form must be 'pessimistic' or 'literal', got {self.clip_form!r}")
+            raise ValueError(
+                f"lagrangian_form must be 'pessimistic' or 'literal', got {self.clip_form!r}"
+            )
         self.delta = float(cfg.risk.lagrangian_clip)
         self._samples: Tensor | None = None
         self._coef = 0.0
@@ -57,7 +59,9 @@ class CVaRPPO(Algorithm):
         if self.cfg.risk.dtilde == "gae_return":
             return ret.reshape(-1), ret
         if self.cfg.risk.dtilde != "segment":
-            raise ValueError(f"risk.dtilde must be 'segment' or 'gae_return', got {self.cfg.risk.dtilde!r}")
+            raise ValueError(
+                f"risk.dtilde must be 'segment' or 'gae_return', got {self.cfg.risk.dtilde!r}"
+            )
         return self.segment_dtilde(ro, gamma)
 
     def process_rollout(self, ro, adv, ret, gamma):
@@ -99,9 +103,11 @@ class CVaRPPO(Algorithm):
     def after_update(self, iteration: int) -> dict[str, float]:
         logs = self.dtilde_logs(self._samples)
         if self._samples is not None and self._samples.numel() > 0:
-            self.state, l = lagrangian_step(self.state, self._samples, self._alpha, self.lcfg, iteration)
-            logs["risk/grad_eta"] = l["grad_eta"]
-            logs["risk/grad_lambda"] = l["grad_lambda"]
+            self.state, lg = lagrangian_step(
+                self.state, self._samples, self._alpha, self.lcfg, iteration
+            )
+            logs["risk/grad_eta"] = lg["grad_eta"]
+            logs["risk/grad_lambda"] = lg["grad_lambda"]
         logs["risk/eta"] = self.state.eta
         logs["risk/lambda"] = self.state.lam
         logs["risk/beta"] = self.state.beta

@@ -1,0 +1,94 @@
+"""Time the PPO update (GAE + epochs x minibatches) per iteration on synthetic rollouts.
+
+    python benchmarks/bench_update.py [--threads 2] [--repeats 3] [--algo cvar-ppo]
+
+Go2 sizes: T = 24, obs 48, actions 12; N in {1024, 2048}; [128]^3 vs [256]^3; 5 vs 3 epochs.
+Prints seconds per iteration's update and the implied update cost per 1k env steps.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import torch
+
+from riskloco.rl.algorithms import make_algorithm
+from riskloco.rl.config import EnvConfig, PolicyConfig, PPOConfig, TrainConfig
+from riskloco.rl.networks import ActorCritic, RunningNorm
+from riskloco.rl.ppo import PPOCore, RolloutStorage
+
+
+def fake_rollout(
+    T: int, N: int, n_obs: int, A: int, K: int, model: ActorCritic, gen: torch.Generator
+):
+    st = RolloutStorage(T, N, n_obs, n_obs, A, K)
+    ro = st.data
+    ro.obs.copy_(torch.randn(T, N, n_obs, generator=gen))
+    ro.critic_obs.copy_(ro.obs)
+    with torch.no_grad():
+        mean = model.act_mean(ro.obs.reshape(T * N, n_obs)).reshape(T, N, A)
+        ro.means.copy_(mean)
+        ro.actions.copy_(mean + torch.randn(T, N, A, generator=gen))
+        from riskloco.rl.networks import gaussian_log_prob
+
+        ro.log_probs.copy_(gaussian_log_prob(ro.actions, mean, model.log_std))
+        ro.value_out.copy_(model.critic_out(ro.critic_obs.reshape(T * N, n_obs)).reshape(T, N, K))
+    ro.values.copy_(ro.value_out[..., 0])
+    ro.rewards.copy_(torch.rand(T, N, generator=gen))
+    ro.terminated.copy_(torch.rand(T, N, generator=gen) < 0.002)
+    ro.truncated.copy_(torch.rand(T, N, generator=gen) < 0.001)
+    ro.last_values.normal_(generator=gen)
+    ro.last_value_out.copy_(ro.last_values.unsqueeze(-1).expand(N, K))
+    ro.log_std.copy_(model.log_std.detach())
+    return ro
+
+
+def build(hidden, epochs, N, algo="ppo", T=24, n_obs=48, A=12):
+    cfg = TrainConfig(
+        algo=algo,
+        env=EnvConfig(id="bench", num_envs=N),
+        policy=PolicyConfig(hidden_dims=hidden),
+        ppo=PPOConfig(num_steps=T, num_epochs=epochs),
+    )
+    torch.manual_seed(0)
+    alg = make_algorithm(cfg, N)
+    model = ActorCritic(n_obs, n_obs, A, hidden, hidden, critic_outputs=alg.critic_outputs)
+    core = PPOCore(model, cfg.ppo, alg, RunningNorm(n_obs), RunningNorm(n_obs), RunningNorm(1))
+    ro = fake_rollout(T, N, n_obs, A, alg.critic_outputs, model, torch.Generator().manual_seed(0))
+    core.update(ro, 0)  # warm-up
+    return core, ro
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--algo", default="ppo")
+    args = ap.parse_args()
+    torch.set_num_threads(args.threads)
+    print(
+        f"torch {torch.__version__}, {torch.get_num_threads()} threads, algo {args.algo}, T=24, obs 48, act 12"
+    )
+    grid = [
+        (hidden, epochs, N)
+        for N in (1024, 2048)
+        for hidden in ((128, 128, 128), (256, 256, 256))
+        for epochs in (5, 3)
+    ]
+    built = [build(h, e, n, args.algo) for h, e, n in grid]
+    best = [float("inf")] * len(grid)
+    for rep in range(args.repeats):  # interleaved, min over repeats: robust to shared cores
+        for i, (core, ro) in enumerate(built):
+            t0 = time.perf_counter()
+            core.update(ro, rep + 1)
+            best[i] = min(best[i], time.perf_counter() - t0)
+    print(f"{'hidden':>16} {'epochs':>6} {'N':>5} {'update s/iter':>14} {'ms per 1k steps':>16}")
+    for (hidden, epochs, N), t in zip(grid, best):
+        print(
+            f"{str(list(hidden)):>16} {epochs:>6} {N:>5} {t:>14.3f} {1000 * t / (24 * N / 1000):>16.1f}"
+        )
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,170 @@
+"""Subcommands that drive training: train, export, sweep, select, reproduce, demo."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+from typing import Annotated, Literal
+
+import tyro
+
+from riskloco.rl.config import TrainConfig
+
+
+def train(
+    cfg: Annotated[TrainConfig, tyro.conf.arg(name="")],
+    alpha: float | None = None,
+    steps: int | None = None,
+    scenario: str | None = None,
+    variant: Literal["fast", "accurate"] | None = None,
+    resume: str | None = None,
+) -> None:
+    """Train a policy: `riskloco train --algo cvar-ppo --alpha 0.25 --seed 0`.
+
+    Defaults: the Go2 env (riskloco/Go2Velocity-v0), the authors' PPO settings. Any
+    gymnasium id with Box spaces works with --env.id (e.g. Pendulum-v1).
+
+    Args:
+        cfg: the full training configuration (every field has a flag, see --help).
+        alpha: shortcut for --risk.alpha (the CVaR level, in (0, 1]).
+        steps: total env steps; sets --runner.max-iterations = ceil(steps / (num_envs * T)).
+        scenario: train in a named scenario (Go2 env only), e.g. 'push'.
+        variant: Go2 contact variant, 'fast' (default) or 'accurate'.
+        resume: checkpoint to resume from (same as --runner.resume).
+    """
+    from riskloco.rl.risk import check_alpha
+    from riskloco.rl.runner import train as run_train
+
+    if alpha is not None:
+        check_alpha(alpha)
+        cfg = replace(cfg, risk=replace(cfg.risk, alpha=alpha))
+    if steps is not None:
+        if steps < 1:
+            raise ValueError(f"steps must be >= 1, got {steps}")
+        iters = math.ceil(steps / cfg.batch_size)
+        cfg = replace(cfg, runner=replace(cfg.runner, max_iterations=iters))
+    kw = dict(cfg.env.kwargs)
+    if scenario is not None:
+        from riskloco.envs.scenarios import check_scenario
+
+        check_scenario(scenario)
+        kw["scenario"] = scenario
+    if variant is not None:
+        kw["variant"] = variant
+    cfg = replace(cfg, env=replace(cfg.env, kwargs=kw))
+    if resume is not None:
+        from pathlib import Path
+
+        if not Path(resume).is_file():
+            raise ValueError(f"checkpoint to resume not found: {resume}")
+        cfg = replace(cfg, runner=replace(cfg.runner, resume=resume))
+    run_dir = run_train(cfg)
+    print(f"run folder: {run_dir}")
+
+
+def export(checkpoint: tyro.conf.Positional[str], out: str | None = None) -> None:
+    """Export a checkpoint's policy (normaliser included) to ONNX and check it against
+    onnxruntime on random inputs."""
+    from pathlib import Path
+
+    from riskloco.rl.export import export_onnx
+
+    if not Path(checkpoint).is_file():
+        raise ValueError(f"checkpoint not found: {checkpoint}")
+    out = out or str(Path(checkpoint).with_suffix(".onnx"))
+    path = export_onnx(checkpoint, out)
+    print(f"wrote {path}")
+
+
+def sweep(
+    algos: str = "ppo,cvar-ppo",
+    alphas: tuple[float, ...] = (0.05, 0.1, 0.25, 0.5, 0.75),
+    seeds: int = 3,
+    steps: int = 5_000_000,
+    num_envs: int = 1024,
+    root: str = "runs/sweep",
+    address: str | None = None,
+    cpus_per_trial: float = 2.0,
+    max_retries: int = 2,
+) -> None:
+    """Train a grid (algorithms x alphas x seeds) with Ray: local by default, a cluster with
+    --address (e.g. 'auto' or 'ray://head:10001'). Finished trials are skipped; failed ones
+    are retried, then reported while the others go on."""
+    from riskloco.rl.config import EnvConfig, RunnerConfig
+    from riskloco.sweep import make_grid, run_sweep
+
+    trials = make_grid([a.strip() for a in algos.split(",") if a.strip()], alphas, range(seeds))
+    base = TrainConfig(env=EnvConfig(num_envs=num_envs), runner=RunnerConfig(log_dir=root))
+    base = replace(
+        base, runner=replace(base.runner, max_iterations=math.ceil(steps / base.batch_size))
+    )
+    status = run_sweep(
+        base, trials, root, address=address, cpus_per_trial=cpus_per_trial, max_retries=max_retries
+    )
+    failed = [k for k, v in status.items() if v["status"] == "failed"]
+    print(f"{len(status) - len(failed)}/{len(status)} trials done; status in {root}/sweep.json")
+    if failed:
+        raise RuntimeError(f"{len(failed)} trial(s) failed: {', '.join(failed)}")
+
+
+def select(
+    checkpoints: tyro.conf.Positional[list[str]],
+    scenario: str = "nominal",
+    bandit: str = "eb-ucb",
+    block_steps: int = 10,
+    total_steps: int = 5000,
+    worlds: int = 7,
+    variant: Literal["fast", "accurate"] = "fast",
+    confidence: float = 0.05,
+    out: str = "results/select",
+    seed: int = 0,
+) -> None:
+    """Online policy selection (Algorithm 2): each of `worlds` worlds runs its own bandit over
+    the given policies, switching every `block_steps` control steps; prints which policy it
+    converges to and when."""
+    from pathlib import Path
+
+    from riskloco.bandit import NAMES
+    from riskloco.bandit.selector import OnlineSelector
+    from riskloco.cli import _check_files
+    from riskloco.envs.velocity import VelocityEnv
+    from riskloco.rl.checkpoint import load_policy
+    from riskloco.studies.bandit_study import bandit_env_config, convergence_step
+    from riskloco.studies.common import atomic_write_csv
+    from riskloco.studies.evaluate import policy_label
+
+    _check_files(checkpoints)
+    if bandit not in NAMES:
+        raise ValueError(f"unknown bandit {bandit!r}; valid: {', '.join(NAMES)}")
+    if block_steps < 1 or worlds < 1 or total_steps < block_steps:
+        raise ValueError("need block_steps >= 1, worlds >= 1 and total_steps >= block_steps")
+    pols = [load_policy(c) for c in checkpoints]
+    names = [policy_label(p) for p in pols]
+    env = VelocityEnv(bandit_env_config(scenario, worlds, variant, seed))
+    params = {"confidence": confidence} if bandit != "thompson" else {}
+    sel = OnlineSelector(
+        env, pols, bandit, block_steps=block_steps, policy_names=names, seed=seed, **params
+    )
+    hist = sel.run(total_steps // block_steps)
+    path = atomic_write_csv(hist, Path(out) / f"select_{scenario}.csv")
+    last = hist[hist["block"] == hist["block"].max()]
+    share = last["policy"].value_counts(normalize=True)
+    top = share.index[0]
+    conv = convergence_step(hist, top)
+    print(
+        f"selection after {int(hist['step'].max())} control steps in '{scenario}' ({worlds} worlds):"
+    )
+    for name in names:
+        n = int((hist["policy"] == name).sum())
+        print(
+            f"  {name:>14s}: now chosen by {share.get(name, 0.0):.0%} of worlds, {n} pulls in all"
+        )
+    when = (
+        "not yet (90% of worlds)"
+        if math.isnan(conv)
+        else f"from step {int(conv)} on (90% of worlds)"
+    )
+    print(f"converged to {top}: {when}. History: {path}")
+
+
+COMMANDS = {"train": train, "export": export, "sweep": sweep, "select": select}

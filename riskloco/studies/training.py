@@ -1,0 +1,229 @@
+"""The training comparison (the paper's figure "Training performance at alpha = 0.25").
+
+Trains PPO, CVaR-PPO, CPPO, return-capped PPO and DPPO under one setup for several seeds,
+then draws mean undiscounted episode return against env steps (mean line, +-1 std band over
+seeds) and writes one tidy CSV (algo, seed, env_steps, mean_return, cvar_return) and a
+Markdown summary. Returns are those of the training episodes (the training env), smoothed
+over a window of iterations. Finished runs (a ``DONE`` marker) are skipped when the study is
+run again; runs go in parallel over ``workers`` processes when asked.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import replace
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+import pandas as pd  # noqa: E402
+
+from riskloco.studies.common import atomic_write_csv, atomic_write_text, markdown_table, save_figure  # noqa: E402
+
+ALGO_LABELS = {
+    "ppo": "PPO",
+    "cvar-ppo": "CVaR-PPO (ours)",
+    "cppo": "CPPO",
+    "capped-ppo": "Return-capped PPO",
+    "dppo": "DPPO",
+}
+
+
+def study_trials(algos, alpha, seeds):
+    from riskloco.sweep import Trial
+
+    out = []
+    for a in algos:
+        for s in range(seeds):
+            out.append(Trial(a, 1.0 if a == "ppo" else alpha, s))
+    return out
+
+
+def base_config(num_envs: int, steps: int):
+    from riskloco.rl.config import EnvConfig, RunnerConfig, TrainConfig
+
+    cfg = TrainConfig(env=EnvConfig(num_envs=num_envs), runner=RunnerConfig(save_interval=100))
+    iters = max(1, math.ceil(steps / cfg.batch_size))
+    return replace(cfg, runner=replace(cfg.runner, max_iterations=iters))
+
+
+def run_training_study(study) -> dict[str, Path]:
+    """``study``: a :class:`riskloco.cli.TrainingStudy`."""
+    from riskloco.rl.config import ALGORITHMS
+    from riskloco.sweep import _run_trial, is_finished, run_sweep, trial_config
+
+    algos = [a.strip() for a in study.algos.split(",") if a.strip()]
+    for a in algos:
+        if a not in ALGORITHMS:
+            raise ValueError(f"unknown algorithm {a!r}; valid: {', '.join(ALGORITHMS)}")
+    if study.seeds < 1:
+        raise ValueError(f"seeds must be >= 1, got {study.seeds}")
+    trials = study_trials(algos, study.alpha, study.seeds)
+    base = base_config(study.num_envs, study.steps)
+    root = Path(study.runs)
+    if study.workers > 1:
+        run_sweep(base, trials, root, cpus_per_trial=1.0)
+    else:
+        from riskloco.rl.config import config_to_dict
+
+        for t in trials:
+            if is_finished(root, t):
+                print(f"skip {t.name}: finished earlier")
+                continue
+            print(f"training {t.name} for {study.steps:,} env steps")
+            _run_trial(config_to_dict(trial_config(base, t, root)))
+    curves = collect_curves(root, trials)
+    out = Path(study.out)
+    paths = {"curves": atomic_write_csv(curves, out / "training_curves.csv")}
+    paths["figure"] = plot_curves(curves, out / "training_performance", study.alpha)[0]
+    paths["report"] = atomic_write_text(out / "training.md", report(curves, study))
+    return paths
+
+
+def collect_curves(root: Path, trials) -> pd.DataFrame:
+    frames = []
+    for t in trials:
+        f = Path(root) / t.name / "metrics.csv"
+        if not f.is_file():
+            continue
+        m = pd.read_csv(f)
+        m = m.assign(algo=t.algo, seed=t.seed, alpha=t.alpha)
+        frames.append(m)
+    if not frames:
+        raise RuntimeError(f"no metrics.csv under {root}: did the runs finish?")
+    df = pd.concat(frames, ignore_index=True)
+    cols = [
+        "algo",
+        "alpha",
+        "seed",
+        "iteration",
+        "env_steps",
+        "mean_return",
+        "cvar_return",
+        "episodes",
+    ]
+    return df[[c for c in cols if c in df.columns]]
+
+
+def _smooth(y: np.ndarray, w: int) -> np.ndarray:
+    s = pd.Series(y).rolling(w, min_periods=1).mean()
+    return s.to_numpy()
+
+
+def aggregate(curves: pd.DataFrame, window: int = 10, points: int = 60) -> pd.DataFrame:
+    """Mean and std over seeds of the smoothed return on a common env-step grid."""
+    rows = []
+    for algo, g in curves.groupby("algo", sort=False):
+        hi = g.groupby("seed")["env_steps"].max().min()
+        grid = np.linspace(0, hi, points)
+        ys, cs = [], []
+        for _, s in g.groupby("seed"):
+            s = s.sort_values("env_steps").dropna(subset=["mean_return"])
+            if len(s) < 2:
+                continue
+            ys.append(np.interp(grid, s["env_steps"], _smooth(s["mean_return"].to_numpy(), window)))
+            if "cvar_return" in s and s["cvar_return"].notna().sum() > 1:
+                c = s.dropna(subset=["cvar_return"])
+                cs.append(
+                    np.interp(grid, c["env_steps"], _smooth(c["cvar_return"].to_numpy(), window))
+                )
+        if not ys:
+            continue
+        Y = np.stack(ys)
+        C = np.stack(cs) if cs else np.full_like(Y, np.nan)
+        for i, x in enumerate(grid):
+            rows.append(
+                {
+                    "algo": algo,
+                    "env_steps": x,
+                    "mean": Y[:, i].mean(),
+                    "std": Y[:, i].std(ddof=0),
+                    "cvar_mean": np.nanmean(C[:, i]) if cs else np.nan,
+                    "seeds": len(Y),
+                }
+            )
+    return pd.DataFrame(rows)
+
+
+def plot_curves(curves: pd.DataFrame, stem: Path, alpha: float) -> list[Path]:
+    agg = aggregate(curves)
+    fig, ax = plt.subplots(figsize=(6.4, 4.0))
+    for algo, g in agg.groupby("algo", sort=False):
+        ax.plot(g["env_steps"], g["mean"], label=ALGO_LABELS.get(algo, algo))
+        ax.fill_between(g["env_steps"], g["mean"] - g["std"], g["mean"] + g["std"], alpha=0.2)
+    ax.set_xlabel("env steps")
+    ax.set_ylabel("mean undiscounted episode return")
+    n = int(agg["seeds"].max()) if len(agg) else 0
+    ax.set_title(f"Training performance at alpha = {alpha:g} (mean ± 1 std over {n} seeds)")
+    ax.legend(fontsize=8)
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    paths = save_figure(fig, stem)
+    plt.close(fig)
+    return paths
+
+
+def final_table(curves: pd.DataFrame, last_frac: float = 0.1) -> pd.DataFrame:
+    rows = []
+    for algo, g in curves.groupby("algo", sort=False):
+        per_seed, per_seed_cvar, auc = [], [], []
+        for _, s in g.groupby("seed"):
+            s = s.sort_values("env_steps").dropna(subset=["mean_return"])
+            k = max(1, int(len(s) * last_frac))
+            per_seed.append(s["mean_return"].iloc[-k:].mean())
+            if "cvar_return" in s:
+                per_seed_cvar.append(s["cvar_return"].iloc[-k:].mean())
+            auc.append(s["mean_return"].mean())
+        rows.append(
+            {
+                "algo": ALGO_LABELS.get(algo, algo),
+                "seeds": len(per_seed),
+                "env_steps": float(g.groupby("seed")["env_steps"].max().mean()),
+                "final_return": float(np.mean(per_seed)),
+                "final_return_std": float(np.std(per_seed)),
+                "final_cvar": float(np.nanmean(per_seed_cvar)) if per_seed_cvar else float("nan"),
+                "mean_over_training": float(np.mean(auc)),
+                "seed_std_of_curve": float(
+                    np.mean(
+                        [
+                            s.sort_values("env_steps")["mean_return"].diff().abs().mean()
+                            for _, s in g.groupby("seed")
+                        ]
+                    )
+                ),
+            }
+        )
+    return pd.DataFrame(rows)
+
+
+def report(curves: pd.DataFrame, study) -> str:
+    t = final_table(curves)
+    meta = json.dumps(
+        {
+            "algos": study.algos,
+            "alpha": study.alpha,
+            "seeds": study.seeds,
+            "steps": study.steps,
+            "num_envs": study.num_envs,
+        }
+    )
+    return "\n".join(
+        [
+            "# Training comparison",
+            "",
+            f"Setup: {meta}. Returns are undiscounted returns of the training episodes (nominal",
+            "training env), averaged per iteration; 'final' is the mean over the last 10% of",
+            "iterations; 'mean over training' is the area under the curve divided by its length;",
+            "'step-to-step change' is the mean absolute change of the curve between iterations",
+            "(a rough stability figure).",
+            "",
+            markdown_table(t.rename(columns={"seed_std_of_curve": "step-to-step change"})),
+            "",
+            "![training performance](training_performance.png)",
+            "",
+        ]
+    )

@@ -1,0 +1,30 @@
+import pytest
+import torch
+
+from riskloco.rl.checkpoint import load_policy
+from riskloco.rl.export import check_onnx, export_onnx
+from riskloco.rl.runner import Runner
+
+from .conftest import small_cfg, tiny_env
+
+
+def test_export_onnx_matches_torch(tmp_path, capsys):
+    pytest.importorskip("onnxruntime")
+    cfg = small_cfg("cvar-ppo", iters=2)
+    r = Runner(tiny_env(cfg), cfg, None)
+    r.learn()
+    # make the normaliser non-trivial so the export must carry it
+    r.core.obs_norm.mean.fill_(0.3)
+    r.core.obs_norm.var.fill_(4.0)
+    ck = r.save(tmp_path / "p.pt")
+    out = export_onnx(ck, tmp_path / "p.onnx")
+    assert out.exists()
+    assert "max abs diff" in capsys.readouterr().out
+    pol = load_policy(ck)
+    assert check_onnx(pol, out, num_samples=64, seed=3) < 1e-5
+    import onnxruntime as ort
+
+    sess = ort.InferenceSession(str(out), providers=["CPUExecutionProvider"])
+    obs = torch.randn(5, 4)
+    got = sess.run(None, {"obs": obs.numpy()})[0]
+    assert torch.allclose(torch.from_numpy(got), pol(obs), atol=1e-5)

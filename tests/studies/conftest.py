@@ -1,0 +1,70 @@
+"""Real checkpoints for the study tests, trained for one tiny iteration on the Go2 env.
+
+The family: PPO (seed 0), CVaR-PPO alpha = 0.05 (seeds 1 and 2: two seeds give Student t
+intervals) and alpha = 0.25 (seed 3). Different seeds make the policies differ after one
+update. Built once per session (about a second).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+import torch
+
+from riskloco.rl.config import (
+    EnvConfig,
+    PolicyConfig,
+    PPOConfig,
+    RiskConfig,
+    RunnerConfig,
+    TrainConfig,
+)
+
+#: (key, algo, alpha, seed)
+FAMILY = (
+    ("ppo", "ppo", 1.0, 0),
+    ("a0.05_s1", "cvar-ppo", 0.05, 1),
+    ("a0.05_s2", "cvar-ppo", 0.05, 2),
+    ("a0.25", "cvar-ppo", 0.25, 3),
+)
+
+
+def train_tiny(log_dir: Path, name: str, algo: str, alpha: float, seed: int) -> Path:
+    """One PPO iteration of 16 worlds x 8 steps with a (16, 16) net; returns last.pt."""
+    from riskloco.rl.runner import train
+
+    cfg = TrainConfig(
+        algo=algo,
+        seed=seed,
+        env=EnvConfig(id="riskloco/Go2Velocity-v0", num_envs=16),
+        policy=PolicyConfig(hidden_dims=(16, 16)),
+        ppo=PPOConfig(num_steps=8),
+        risk=RiskConfig(alpha=alpha if alpha < 1.0 else 0.25),
+        runner=RunnerConfig(
+            max_iterations=1,
+            log_dir=str(log_dir),
+            run_name=name,
+            progress=False,
+            tensorboard=False,
+        ),
+    )
+    run_dir = train(cfg)
+    ckpt = Path(run_dir) / "checkpoints" / "last.pt"
+    assert ckpt.is_file(), f"train() wrote no {ckpt}"
+    return ckpt
+
+
+@pytest.fixture(autouse=True, scope="session")
+def _one_thread():
+    old = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(old)
+
+
+@pytest.fixture(scope="session")
+def family(tmp_path_factory) -> dict[str, Path]:
+    """{key: checkpoint path} for :data:`FAMILY`."""
+    root = tmp_path_factory.mktemp("family")
+    return {key: train_tiny(root, key, algo, alpha, seed) for key, algo, alpha, seed in FAMILY}

@@ -1,0 +1,204 @@
+"""Evaluation: the episode table, its summary (mean, CVaR, intervals) and the labels."""
+
+from __future__ import annotations
+
+import math
+from types import SimpleNamespace
+
+import numpy as np
+import pandas as pd
+import pytest
+import torch
+
+from riskloco.envs.velocity import VelocityEnv
+from riskloco.studies.evaluate import (
+    EPISODE_COLUMNS,
+    PROTOCOLS,
+    EvalProtocol,
+    eval_env_config,
+    evaluate,
+    get_protocol,
+    policy_label,
+    summarize,
+    t95,
+)
+
+TINY = EvalProtocol("tiny", num_envs=6, num_steps=40, episode_steps=20)
+
+
+@pytest.fixture(scope="module")
+def episodes(family):
+    ckpts = [family["ppo"], family["a0.05_s1"], family["a0.05_s2"]]
+    return evaluate(ckpts, ["nominal"], TINY, progress=False)
+
+
+def test_episode_table_columns_and_labels(episodes, family):
+    assert list(episodes.columns) == list(EPISODE_COLUMNS)
+    assert set(episodes["policy"]) == {"PPO", "alpha=0.05"}
+    assert set(episodes.loc[episodes["policy"] == "PPO", "alpha"]) == {1.0}
+    assert set(episodes.loc[episodes["policy"] == "alpha=0.05", "algo"]) == {"cvar-ppo"}
+    assert set(episodes.loc[episodes["policy"] == "alpha=0.05", "seed"]) == {1, 2}
+    assert set(episodes["checkpoint"]) == {str(family[k]) for k in ("ppo", "a0.05_s1", "a0.05_s2")}
+    assert set(episodes["scenario"]) == {"nominal"}
+    assert np.isfinite(episodes["return"]).all()
+    assert (episodes["return"] >= 0).all()  # the per-step reward is clipped at 0
+
+
+def test_episode_lengths_follow_the_protocol(episodes):
+    # time-outs last exactly episode_steps; falls end earlier
+    timeouts = episodes[~episodes["terminated"]]
+    assert (timeouts["length"] == TINY.episode_steps).all()
+    assert (episodes["length"] <= TINY.episode_steps).all()
+    # no world's completed episodes add up to more than the steps it ran
+    used = episodes.groupby(["policy", "seed", "world"])["length"].sum()
+    assert (used <= TINY.num_steps).all()
+    assert set(episodes["world"]) <= set(range(TINY.num_envs))
+    # every world finishes at least one episode (episode_steps <= num_steps)
+    assert episodes.groupby(["policy", "seed"])["world"].nunique().eq(TINY.num_envs).all()
+
+
+def test_summary_cvar_below_mean_and_finite_intervals(episodes):
+    s = summarize(episodes, alphas=(0.1, 0.25))
+    assert list(s.columns) == [
+        "policy", "scenario", "seeds", "episodes",
+        "mean", "mean_ci", "cvar_0.1", "cvar_0.1_ci", "cvar_0.25", "cvar_0.25_ci",
+        "fall_rate", "fall_rate_ci",
+    ]  # fmt: skip
+    assert (s["cvar_0.1"] <= s["cvar_0.25"] + 1e-12).all()
+    assert (s["cvar_0.25"] <= s["mean"] + 1e-12).all()
+    assert s["fall_rate"].between(0, 1).all()
+    two = s[s["policy"] == "alpha=0.05"].iloc[0]
+    assert two["seeds"] == 2
+    assert two["episodes"] == (episodes["policy"] == "alpha=0.05").sum()
+    for c in ("mean_ci", "cvar_0.1_ci", "cvar_0.25_ci", "fall_rate_ci"):
+        assert math.isfinite(two[c]) and two[c] >= 0
+    one = s[s["policy"] == "PPO"].iloc[0]  # one seed: bootstrap over its episodes
+    assert one["seeds"] == 1 and math.isfinite(one["mean_ci"]) and one["mean_ci"] >= 0
+
+
+def test_summary_student_t_interval_over_seeds():
+    # two seeds whose episodes all return 1 and 3: mean 2, sample std sqrt(2), so the
+    # 95% half width is t(1 dof) * sqrt(2) / sqrt(2) = 12.706
+    ep = pd.DataFrame(
+        {
+            "policy": "alpha=0.1",
+            "seed": [0, 0, 1, 1],
+            "scenario": "nominal",
+            "return": [1.0, 1.0, 3.0, 3.0],
+            "terminated": [False, True, False, False],
+        }
+    )
+    s = summarize(ep, alphas=(0.5,)).iloc[0]
+    assert s["mean"] == pytest.approx(2.0) and s["cvar_0.5"] == pytest.approx(2.0)
+    assert s["mean_ci"] == pytest.approx(12.706)
+    assert s["fall_rate"] == pytest.approx(0.25)  # 0.5 and 0.0 over the two seeds
+    assert s["fall_rate_ci"] == pytest.approx(12.706 * 0.25)  # std sqrt(1/8), / sqrt(2)
+
+
+def test_bootstrap_interval_is_zero_for_constant_returns():
+    ep = pd.DataFrame(
+        {"policy": "PPO", "seed": 0, "scenario": "push", "return": [2.0] * 10, "terminated": False}
+    )
+    s = summarize(ep).iloc[0]
+    assert s["mean"] == 2.0 and s["mean_ci"] == 0.0 and s["cvar_0.1_ci"] == 0.0
+
+
+def test_t95_matches_student_t_quantiles():
+    for dof, ref in (
+        (1, 12.706),
+        (10, 2.228),
+        (30, 2.042),
+        (40, 2.021),
+        (120, 1.980),
+        (10**6, 1.960),
+    ):
+        assert t95(dof) == pytest.approx(ref, abs=1.5e-3)
+    assert math.isnan(t95(0))
+
+
+def test_protocols_and_env_config():
+    assert get_protocol("smoke") is PROTOCOLS["smoke"]
+    assert get_protocol(TINY) is TINY
+    with pytest.raises(ValueError, match="unknown protocol 'nope'"):
+        get_protocol("nope")
+    with pytest.raises(ValueError, match="episode_steps"):
+        EvalProtocol("bad", 4, 10, 20)
+    with pytest.raises(ValueError, match="num_envs"):
+        EvalProtocol("bad", 0, 10, 5)
+    cfg = eval_env_config("push", TINY, variant="fast", seed=3)
+    assert cfg.num_envs == TINY.num_envs and cfg.seed == 3 and cfg.scenario == "push"
+    assert cfg.max_episode_steps == TINY.episode_steps
+    assert cfg.commands.curriculum is False
+    with pytest.raises(ValueError, match="unknown scenario"):
+        eval_env_config("moon", TINY)
+
+
+def test_policy_labels():
+    def lab(algo, alpha):
+        return policy_label(SimpleNamespace(algo=algo, alpha=alpha))
+
+    assert lab("ppo", 1.0) == "PPO"
+    assert lab("cvar-ppo", 0.05) == "alpha=0.05"
+    assert lab("cvar-ppo", 0.25) == "alpha=0.25"
+    assert lab("cppo", 0.25) == "cppo alpha=0.25"
+    assert lab("cvar-ppo", 1.0) == "cvar-ppo"
+
+
+class _Scripted:
+    """A policy object as evaluate() accepts it: callable with the family attributes."""
+
+    def __init__(self, name, fn):
+        self.name, self.fn, self.algo, self.alpha = (
+            name,
+            fn,
+            "cvar-ppo",
+            0.5 if name == "zero" else 0.75,
+        )
+
+    def __call__(self, obs):
+        return self.fn(obs)
+
+
+def test_standing_still_beats_flailing():
+    zero = _Scripted("zero", lambda obs: torch.zeros(obs.shape[0], 12))
+    g = torch.Generator().manual_seed(0)
+    flail = _Scripted(
+        "flail", lambda obs: torch.where(torch.rand(obs.shape[0], 12, generator=g) < 0.5, -6.0, 6.0)
+    )
+    proto = EvalProtocol("t", num_envs=6, num_steps=60, episode_steps=30)
+    ep = evaluate([zero, flail], ["nominal"], proto, progress=False)
+    s = summarize(ep).set_index("policy")
+    assert s.loc["alpha=0.5", "mean"] > s.loc["alpha=0.75", "mean"]
+    assert s.loc["alpha=0.5", "fall_rate"] < s.loc["alpha=0.75", "fall_rate"]
+    assert s.loc["alpha=0.75", "fall_rate"] > 0.5
+
+
+def test_same_worlds_for_every_policy():
+    # the eval env is rebuilt from the same seed: one policy evaluated twice gives the
+    # same episodes, and it matches a hand-run env with that config
+    zero = _Scripted("zero", lambda obs: torch.zeros(obs.shape[0], 12))
+    proto = EvalProtocol("t", num_envs=3, num_steps=20, episode_steps=10)
+    a = evaluate([zero], ["nominal"], proto, progress=False)
+    b = evaluate([zero], ["nominal"], proto, progress=False)
+    pd.testing.assert_frame_equal(a, b)
+    env = VelocityEnv(eval_env_config("nominal", proto))
+    env.reset()
+    total = torch.zeros(3, dtype=torch.float64)
+    for _ in range(10):
+        total += env.step(torch.zeros(3, 12))[2].double()
+    first = a.groupby("world")["return"].first().to_numpy()
+    np.testing.assert_allclose(first, total.numpy(), rtol=1e-6)
+
+
+def test_evaluate_rejects_bad_input(family):
+    with pytest.raises(ValueError, match="unknown scenario"):
+        evaluate([family["ppo"]], ["moon"], TINY, progress=False)
+    with pytest.raises(ValueError, match="at least one"):
+        evaluate([], ["nominal"], TINY, progress=False)
+
+
+def test_same_policy_twice_warns(family):
+    proto = EvalProtocol("t", num_envs=2, num_steps=10, episode_steps=10)
+    with pytest.warns(UserWarning, match="pooled as one seed"):
+        ep = evaluate([family["ppo"], str(family["ppo"])], ["nominal"], proto, progress=False)
+    assert len(ep) == 4

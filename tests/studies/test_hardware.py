@@ -1,0 +1,91 @@
+"""The sim-to-sim hardware study: per-trial outcomes, the paper's table, the report."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+import pandas as pd
+import pytest
+import torch
+
+from riskloco.studies import hardware
+from riskloco.studies.hardware import (
+    TABLE_COLUMNS,
+    TASKS,
+    TRIAL_COLUMNS,
+    HardwareTask,
+    run_hardware,
+    run_task,
+)
+
+LIMIT = 0.5  # seconds: 25 control steps
+SHORT = {name: replace(task, time_limit_s=LIMIT) for name, task in TASKS.items()}
+
+
+def _zero(obs):
+    return torch.zeros(obs.shape[0], 12)
+
+
+def _flail(obs):
+    g = torch.Generator().manual_seed(int(obs.abs().sum() * 1e3) % 1000)
+    return torch.where(torch.rand(obs.shape[0], 12, generator=g) < 0.5, -6.0, 6.0)
+
+
+def test_run_hardware_table_and_report(family, tmp_path):
+    ckpts = [family["ppo"], family["a0.05_s1"], family["a0.25"]]
+    paths = run_hardware(
+        ckpts, tmp_path, scenes=("flat", "ramp", "grass"), trials=2, tasks=SHORT, progress=False
+    )
+    assert set(paths) == {"trials", "table", "report"}
+    assert sorted(p.name for p in tmp_path.iterdir()) == sorted(p.name for p in paths.values())
+    trials = pd.read_csv(paths["trials"])
+    assert list(trials.columns) == ["policy", "seed", *TRIAL_COLUMNS]
+    assert len(trials) == 3 * 3 * 2
+    table = pd.read_csv(paths["table"])
+    assert list(table.columns) == list(TABLE_COLUMNS)
+    assert len(table) == 9 and (table["trials"] == 2).all()
+    # paper order: flat, ramp, grass; alpha ascending, then PPO
+    assert table["scene"].tolist() == ["flat"] * 3 + ["ramp"] * 3 + ["grass"] * 3
+    assert table["policy"].tolist()[:3] == ["alpha=0.05", "alpha=0.25", "PPO"]
+    assert table["success_pct"].between(0, 100).all()
+    assert (table["time_s"] > 0).all() and (table["time_s"] <= LIMIT + 1e-9).all()
+    assert (table["time_s_std"] >= 0).all()
+    assert np.isfinite(table["reward_per_s"]).all() and (table["reward_per_s"] >= 0).all()
+    assert (table["distance_m"] >= 0).all()
+    # nobody walks 3 m (flat) or past the ramp in half a second
+    assert (table.loc[table["scene"] != "grass", "success_pct"] == 0).all()
+    md = paths["report"].read_text()
+    assert "# Hardware-like study" in md and "paper succ (%)" in md
+    assert "| ramp | alpha=0.25 |" in md and "70" in md  # the paper's ramp number beside ours
+
+
+def test_grass_success_is_survival():
+    task = replace(TASKS["grass"], time_limit_s=LIMIT, swap_s=0.2)
+    stand = run_task(_zero, task, trials=3)
+    assert list(stand.columns) == list(TRIAL_COLUMNS)
+    assert stand["success"].all() and not stand["fell"].any()
+    assert np.allclose(stand["time_s"], LIMIT)  # time-to-live capped at the limit
+    assert stand["distance_m"].between(0, 0.5).all()  # sways from its random initial velocity
+    flail = run_task(_flail, replace(task, time_limit_s=2.0), trials=3)
+    assert flail["fell"].all() and not flail["success"].any()
+    assert (flail["time_s"] < 2.0).all()  # a fall ends the trial early
+
+
+def test_ramp_completion_time(monkeypatch):
+    # move the finish line behind the start: every standing trial completes at once
+    monkeypatch.setattr(hardware, "_ramp_end", lambda env: -1.0)
+    df = run_task(_zero, replace(TASKS["ramp"], time_limit_s=LIMIT), trials=2)
+    assert df["success"].all()
+    assert np.allclose(df["time_s"], 0.02)  # one control step
+
+
+def test_tasks_are_validated(family, tmp_path):
+    with pytest.raises(ValueError, match="unknown hardware scene"):
+        HardwareTask("moon", speed=0.5, time_limit_s=1.0)
+    with pytest.raises(ValueError, match="course_m"):
+        HardwareTask("flat", speed=0.5, time_limit_s=1.0)
+    with pytest.raises(ValueError, match="unknown hardware scene 'moon'"):
+        run_hardware([family["ppo"]], tmp_path, scenes=("moon",), progress=False)
+    with pytest.raises(ValueError, match="trials"):
+        run_task(_zero, SHORT["flat"], trials=0)

@@ -1,0 +1,64 @@
+"""The robustness study writes its data, figure and report; the best policy per scenario."""
+
+from __future__ import annotations
+
+import pandas as pd
+
+from riskloco.studies.evaluate import EPISODE_COLUMNS, EvalProtocol
+from riskloco.studies.robustness import best_per_scenario, run_robustness
+
+TINY = EvalProtocol("tiny", num_envs=4, num_steps=30, episode_steps=15)
+SCENARIOS = ["nominal", "push"]
+
+
+def test_run_robustness_writes_everything(family, tmp_path):
+    ckpts = [family["ppo"], family["a0.05_s1"], family["a0.05_s2"], family["a0.25"]]
+    paths = run_robustness(
+        ckpts, SCENARIOS, tmp_path, protocol=TINY, cvar_alpha=0.25, progress=False
+    )
+    assert set(paths) == {"episodes", "summary", "figure", "figure_svg", "report"}
+    for p in paths.values():
+        assert p.is_file() and p.stat().st_size > 0 and p.parent == tmp_path
+    # nothing half-written left behind
+    assert sorted(p.name for p in tmp_path.iterdir()) == sorted(p.name for p in paths.values())
+
+    ep = pd.read_csv(paths["episodes"])
+    assert list(ep.columns) == list(EPISODE_COLUMNS)
+    assert set(ep["scenario"]) == set(SCENARIOS)
+    summ = pd.read_csv(paths["summary"])
+    assert len(summ) == 3 * len(SCENARIOS)  # PPO, alpha=0.05 (2 seeds), alpha=0.25
+    assert {"mean", "mean_ci", "cvar_0.1", "cvar_0.25", "fall_rate"} <= set(summ.columns)
+    assert (summ["cvar_0.25"] <= summ["mean"] + 1e-12).all()
+    assert summ.set_index(["policy", "scenario"]).loc[("alpha=0.05", "push"), "seeds"] == 2
+
+    assert paths["figure"].read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert paths["figure_svg"].suffix == ".svg" and b"<svg" in paths["figure_svg"].read_bytes()
+
+    md = paths["report"].read_text()
+    assert "# Robustness study" in md and "## Best policy per scenario" in md
+    table = md.split("## Best policy per scenario", 1)[1].strip().splitlines()
+    header, rows = table[0], [r for r in table[2:] if r.startswith("|")]
+    assert "best by mean" in header and "best by CVaR_0.25" in header
+    assert [r.split("|")[1].strip() for r in rows] == SCENARIOS
+    for r in rows:
+        cells = [c.strip() for c in r.split("|")[1:-1]]
+        assert cells[1] in {"PPO", "alpha=0.05", "alpha=0.25"}
+        # the named best really has the highest mean in that scenario
+        s = summ[summ["scenario"] == cells[0]]
+        assert s.set_index("policy").loc[cells[1], "mean"] == s["mean"].max()
+
+
+def test_best_per_scenario_breaks_ties_by_family_order():
+    summ = pd.DataFrame(
+        {
+            "scenario": ["a", "a", "a", "b", "b"],
+            "policy": ["PPO", "alpha=0.25", "alpha=0.05", "PPO", "alpha=0.05"],
+            "mean": [1.0, 1.0, 0.5, 2.0, float("nan")],
+        }
+    )
+    best = best_per_scenario(summ, "mean")
+    assert best.to_dict("list") == {
+        "scenario": ["a", "b"],
+        "policy": ["alpha=0.25", "PPO"],
+        "mean": [1.0, 2.0],
+    }
