@@ -19,12 +19,14 @@ $(STAMP): pyproject.toml Makefile
 
 install: $(STAMP)
 
-# Offscreen rendering (riskloco play) needs an OpenGL backend; on Debian this installs OSMesa.
-render-deps:
+# Offscreen rendering (riskloco play, videos in the demo) needs an EGL/Mesa backend; on a
+# Debian machine where we are root this installs it, elsewhere videos are skipped.
+GL_PKGS := libegl1 libegl-mesa0 libopengl0 libgl1-mesa-dri
+render-deps: $(STAMP)
 	@$(BIN)/python -c "import riskloco.sim.render as r; r.check_backend()" 2>/dev/null || \
 	  ( (command -v apt-get >/dev/null && [ "$$(id -u)" = 0 ] && \
-	     (apt-get update -qq && apt-get install -y -qq libosmesa6 libgl1 >/dev/null)) || \
-	    echo "riskloco: no OpenGL backend; videos are skipped (install libosmesa6 or libegl1)" )
+	     apt-get update -qq && apt-get install -y -qq $(GL_PKGS) >/dev/null) || \
+	    echo "riskloco: no OpenGL backend; videos are skipped (install $(GL_PKGS))" )
 
 demo: $(STAMP) render-deps
 	$(BIN)/riskloco demo

@@ -1,6 +1,6 @@
 """Time the PPO update (GAE + epochs x minibatches) per iteration on synthetic rollouts.
 
-    python benchmarks/bench_update.py [--threads 2] [--repeats 3] [--algo cvar-ppo]
+    python benchmarks/bench_update.py [--threads 1] [--repeats 3] [--algo cvar-ppo]
 
 Go2 sizes: T = 24, obs 48, actions 12; N in {1024, 2048}; [128]^3 vs [256]^3; 5 vs 3 epochs.
 Prints seconds per iteration's update and the implied update cost per 1k env steps.
@@ -62,7 +62,7 @@ def build(hidden, epochs, N, algo="ppo", T=24, n_obs=48, A=12):
 
 def main() -> None:
     ap = argparse.ArgumentParser()
-    ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--algo", default="ppo")
     args = ap.parse_args()

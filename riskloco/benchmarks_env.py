@@ -38,7 +38,7 @@ def bench_env(sizes=(256, 1024, 4096), seconds: float = 3.0, variant: str = "fas
         physics = [0.0]
         real = env.sim._batch.rollout
 
-        def timed(*a, _real=real, **k):
+        def timed(*a, _real=real, physics=physics, **k):
             t0 = time.perf_counter()
             r = _real(*a, **k)
             physics[0] += time.perf_counter() - t0

@@ -19,7 +19,7 @@ import tyro
 def evaluate(
     checkpoints: tyro.conf.Positional[list[str]],
     scenarios: str = "all",
-    protocol: Literal["paper", "local", "smoke"] = "local",
+    protocol: Literal["paper", "local", "smoke", "demo"] = "local",
     variant: Literal["fast", "accurate"] = "fast",
     cvar_alpha: tuple[float, ...] = (0.1, 0.25),
     out: str = "results/eval",
@@ -68,7 +68,7 @@ class RobustnessStudy:
     checkpoints: tuple[str, ...] = ()
     """checkpoints of the family; empty = the shipped family."""
     scenarios: str = "all"
-    protocol: Literal["paper", "local", "smoke"] = "local"
+    protocol: Literal["paper", "local", "smoke", "demo"] = "local"
     cvar_alpha: float = 0.25
     variant: Literal["fast", "accurate"] = "fast"
     out: str = "results/robustness"
@@ -178,7 +178,11 @@ def scenarios() -> None:
 
 
 def bench(
-    what: tyro.conf.Positional[Literal["env", "update", "bandit"]], seconds: float = 3.0
+    what: tyro.conf.Positional[Literal["env", "walk", "update", "bandit", "sim"]],
+    seconds: float = 3.0,
+    algo: tuple[str, ...] = ("ppo", "cvar-ppo"),
+    max_minutes: float = 30.0,
+    num_envs: int = 1024,
 ) -> None:
     """Benchmarks that print measured figures: env throughput beside raw physics, the PPO
     update cost, bandit regret and decision cost."""
@@ -190,6 +194,12 @@ def bench(
         from riskloco.benchmarks_env import bench_env
 
         bench_env(seconds=seconds)
+        return
+    if what == "walk":
+        from riskloco.benchmarks_walk import time_to_walk
+
+        for a in algo:
+            time_to_walk(algo=a, alpha=0.25, num_envs=num_envs, max_minutes=max_minutes)
         return
     path = root / f"bench_{what}.py"
     if not path.exists():
@@ -246,7 +256,20 @@ def _family_or(ckpts) -> list[str]:
     return shipped_family()
 
 
+def demo(
+    out: str = "demo_output", checkpoints: tuple[str, ...] = (), no_video: bool = False
+) -> None:
+    """The whole system in a few minutes: the shipped family evaluated in nine scenarios,
+    online selection in two scenes, a clip and a report (what `make demo` runs)."""
+    from riskloco.demo import run_demo
+
+    if checkpoints:
+        _check_files(list(checkpoints))
+    run_demo(out, list(checkpoints) or None, video=not no_video)
+
+
 COMMANDS = {
+    "demo": demo,
     "evaluate": evaluate,
     "study": study,
     "scenarios": scenarios,

@@ -71,6 +71,12 @@ class VelocityEnv:
         self.push_steps = (
             max(1, int(round(p.push_interval_s / self.control_dt))) if p.push_interval_s > 0 else 0
         )
+        self.push_count = 0
+        self.push_timer = (
+            torch.randint(1, self.push_steps + 1, (n,), generator=self.gen)
+            if self.push_steps
+            else torch.zeros(n, dtype=torch.long)
+        )
         if p.friction_range is not None:
             lo, hi = p.friction_range
             self.friction = lo + (hi - lo) * torch.rand(n, generator=self.gen)
@@ -91,6 +97,7 @@ class VelocityEnv:
         self.episode_return = torch.zeros(n)
         self.episode_sums = {k: torch.zeros(n) for k in REWARD_TERM_NAMES}
         self.total_steps = 0
+        self._curr_sum, self._curr_n = 0.0, 0
         self.diverged_count = 0
         self.frame = self.sim.frame()
         self._needs_reset = True
@@ -122,7 +129,7 @@ class VelocityEnv:
         targets = self.default_joint_pos + cfg.action_scale * a
         if self.action_delay is not None:
             targets = self.action_delay(targets)
-        if self.push_steps and self.total_steps > 0 and self.total_steps % self.push_steps == 0:
+        if self.push_steps:
             self._push()
         self.frame = self.sim.step(targets)
         self.total_steps += 1
@@ -152,17 +159,19 @@ class VelocityEnv:
             ep_s = self.episode_step[ended].float() * self.control_dt
             for k, v in self.episode_sums.items():
                 log[f"episode_reward/{k}"] = float((v[ended] / ep_s).mean())
-            track = float((self.episode_sums["track_lin_vel_xy"][ended] / self.max_tracking).mean())
-            # The curriculum judges tracking on episodes that ran to their time-out.
-            full = ended[truncated[ended]]
-            if full.numel() > 0:
-                score = float(
-                    (self.episode_sums["track_lin_vel_xy"][full] / self.max_tracking).mean()
-                )
-                self.commands_mgr.update_curriculum(score)
-            log["episode/tracking_score"] = track
+            scores = self.episode_sums["track_lin_vel_xy"][ended] / self.max_tracking
+            self._curr_sum += float(scores.sum())
+            self._curr_n += int(scores.numel())
+            log["episode/tracking_score"] = float(scores.mean())
             self._reset_worlds(ended)
             self.frame = self.sim.frame()
+        # Curriculum: once per episode length, judge the mean tracking score (linear-velocity
+        # tracking reward of the episode over its maximum for a full episode, so falls score
+        # low) of the episodes that ended in that window.
+        window_done = self.total_steps % self.max_episode_steps == 0
+        if window_done and self._curr_n >= max(1, self.num_envs // 4):
+            self.commands_mgr.update_curriculum(self._curr_sum / self._curr_n)
+            self._curr_sum, self._curr_n = 0.0, 0
         log["curriculum/level"] = self.commands_mgr.level
         log["env/diverged_total"] = float(self.diverged_count)
         log["env/diverged_step"] = float(diverged.sum())
@@ -244,11 +253,19 @@ class VelocityEnv:
         self.last_contacts = contact
 
     def _push(self) -> None:
+        """Every ``push_interval_s`` of each world's own clock (a random phase per world, so
+        pushes are spread over the batch and over short evaluation episodes), add a random xy
+        base velocity."""
+        self.push_timer -= 1
+        ids = torch.nonzero(self.push_timer <= 0).squeeze(1)
+        if ids.numel() == 0:
+            return
+        self.push_timer[ids] = self.push_steps
         v = self.cfg.perturbations.push_velocity
-        ids = torch.arange(self.num_envs)
-        dv = torch.zeros(self.num_envs, 3)
-        dv[:, :2] = (torch.rand(self.num_envs, 2, generator=self.gen) * 2 - 1) * v
+        dv = torch.zeros(ids.numel(), 3)
+        dv[:, :2] = (torch.rand(ids.numel(), 2, generator=self.gen) * 2 - 1) * v
         self.sim.add_base_velocity(ids, dv)
+        self.push_count += int(ids.numel())
 
     def _reset_worlds(self, ids: torch.Tensor) -> None:
         n = ids.numel()

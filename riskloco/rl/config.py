@@ -147,8 +147,10 @@ class RunnerConfig:
     resume: str | None = None
     """checkpoint to resume from (continues its iteration counter, lr, normalisers, risk state
     and RNG; writes into the checkpoint's run folder unless run_name is given)."""
-    num_threads: int = 0
-    """torch intra-op threads; 0 keeps torch's default."""
+    num_threads: int = 1
+    """torch intra-op threads (0 keeps torch's default). 1 by default: on a 2-core machine
+    shared with other processes, 2 OpenMP threads made the update 4-14x slower (measured);
+    try 2 only when the machine is otherwise idle."""
     progress: bool = True
     tensorboard: bool = True
     keep_checkpoints: int = 0

@@ -119,3 +119,19 @@ def render_video(
     else:
         imageio.mimwrite(path, frames, duration=1.0 / fps, loop=0)
     return path
+
+
+def check_backend() -> str:
+    """Create and free a tiny offscreen GL context; return the backend name or raise
+    RuntimeError saying which Debian packages to install."""
+    try:
+        ctx_cls = _gl_context_class()
+        ctx = ctx_cls(16, 16)
+        ctx.make_current()
+        ctx.free()
+    except Exception as e:  # noqa: BLE001 - any failure means no usable backend
+        raise RuntimeError(
+            "no offscreen OpenGL backend: install libegl1 libegl-mesa0 libopengl0 "
+            f"libgl1-mesa-dri (Debian) or set MUJOCO_GL=osmesa with libosmesa6 ({e})"
+        ) from e
+    return os.environ.get("MUJOCO_GL", "egl")

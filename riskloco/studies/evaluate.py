@@ -6,6 +6,7 @@ Protocols (``--protocol``):
            re-randomised every 100 steps (episodes of 100 steps, about 60,000 per run)
 ``local``  256 worlds, 1000 steps, 100-step episodes (about 2,560 episodes): fits 2 cores
 ``smoke``  32 worlds, 200 steps, 100-step episodes: seconds, for tests and CI
+``demo``   64 worlds, 300 steps, 100-step episodes: what ``make demo`` runs
 
 Actions are deterministic (the policy mean). Commands span the full training range (no
 curriculum). A world that falls is reset at once and starts a new episode, so a fall costs
@@ -91,6 +92,7 @@ PROTOCOLS: dict[str, EvalProtocol] = {
     "paper": EvalProtocol("paper", 1000, 6000, 100),
     "local": EvalProtocol("local", 256, 1000, 100),
     "smoke": EvalProtocol("smoke", 32, 200, 100),
+    "demo": EvalProtocol("demo", 64, 300, 100),
 }
 
 

@@ -139,16 +139,28 @@ def test_gain_scenario_range():
 
 
 def test_push_happens_at_the_stated_period():
-    env = env_for("push", n=4)
+    env = env_for("push", n=64)
     assert env.push_steps == 250  # 5 s at 50 Hz
     env.reset()
-    calls = []
+    pushed = []
     real = env.sim.add_base_velocity
-    env.sim.add_base_velocity = lambda ids, dv: (calls.append(env.total_steps), real(ids, dv))
-    env.total_steps = 248
-    for _ in range(4):
-        env.step(torch.zeros(4, 12))
-    assert calls == [250]
+
+    def spy(ids, dv):
+        pushed.append((env.total_steps, ids.clone(), dv.clone()))
+        real(ids, dv)
+
+    env.sim.add_base_velocity = spy
+    for _ in range(501):
+        env.step(torch.zeros(64, 12))
+    times: dict[int, list[int]] = {}
+    for t, ids, dv in pushed:
+        assert dv[:, 2].abs().max() == 0 and dv[:, :2].abs().max() <= 1.0
+        for i in ids.tolist():
+            times.setdefault(i, []).append(t)
+    # every world is pushed twice in 501 steps, exactly 250 steps apart, at its own phase
+    assert len(times) == 64
+    assert all(len(v) == 2 and v[1] - v[0] == 250 for v in times.values())
+    assert len({v[0] for v in times.values()}) > 20
 
 
 def test_incline_contacts_follow_the_slope():

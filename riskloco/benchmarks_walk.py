@@ -1,0 +1,120 @@
+"""Time to walk: ``riskloco bench walk`` (or ``python benchmarks/time_to_walk.py``).
+
+Trains from scratch on flat ground and, every ``eval_every`` env steps, checks the
+deterministic policy against the walking criterion of :mod:`riskloco.studies.walk` (mean xy
+tracking error <= 0.25 m/s over commands up to 1 m/s, >= 95% of 20 s episodes without a
+fall). Prints the wall time (training only, and with the checks) and env steps until the
+policy first walks, the training throughput (env steps/s, updates included) and the raw
+physics throughput measured in the same run, then keeps the checkpoint that walked.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from dataclasses import replace
+from pathlib import Path
+
+import torch
+
+
+def time_to_walk(
+    algo: str = "ppo",
+    alpha: float = 0.25,
+    num_envs: int = 1024,
+    max_minutes: float = 30.0,
+    eval_every: int = 1_000_000,
+    seed: int = 0,
+    out: str = "runs/time_to_walk",
+    cfg=None,
+) -> dict:
+    from riskloco.rl.checkpoint import load_policy
+    from riskloco.rl.config import EnvConfig, RunnerConfig, TrainConfig
+    from riskloco.rl.runner import Runner, make_train_env
+    from riskloco.studies.common import atomic_write_text
+    from riskloco.studies.walk import walk_metrics
+
+    name = f"{algo}" + ("" if algo == "ppo" else f"_a{alpha:g}") + f"_s{seed}"
+    base = cfg or TrainConfig()
+    cfg = replace(
+        base,
+        algo=algo,
+        seed=seed,
+        env=replace(base.env, num_envs=num_envs) if cfg else EnvConfig(num_envs=num_envs),
+        risk=replace(base.risk, alpha=alpha),
+        runner=replace(
+            base.runner, log_dir=out, run_name=name, progress=False, max_iterations=10**9
+        )
+        if cfg
+        else RunnerConfig(
+            log_dir=out, run_name=name, progress=False, max_iterations=10**9, save_interval=10**9
+        ),
+    )
+    run_dir = Path(out) / name
+    env = make_train_env(cfg)
+    runner = Runner(env, cfg, run_dir)
+    iters_per_eval = max(1, eval_every // cfg.batch_size)
+    t_train = t_eval = 0.0
+    phys = 0.0
+    history = []
+    walked = None
+    start = time.perf_counter()
+    print(
+        f"time to walk: {name}, N={num_envs}, budget {max_minutes:.0f} min, check every {iters_per_eval} iterations"
+    )
+    while (time.perf_counter() - start) / 60 < max_minutes:
+        t0 = time.perf_counter()
+        runner.learn(num_iterations=iters_per_eval)
+        t_train += time.perf_counter() - t0
+        phys += sum(h.get("perf/physics_s", 0.0) for h in runner.history[-iters_per_eval:])
+        ckpt = runner.save()
+        t0 = time.perf_counter()
+        m = walk_metrics(load_policy(ckpt))
+        t_eval += time.perf_counter() - t0
+        row = {
+            "iteration": runner.iteration,
+            "env_steps": runner.env_steps,
+            "train_minutes": t_train / 60,
+            "tracking_error": m.tracking_error,
+            "survival": m.survival,
+            "eval_return": m.mean_return,
+            "walks": m.walks,
+            "curriculum": runner.history[-1].get("env/curriculum/level", float("nan")),
+        }
+        history.append(row)
+        print(
+            f"  {runner.env_steps / 1e6:6.1f}M steps, {t_train / 60:5.1f} min: {m.describe()}",
+            flush=True,
+        )
+        if m.walks:
+            walked = row
+            break
+    steps = runner.env_steps
+    result = {
+        "algo": algo,
+        "alpha": alpha if algo != "ppo" else 1.0,
+        "num_envs": num_envs,
+        "walked": walked is not None,
+        "minutes_to_walk": walked["train_minutes"] if walked else None,
+        "minutes_with_checks": (t_train + t_eval) / 60,
+        "env_steps_to_walk": walked["env_steps"] if walked else None,
+        "train_steps_per_s": steps / max(t_train, 1e-9),
+        "physics_steps_per_s": steps / max(phys, 1e-9),
+        "physics_fraction": phys / max(t_train, 1e-9),
+        "checkpoint": str(runner.last_checkpoint),
+        "history": history,
+        "torch_threads": torch.get_num_threads(),
+    }
+    atomic_write_text(run_dir / "time_to_walk.json", json.dumps(result, indent=2))
+    if walked:
+        print(
+            f"{name} walks after {walked['train_minutes']:.1f} min of training "
+            f"({(t_train + t_eval) / 60:.1f} min with checks), {walked['env_steps'] / 1e6:.1f}M env steps"
+        )
+    else:
+        print(f"{name} did not walk within {max_minutes:.0f} min ({steps / 1e6:.1f}M env steps)")
+    print(
+        f"training throughput {result['train_steps_per_s']:,.0f} env steps/s (updates included); "
+        f"env stepping alone {result['physics_steps_per_s']:,.0f} env steps/s ({result['physics_fraction']:.0%} of the time)"
+    )
+    return result

@@ -1,0 +1,75 @@
+"""Does a policy walk? The criterion of the time-to-walk benchmark.
+
+A policy *walks* when, over ``num_worlds`` 20 s episodes of the nominal task with commands
+drawn from the full training range (|vx|, |vy|, |yaw rate| up to 1), deterministic actions:
+
+* the mean xy-velocity tracking error ``||v_cmd_xy - v_xy||`` over the steps the robot is on
+  its feet is <= 0.25 m/s, and
+* >= 95% of the episodes end without a fall.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+
+import torch
+
+from riskloco.envs.config import VelocityEnvConfig
+
+MAX_TRACKING_ERROR = 0.25
+MIN_SURVIVAL = 0.95
+
+
+@dataclass(frozen=True)
+class WalkMetrics:
+    tracking_error: float  # mean ||v_cmd_xy - v_xy|| (m/s) over alive steps
+    survival: float  # share of episodes without a fall
+    mean_return: float
+    episodes: int
+
+    @property
+    def walks(self) -> bool:
+        return self.tracking_error <= MAX_TRACKING_ERROR and self.survival >= MIN_SURVIVAL
+
+    def describe(self) -> str:
+        return (
+            f"tracking error {self.tracking_error:.3f} m/s, survival {self.survival:.1%}, "
+            f"return {self.mean_return:.2f} over {self.episodes} episodes -> "
+            f"{'WALKS' if self.walks else 'does not walk yet'}"
+        )
+
+
+@torch.no_grad()
+def walk_metrics(
+    policy, num_worlds: int = 64, seconds: float = 20.0, seed: int = 12345, variant: str = "fast"
+) -> WalkMetrics:
+    from riskloco.envs.velocity import VelocityEnv
+
+    base = VelocityEnvConfig()
+    cfg = replace(
+        base,
+        num_envs=num_worlds,
+        seed=seed,
+        episode_length_s=seconds,
+        sim=replace(base.sim, variant=variant),
+        commands=replace(base.commands, curriculum=False),
+    )
+    env = VelocityEnv(cfg)
+    obs, _, _ = env.reset()
+    steps = env.max_episode_steps
+    alive = torch.ones(num_worlds, dtype=torch.bool)
+    err_sum = torch.zeros(num_worlds, dtype=torch.float64)
+    err_n = torch.zeros(num_worlds)
+    ret = torch.zeros(num_worlds, dtype=torch.float64)
+    for _ in range(steps):
+        obs, _, rew, term, _, _ = env.step(policy(obs))
+        f = env.frame
+        # the command the step was judged against (resampled commands apply from the next step)
+        err = torch.norm(env.commands[:, :2] - f.base_lin_vel_b[:, :2], dim=1)
+        live = alive & ~term
+        err_sum += torch.where(live, err, torch.zeros_like(err)).double()
+        err_n += live.float()
+        ret += torch.where(alive, rew, torch.zeros_like(rew)).double()
+        alive &= ~term
+    tracking = float(err_sum.sum() / err_n.sum().clamp(min=1))
+    return WalkMetrics(tracking, float(alive.float().mean()), float(ret.mean()), num_worlds)
