@@ -167,4 +167,35 @@ def select(
     print(f"converged to {top}: {when}. History: {path}")
 
 
-COMMANDS = {"train": train, "export": export, "sweep": sweep, "select": select}
+def reproduce(
+    scale: Literal["smoke", "local", "paper"] = "smoke",
+    out: str | None = None,
+    family: str | None = None,
+    address: str | None = None,
+    workers: int = 1,
+) -> None:
+    """Reproduce the paper end to end and write one report (training comparison, robustness,
+    hardware-like and bandit studies, the paper's numbers beside this project's).
+
+    Args:
+        scale: 'smoke' (minutes, tiny budgets), 'local' (this machine, hours), 'paper'
+            (the paper's scale: 10 seeds, 2048 envs, ~61M steps per policy; for a cluster).
+        out: output folder (default results/reproduce_<scale>).
+        family: 'shipped' or a folder of checkpoints to use as the family instead of training it.
+        address: Ray cluster address for the training runs (e.g. 'auto').
+        workers: parallel training runs on this machine (Ray) when > 1.
+    """
+    from riskloco.reproduce import run_reproduce
+
+    run_reproduce(
+        scale, out or f"results/reproduce_{scale}", family=family, address=address, workers=workers
+    )
+
+
+COMMANDS = {
+    "train": train,
+    "export": export,
+    "sweep": sweep,
+    "select": select,
+    "reproduce": reproduce,
+}

@@ -76,8 +76,9 @@ class CommandsConfig:
 
     With the curriculum on, commands are drawn from ``[-level, level]`` scaled per axis by the
     full ranges; the level starts at ``curriculum_start`` and grows by ``curriculum_step``
-    whenever the mean linear-tracking reward of ended episodes exceeds
-    ``curriculum_threshold`` of its maximum, up to 1 (the full range).
+    whenever the mean linear-tracking reward of the episodes that ended in the last
+    ``curriculum_window_s`` exceeds ``curriculum_threshold`` of its maximum (the reward of a
+    full episode of perfect tracking), up to 1 (the full range).
     """
 
     lin_vel_x: tuple[float, float] = (-1.0, 1.0)
@@ -89,6 +90,7 @@ class CommandsConfig:
     curriculum_start: float = 0.3
     curriculum_step: float = 0.1
     curriculum_threshold: float = 0.8
+    curriculum_window_s: float = 2.0
 
 
 @dataclass(frozen=True)

@@ -98,6 +98,7 @@ class VelocityEnv:
         self.episode_sums = {k: torch.zeros(n) for k in REWARD_TERM_NAMES}
         self.total_steps = 0
         self._curr_sum, self._curr_n = 0.0, 0
+        self._curr_window = max(1, int(round(cfg.commands.curriculum_window_s / self.control_dt)))
         self.diverged_count = 0
         self.frame = self.sim.frame()
         self._needs_reset = True
@@ -165,11 +166,11 @@ class VelocityEnv:
             log["episode/tracking_score"] = float(scores.mean())
             self._reset_worlds(ended)
             self.frame = self.sim.frame()
-        # Curriculum: once per episode length, judge the mean tracking score (linear-velocity
+        # Curriculum: every curriculum_window_s, judge the mean tracking score (linear-velocity
         # tracking reward of the episode over its maximum for a full episode, so falls score
-        # low) of the episodes that ended in that window.
-        window_done = self.total_steps % self.max_episode_steps == 0
-        if window_done and self._curr_n >= max(1, self.num_envs // 4):
+        # low) of the episodes that ended in that window, once enough have ended.
+        window_done = self.total_steps % self._curr_window == 0
+        if window_done and self._curr_n >= max(1, self.num_envs // 16):
             self.commands_mgr.update_curriculum(self._curr_sum / self._curr_n)
             self._curr_sum, self._curr_n = 0.0, 0
         log["curriculum/level"] = self.commands_mgr.level

@@ -51,7 +51,10 @@ from riskloco.rl.config import (
 )
 from riskloco.rl.networks import ActorCritic, RunningNorm
 from riskloco.rl.ppo import NonFiniteError, PPOCore, RolloutStorage
-from riskloco.rl.risk import LagrangianConfig
+from riskloco.rl.risk import LagrangianConfig, cvar
+
+#: CVaR level of the per-iteration episode-return figure in metrics.csv and TensorBoard
+METRICS_CVAR_ALPHA = 0.25
 
 __all__ = [
     "TrainConfig",
@@ -218,6 +221,7 @@ class Runner:
         self.last_checkpoint: Path | None = None
         self._last_ckpt_iter: int | None = None
         self.history: list[dict[str, float]] = []
+        self._metrics_checked = False
         self._obs: torch.Tensor | None = None
         self._cobs: torch.Tensor | None = None
         self._ep_ret = torch.zeros(N)
@@ -328,6 +332,7 @@ class Runner:
             stats["train/mean_episode_return"] = r.mean().item()
             stats["train/mean_episode_length"] = L.mean().item()
             stats["train/episodes"] = float(r.numel())
+            stats["train/cvar_episode_return"] = cvar(r.double(), METRICS_CVAR_ALPHA).item()
         for k, s in log_sums.items():  # env keys keep their own "group/" prefix
             stats[k if "/" in k else f"env/{k}"] = s / log_counts[k]
         return ro, stats
@@ -369,6 +374,7 @@ class Runner:
                 logs["perf/learn_fraction"] = (t2 - t1) / max(t2 - t0, 1e-9)
                 self.history.append(logs)
                 self._log(logs)
+                self._append_metrics(logs)
                 info = (
                     f"it/s {1.0 / max(t2 - t0, 1e-9):.2f}  steps/s {logs['perf/steps_per_s']:.0f}"
                 )
@@ -435,6 +441,47 @@ class Runner:
             from torch.utils.tensorboard import SummaryWriter
 
             self._writer = SummaryWriter(log_dir=str(self.run_dir))
+
+    def _append_metrics(self, logs: dict[str, float]) -> None:
+        """One row per iteration in run_dir/metrics.csv (the learning curve the studies read).
+
+        On resume, rows past the checkpoint's iteration (from a run that went on after its
+        last checkpoint) are dropped first, so the file always matches the model."""
+        if self.run_dir is None:
+            return
+        path = self.run_dir / "metrics.csv"
+        cols = (
+            "iteration",
+            "env_steps",
+            "mean_return",
+            "cvar_return",
+            "episodes",
+            "mean_length",
+            "steps_per_s",
+        )
+        if not self._metrics_checked:
+            self._metrics_checked = True
+            if path.exists():
+                lines = path.read_text().splitlines()
+                keep = [lines[0]] + [
+                    ln for ln in lines[1:] if ln and int(ln.split(",")[0]) < self.iteration
+                ]
+                tmp = path.with_suffix(".csv.tmp")
+                tmp.write_text("\n".join(keep) + "\n")
+                os.replace(tmp, path)
+            else:
+                path.write_text(",".join(cols) + "\n")
+        row = (
+            self.iteration,
+            self.env_steps,
+            logs.get("train/mean_episode_return", float("nan")),
+            logs.get("train/cvar_episode_return", float("nan")),
+            int(logs.get("train/episodes", 0)),
+            logs.get("train/mean_episode_length", float("nan")),
+            logs.get("perf/steps_per_s", float("nan")),
+        )
+        with open(path, "a") as f:
+            f.write(",".join(f"{v:.6g}" if isinstance(v, float) else str(v) for v in row) + "\n")
 
     def _log(self, logs: dict[str, float]) -> None:
         if self._writer is None:

@@ -51,8 +51,9 @@ def base_config(num_envs: int, steps: int):
     return replace(cfg, runner=replace(cfg.runner, max_iterations=iters))
 
 
-def run_training_study(study) -> dict[str, Path]:
-    """``study``: a :class:`riskloco.cli.TrainingStudy`."""
+def run_training_study(study, base_cfg=None) -> dict[str, Path]:
+    """``study``: a :class:`riskloco.cli.TrainingStudy`; ``base_cfg`` overrides the
+    TrainConfig every run starts from (its algo, alpha, seed and run folder are set per run)."""
     from riskloco.rl.config import ALGORITHMS
     from riskloco.sweep import _run_trial, is_finished, run_sweep, trial_config
 
@@ -63,7 +64,7 @@ def run_training_study(study) -> dict[str, Path]:
     if study.seeds < 1:
         raise ValueError(f"seeds must be >= 1, got {study.seeds}")
     trials = study_trials(algos, study.alpha, study.seeds)
-    base = base_config(study.num_envs, study.steps)
+    base = base_cfg or base_config(study.num_envs, study.steps)
     root = Path(study.runs)
     if study.workers > 1:
         run_sweep(base, trials, root, cpus_per_trial=1.0)
@@ -152,6 +153,16 @@ def aggregate(curves: pd.DataFrame, window: int = 10, points: int = 60) -> pd.Da
 def plot_curves(curves: pd.DataFrame, stem: Path, alpha: float) -> list[Path]:
     agg = aggregate(curves)
     fig, ax = plt.subplots(figsize=(6.4, 4.0))
+    if agg.empty:
+        ax.text(
+            0.5,
+            0.5,
+            "no episode ended yet in any run",
+            ha="center",
+            va="center",
+            transform=ax.transAxes,
+        )
+        agg = pd.DataFrame(columns=["algo", "env_steps", "mean", "std", "seeds"])
     for algo, g in agg.groupby("algo", sort=False):
         ax.plot(g["env_steps"], g["mean"], label=ALGO_LABELS.get(algo, algo))
         ax.fill_between(g["env_steps"], g["mean"] - g["std"], g["mean"] + g["std"], alpha=0.2)

@@ -191,3 +191,21 @@ def test_gymnasium_adapter():
     obs, rew, term, trunc, info = venv.step(np.zeros((3, 12), np.float32))
     assert rew.shape == (3,) and term.dtype == bool
     venv.close()
+
+
+def test_curriculum_rises_only_on_good_tracking():
+    cfg = VelocityEnvConfig(num_envs=16, episode_length_s=0.2)
+    env = VelocityEnv(cfg)
+    env.reset()
+    # a robot standing still under 0.3 m/s commands tracks badly: the level stays
+    for _ in range(120):
+        env.step(torch.zeros(16, 12))
+    assert env.commands_mgr.level == pytest.approx(0.3)
+    # zero commands are tracked (almost) perfectly by standing still: the level rises
+    env = VelocityEnv(cfg)
+    env.commands_mgr.low = env.commands_mgr.low * 0
+    env.commands_mgr.high = env.commands_mgr.high * 0
+    env.reset()
+    for _ in range(120):
+        env.step(torch.zeros(16, 12))
+    assert env.commands_mgr.level == pytest.approx(0.4)

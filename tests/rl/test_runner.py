@@ -238,3 +238,41 @@ def test_learning_threshold_tiny_reach():
     first, last = rets[0], sum(rets[-3:]) / 3
     assert first < -25.0  # the random policy wanders (~ -38)
     assert last > -12.0, rets
+
+
+def test_metrics_csv_rows_and_resume_truncation(tmp_path):
+    import pandas as pd
+
+    from riskloco.rl.config import EnvConfig, PolicyConfig, PPOConfig, RunnerConfig, TrainConfig
+    from riskloco.rl.runner import train
+
+    cfg = TrainConfig(
+        algo="ppo",
+        env=EnvConfig(id="riskloco/Tiny-v0", num_envs=8),
+        policy=PolicyConfig(hidden_dims=(8,)),
+        ppo=PPOConfig(num_steps=16, num_epochs=1, num_minibatches=1),
+        runner=RunnerConfig(
+            max_iterations=4,
+            save_interval=2,
+            log_dir=str(tmp_path),
+            run_name="m",
+            tensorboard=False,
+            progress=False,
+        ),
+    )
+    run = train(cfg)
+    m = pd.read_csv(run / "metrics.csv")
+    assert list(m["iteration"]) == [1, 2, 3, 4]
+    assert (m["env_steps"] == m["iteration"] * 16 * 8).all()
+    # resume from iteration 2 up to 3: rows 3, 4 of the first run are replaced
+    from dataclasses import replace
+
+    cfg2 = replace(
+        cfg,
+        runner=replace(
+            cfg.runner, max_iterations=3, resume=str(run / "checkpoints" / "ckpt_000002.pt")
+        ),
+    )
+    train(cfg2)
+    m2 = pd.read_csv(run / "metrics.csv")
+    assert list(m2["iteration"]) == [1, 2, 3]
