@@ -32,8 +32,8 @@ demo: $(STAMP) render-deps
 	$(BIN)/riskloco demo
 
 test: $(STAMP)
-	$(BIN)/ruff check riskloco tests benchmarks
-	$(BIN)/ruff format --check riskloco tests benchmarks
+	$(BIN)/ruff check riskloco tests benchmarks scripts
+	$(BIN)/ruff format --check riskloco tests benchmarks scripts
 	$(BIN)/python -m pytest -q -x
 
 test-slow: $(STAMP)
@@ -43,11 +43,11 @@ bench: $(STAMP)
 	$(BIN)/riskloco bench env
 
 lint: $(STAMP)
-	$(BIN)/ruff check riskloco tests benchmarks
+	$(BIN)/ruff check riskloco tests benchmarks scripts
 
 format: $(STAMP)
-	$(BIN)/ruff format riskloco tests benchmarks
-	$(BIN)/ruff check --fix riskloco tests benchmarks
+	$(BIN)/ruff format riskloco tests benchmarks scripts
+	$(BIN)/ruff check --fix riskloco tests benchmarks scripts
 
 clean:
 	rm -rf $(VENV) .pytest_cache .ruff_cache

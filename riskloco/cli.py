@@ -286,10 +286,7 @@ def _register_late() -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    try:
-        _register_late()
-    except ImportError:
-        pass
+    _register_late()
     try:
         tyro.extras.subcommand_cli_from_dict(COMMANDS, args=argv, prog="riskloco")
     except (ValueError, FileNotFoundError, RuntimeError) as e:

@@ -192,10 +192,70 @@ def reproduce(
     )
 
 
+def replay(
+    csv: tyro.conf.Positional[str],
+    scenario: str | None = None,
+    bandits: str = "eb-ucb,ucb1,thompson,sw-eb-ucb,cvar-ucb",
+    trials: int = 200,
+    blocks: int = 500,
+    out: str | None = None,
+    seed: int = 0,
+) -> None:
+    """Offline mode: replay bandits on logged returns (e.g. the robustness study's episode
+    CSV, filtered to one scenario) and compare their regret without re-simulating."""
+    from pathlib import Path
+
+    import pandas as pd
+
+    from riskloco.bandit import NAMES
+    from riskloco.bandit.offline import replay as run_replay
+    from riskloco.studies.common import atomic_write_csv, markdown_table
+
+    if not Path(csv).is_file():
+        raise ValueError(f"CSV not found: {csv}")
+    df = pd.read_csv(csv)
+    for col in ("policy", "return"):
+        if col not in df.columns:
+            raise ValueError(
+                f"{csv} needs columns 'policy' and 'return' (found {', '.join(df.columns)})"
+            )
+    if scenario is not None:
+        if "scenario" not in df.columns:
+            raise ValueError(f"{csv} has no 'scenario' column to filter on")
+        if scenario not in set(df["scenario"]):
+            found = ", ".join(sorted(set(df["scenario"])))
+            raise ValueError(f"scenario {scenario!r} not in {csv}; found: {found}")
+        df = df[df["scenario"] == scenario]
+    rows = []
+    for name in [b.strip() for b in bandits.split(",") if b.strip()]:
+        if name not in NAMES:
+            raise ValueError(f"unknown bandit {name!r}; valid: {', '.join(NAMES)}")
+        res = run_replay(df, name, n_trials=trials, n_blocks=blocks, seed=seed)
+        last = res.history[res.history["block"] == blocks - 1]
+        best = res.arm_means.idxmax()
+        rows.append(
+            {
+                "bandit": name,
+                "best arm": best,
+                "share on best at H": float((last["policy"] == best).mean()),
+                "regret at H": float(last["regret"].mean()),
+                "regret std": float(last["regret"].std(ddof=1)),
+                "pseudo-regret at H": float(last["pseudo_regret"].mean()),
+            }
+        )
+    table = pd.DataFrame(rows)
+    print(f"offline replay on {len(df)} logged returns, {trials} trials x {blocks} pulls")
+    print(markdown_table(table))
+    if out:
+        atomic_write_csv(table, out)
+        print(f"wrote {out}")
+
+
 COMMANDS = {
     "train": train,
     "export": export,
     "sweep": sweep,
     "select": select,
     "reproduce": reproduce,
+    "replay": replay,
 }

@@ -89,3 +89,41 @@ def test_train_tiny_env_and_export(capsys, tmp_path):
     assert ckpt.is_file()
     code, text = run(["export", str(ckpt), "--out", str(tmp_path / "p.onnx")], capsys)
     assert code == 0 and (tmp_path / "p.onnx").is_file()
+
+
+def test_offline_replay_on_a_logged_csv(capsys, tmp_path):
+    import numpy as np
+    import pandas as pd
+
+    rng = np.random.default_rng(0)
+    df = pd.DataFrame(
+        {
+            "policy": ["a"] * 200 + ["b"] * 200,
+            "scenario": "push",
+            "return": np.concatenate([rng.normal(1.0, 0.1, 200), rng.normal(2.0, 0.1, 200)]),
+        }
+    )
+    f = tmp_path / "ep.csv"
+    df.to_csv(f, index=False)
+    code, text = run(
+        [
+            "replay",
+            str(f),
+            "--scenario",
+            "push",
+            "--bandits",
+            "eb-ucb,ucb1",
+            "--trials",
+            "20",
+            "--blocks",
+            "100",
+            "--out",
+            str(tmp_path / "t.csv"),
+        ],
+        capsys,
+    )
+    assert code == 0
+    t = pd.read_csv(tmp_path / "t.csv")
+    assert set(t["best arm"]) == {"b"} and (t["share on best at H"] > 0.6).all()
+    code, text = run(["replay", str(f), "--scenario", "moon"], capsys)
+    assert code == 2 and "push" in text

@@ -78,6 +78,7 @@ class HardwareTask:
     time_limit_s: float
     course_m: float = 0.0  # flat: out-and-back distance
     swap_s: float = 0.0  # grass: reverse direction every swap_s
+    min_track_fraction: float = 0.5  # grass: share of the commanded path that must be walked
 
     def __post_init__(self) -> None:
         if self.scene not in SCENE_KINDS:
@@ -147,7 +148,9 @@ def run_task(
     :data:`TRIAL_COLUMNS`.
 
     ``success``: flat and ramp, the course completed without a fall within the time limit;
-    grass, on its feet at the time limit. ``time_s``: the completion time (flat, ramp) or
+    grass, on its feet at the time limit while tracking (the paper's "remained on its feet
+    while tracking commands"): the path walked is at least ``min_track_fraction`` of the
+    commanded one, so standing still does not count. ``time_s``: the completion time (flat, ramp) or
     the time-to-live (grass), i.e. when the trial ended: at completion, at a fall, or at
     the time limit. ``reward_per_s``: the env reward collected until then, per second.
     ``distance_m``: the path walked along x until then (sum of |dx|), which tells a trial
@@ -204,7 +207,11 @@ def run_task(
             break
     env.close()
     horizon = steps * dt
-    success = alive & done if task.scene in ("flat", "ramp") else alive.clone()
+    if task.scene in ("flat", "ramp"):
+        success = alive & done
+    else:  # on its feet *while tracking*: it must have walked half the commanded path
+        need = task.min_track_fraction * task.speed * horizon
+        success = alive & (distance >= need)
     t_end = torch.where(torch.isnan(t_end), horizon, t_end)
     return pd.DataFrame(
         {

@@ -60,11 +60,14 @@ def test_run_hardware_table_and_report(family, tmp_path):
     assert "| ramp | alpha=0.25 |" in md and "70" in md  # the paper's ramp number beside ours
 
 
-def test_grass_success_is_survival():
+def test_grass_success_is_survival_while_tracking():
     task = replace(TASKS["grass"], time_limit_s=LIMIT, swap_s=0.2)
     stand = run_task(_zero, task, trials=3)
     assert list(stand.columns) == list(TRIAL_COLUMNS)
-    assert stand["success"].all() and not stand["fell"].any()
+    # standing still survives but does not track: not a success
+    assert not stand["fell"].any() and not stand["success"].any()
+    lenient = run_task(_zero, replace(task, min_track_fraction=0.0), trials=3)
+    assert lenient["success"].all()
     assert np.allclose(stand["time_s"], LIMIT)  # time-to-live capped at the limit
     assert stand["distance_m"].between(0, 0.5).all()  # sways from its random initial velocity
     flail = run_task(_flail, replace(task, time_limit_s=2.0), trials=3)
