@@ -31,7 +31,7 @@ def evaluate(
     Args:
         checkpoints: checkpoint files (.pt) written by `riskloco train`.
         scenarios: 'all' (nominal + the paper's eight), 'paper', 'hardware', or a comma list.
-        protocol: 'paper' = 1000 worlds x 6000 steps, reset every 100; 'local' = 256 x 1000.
+        protocol: 'paper' = 1000 worlds x 6000 steps, reset every 100; 'local' = 128 x 1000.
         variant: contact model to evaluate on (sim-to-sim: train fast, judge accurate).
         cvar_alpha: CVaR levels to report.
         out: output folder.

@@ -4,7 +4,7 @@ Protocols (``--protocol``):
 
 ``paper``  the paper's: 1000 parallel worlds, 6000 control steps, state reset and
            re-randomised every 100 steps (episodes of 100 steps, about 60,000 per run)
-``local``  256 worlds, 1000 steps, 100-step episodes (about 2,560 episodes): fits 2 cores
+``local``  128 worlds, 1000 steps, 100-step episodes (about 1,280 episodes): fits 2 cores
 ``smoke``  32 worlds, 200 steps, 100-step episodes: seconds, for tests and CI
 ``demo``   64 worlds, 300 steps, 100-step episodes: what ``make demo`` runs
 
@@ -90,7 +90,7 @@ class EvalProtocol:
 
 PROTOCOLS: dict[str, EvalProtocol] = {
     "paper": EvalProtocol("paper", 1000, 6000, 100),
-    "local": EvalProtocol("local", 256, 1000, 100),
+    "local": EvalProtocol("local", 128, 1000, 100),
     "smoke": EvalProtocol("smoke", 32, 200, 100),
     "demo": EvalProtocol("demo", 64, 300, 100),
 }
