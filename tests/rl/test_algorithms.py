@@ -252,3 +252,19 @@ def test_cvar_ppo_dtilde_per_piece():
     _, _, ex2 = algo2.process_rollout(ro, adv, ret, 0.5)
     assert ex2["penalty"][:, 0].tolist() == pytest.approx([2.0, 1.0, 0.0, 0.0])
     assert algo2._samples.numel() == 4
+
+
+@pytest.mark.parametrize("algo", ["ppo", "cvar-ppo", "cppo", "capped-ppo", "dppo"])
+def test_every_algorithm_runs_on_the_go2_env(algo, tmp_path):
+    from riskloco.rl.config import EnvConfig, PolicyConfig, PPOConfig, RunnerConfig, TrainConfig
+    from riskloco.rl.runner import train
+
+    cfg = TrainConfig(
+        algo=algo,
+        env=EnvConfig(num_envs=16),
+        policy=PolicyConfig(hidden_dims=(16, 16)),
+        ppo=PPOConfig(num_steps=8, num_epochs=1, num_minibatches=2),
+        runner=RunnerConfig(max_iterations=3, log_dir=str(tmp_path), run_name=algo, tensorboard=False, progress=False),
+    )
+    run = train(cfg)
+    assert (run / "checkpoints" / "last.pt").is_file()
