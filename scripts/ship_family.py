@@ -49,7 +49,9 @@ def main(args: list[str]) -> None:
             "command": command,
             "iterations": int(raw["iteration"]),
             "env_steps": int(raw["env_steps"]),
-            "train_minutes": float((m["env_steps"].diff().fillna(m["env_steps"].iloc[0]) / m["steps_per_s"]).sum() / 60),
+            "train_minutes": float(
+                (m["env_steps"].diff().fillna(m["env_steps"].iloc[0]) / m["steps_per_s"]).sum() / 60
+            ),
             "walk_check": {
                 "tracking_error": wm.tracking_error,
                 "survival": wm.survival,

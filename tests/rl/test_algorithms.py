@@ -264,7 +264,13 @@ def test_every_algorithm_runs_on_the_go2_env(algo, tmp_path):
         env=EnvConfig(num_envs=16),
         policy=PolicyConfig(hidden_dims=(16, 16)),
         ppo=PPOConfig(num_steps=8, num_epochs=1, num_minibatches=2),
-        runner=RunnerConfig(max_iterations=3, log_dir=str(tmp_path), run_name=algo, tensorboard=False, progress=False),
+        runner=RunnerConfig(
+            max_iterations=3,
+            log_dir=str(tmp_path),
+            run_name=algo,
+            tensorboard=False,
+            progress=False,
+        ),
     )
     run = train(cfg)
     assert (run / "checkpoints" / "last.pt").is_file()

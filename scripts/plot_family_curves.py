@@ -1,0 +1,39 @@
+"""Training curves of the shipped family (8M env steps each, one seed) from the JSON records
+beside the checkpoints: results/family_training_curves.png."""
+
+from __future__ import annotations
+
+import json
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import pandas as pd  # noqa: E402
+
+from riskloco.policies import DIR, manifest  # noqa: E402
+from riskloco.studies.common import save_figure  # noqa: E402
+
+
+def main() -> None:
+    fig, axes = plt.subplots(1, 2, figsize=(10, 3.6))
+    for m in manifest():
+        rec = json.loads((DIR / m["file"].replace(".pt", ".json")).read_text())
+        c = pd.DataFrame(rec["curve"]).dropna()
+        for ax, col in zip(axes, ("mean_return", "cvar_return")):
+            ax.plot(c["env_steps"], c[col].rolling(10, min_periods=1).mean(), label=m["label"])
+    axes[0].set_ylabel("mean episode return (training)")
+    axes[1].set_ylabel("CVaR_0.25 of episode returns (training)")
+    for ax in axes:
+        ax.set_xlabel("env steps")
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8)
+    fig.suptitle(
+        "Shipped family: training curves, one seed each, 8M steps (smoothed over 10 iterations)"
+    )
+    fig.tight_layout()
+    print(save_figure(fig, "results/family_training_curves"))
+
+
+if __name__ == "__main__":
+    main()
