@@ -309,8 +309,12 @@ def _report(history, reference, prob, regret, bandit, block_steps, trials, names
             markdown_table(p),
             "",
             f"Best arm: **{best}**. Final cumulative regret {last['mean']:.2f} ± {last['std']:.2f} "
-            f"after {int(last['step'])} steps; 90% of trials on the best arm from step "
-            f"{'never' if np.isnan(conv) else int(conv)} on.",
+            f"after {int(last['step'])} steps; "
+            + (
+                "the trials never settled with 90% on the best arm."
+                if np.isnan(conv)
+                else f"90% of trials on the best arm from step {int(conv)} on."
+            ),
             "",
             f"![cumulative selection](cumulative_selection_{scene}.png) "
             f"![regret](regret_{scene}.png)",

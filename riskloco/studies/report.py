@@ -29,38 +29,60 @@ def _read(p: Path) -> str:
     return p.read_text() if p.is_file() else f"_(missing: {p.name})_\n"
 
 
+def _compare(a: float, a_ci: float, b: float, b_ci: float) -> str:
+    """'yes' when a > b beyond the 95% intervals, 'no' when b > a beyond them, else a tie."""
+    if a - b > a_ci + b_ci:
+        return "yes"
+    if b - a > a_ci + b_ci:
+        return "no"
+    return "tie (95% CIs overlap)"
+
+
 def robustness_claims(summary: pd.DataFrame, cvar_col: str = "cvar_0.25") -> pd.DataFrame:
-    """The paper's robustness claims, each checked on the measured summary."""
+    """The paper's robustness claims, each checked on the measured summary (differences
+    smaller than the summed 95% half-widths count as ties)."""
 
     def val(pol, scen, col):
         r = summary[(summary["policy"] == pol) & (summary["scenario"] == scen)]
-        return float(r[col].iloc[0]) if len(r) else float("nan")
+        if not len(r):
+            return float("nan"), float("nan")
+        ci = f"{col}_ci"
+        return float(r[col].iloc[0]), float(r[ci].iloc[0]) if ci in r else 0.0
 
     def best(scen, col):
         g = summary[summary["scenario"] == scen]
-        return g.loc[g[col].idxmax(), "policy"] if len(g) else "n/a"
+        if not len(g):
+            return "n/a", ""
+        i = g[col].idxmax()
+        top, ci = g.loc[i, col], g.loc[i, f"{col}_ci"] if f"{col}_ci" in g else 0.0
+        close = [
+            p
+            for p, v, c in zip(g["policy"], g[col], g.get(f"{col}_ci", 0.0))
+            if p != g.loc[i, "policy"] and top - v <= ci + c
+        ]
+        return g.loc[i, "policy"], (f" (tied with {', '.join(close)})" if close else "")
 
     rows = []
     for scen in ("brownian", "delay", "rough", "push"):
-        a, p = val("alpha=0.05", scen, "mean"), val("PPO", scen, "mean")
-        ac, pc = val("alpha=0.05", scen, cvar_col), val("PPO", scen, cvar_col)
+        (a, ai), (p, pi) = val("alpha=0.05", scen, "mean"), val("PPO", scen, "mean")
+        (ac, aci), (pc, pci) = val("alpha=0.05", scen, cvar_col), val("PPO", scen, cvar_col)
+        m, c = _compare(a, ai, p, pi), _compare(ac, aci, pc, pci)
         rows.append(
             {
                 "claim (paper)": f"{scen}: alpha=0.05 beats PPO on mean and CVaR",
-                "measured": f"mean {a:.2f} vs {p:.2f}; CVaR {ac:.2f} vs {pc:.2f}",
-                "holds here": "yes"
-                if (a > p and ac > pc)
-                else ("partly" if (a > p or ac > pc) else "no"),
+                "measured (95% CI)": f"mean {a:.2f}±{ai:.2f} vs {p:.2f}±{pi:.2f}; CVaR {ac:.2f}±{aci:.2f} vs {pc:.2f}±{pci:.2f}",
+                "holds here": f"mean: {m}; CVaR: {c}",
             }
         )
     for scen in ("brownian", "delay"):
-        a, p = val("alpha=0.05", scen, "mean"), val("PPO", scen, "mean")
-        ratio = a / p if p else float("nan")
+        (a, _), (p, _) = val("alpha=0.05", scen, "mean"), val("PPO", scen, "mean")
+        (ac, _), (pc, _) = val("alpha=0.05", scen, cvar_col), val("PPO", scen, cvar_col)
+        r, rc = (a / p if p else float("nan")), (ac / pc if pc else float("nan"))
         rows.append(
             {
-                "claim (paper)": f"{scen}: alpha=0.05 has nearly twice PPO's mean",
-                "measured": f"ratio {ratio:.2f}",
-                "holds here": "yes" if ratio >= 1.7 else "no",
+                "claim (paper)": f"{scen}: alpha=0.05 has nearly twice PPO's mean and CVaR",
+                "measured (95% CI)": f"ratio of means {r:.2f}, of CVaRs {rc:.2f}",
+                "holds here": "yes" if min(r, rc) >= 1.7 else "no",
             }
         )
     for scen, who in (
@@ -69,12 +91,13 @@ def robustness_claims(summary: pd.DataFrame, cvar_col: str = "cvar_0.25") -> pd.
         ("gain", "PPO"),
         ("incline", "PPO"),
     ):
-        b = best(scen, "mean")
+        b, tie = best(scen, "mean")
+        holds = "yes" if b == who else ("tie" if who in tie else "no")
         rows.append(
             {
                 "claim (paper)": f"{scen}: {who} performs best",
-                "measured": f"best by mean: {b}",
-                "holds here": "yes" if b == who else "no",
+                "measured (95% CI)": f"best by mean: {b}{tie}",
+                "holds here": holds,
             }
         )
     return pd.DataFrame(rows)
@@ -129,4 +152,7 @@ def write_report(out: Path, scale) -> Path:
         .replace("](cumulative_selection", "](bandit/cumulative_selection")
         .replace("](regret_", "](bandit/regret_"),
     ]
+    findings = out / "FINDINGS.md"
+    if findings.is_file():  # the developers' reading of the data, kept beside the numbers
+        lines += ["", findings.read_text()]
     return atomic_write_text(out / "REPORT.md", "\n".join(lines))
