@@ -53,7 +53,7 @@ def run_demo(
     t_ban = time.perf_counter() - t0
     clip = None
     if video:
-        print("\n[3/3] a 6 s clip of the first policy walking")
+        print(f"\n[3/3] a 6 s clip of {Path(ckpts[-1]).stem} walking at 0.5 m/s")
         try:
             from riskloco.deploy.play import play
             from riskloco.sim.render import check_backend
