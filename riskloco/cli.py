@@ -186,7 +186,6 @@ def bench(
 ) -> None:
     """Benchmarks that print measured figures: env throughput beside raw physics, the PPO
     update cost, bandit regret and decision cost."""
-    import importlib.util
     from pathlib import Path
 
     root = Path(__file__).resolve().parent.parent / "benchmarks"
@@ -204,10 +203,10 @@ def bench(
     path = root / f"bench_{what}.py"
     if not path.exists():
         raise ValueError(f"benchmark file {path} not found (benchmarks ship with the source tree)")
-    spec = importlib.util.spec_from_file_location(f"bench_{what}", path)
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    mod.main() if hasattr(mod, "main") else None
+    import subprocess
+
+    # each benchmark file has its own flags: run it as a script (`python benchmarks/bench_X.py --help`)
+    subprocess.run([sys.executable, str(path)], check=True)
 
 
 def play(
