@@ -7,7 +7,6 @@ the base. The video (``.mp4`` or ``.gif``) is rendered offscreen (see
 
 from __future__ import annotations
 
-from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -28,22 +27,18 @@ def play_trajectory(
     """Run the policy (zero action when ``checkpoint`` is None) for ``seconds``; returns
     ``(env, qpos[T, 19])``, the states at the start of every control step (a fall resets
     the world and the clip goes on)."""
-    from riskloco.envs.config import VelocityEnvConfig
-    from riskloco.envs.mdp.observations import obs_slices
+    from riskloco.envs.config import evaluation_config
     from riskloco.envs.velocity import VelocityEnv
 
     if not seconds > 0:
         raise ValueError(f"seconds must be > 0, got {seconds}")
-    base = VelocityEnvConfig()
-    cfg = replace(
-        base,
-        num_envs=1,
+    cfg = evaluation_config(
+        1,
         seed=seed,
+        variant=variant,
         scenario=scenario,
         episode_length_s=seconds + 1.0,
-        sim=replace(base.sim, variant=variant),
-        commands=replace(base.commands, curriculum=False, resample_s=1e9),
-        randomization=replace(base.randomization, yaw_range=(0.0, 0.0), xy_range=0.0),
+        scripted_commands=True,
     )
     env = VelocityEnv(cfg)
     if checkpoint is not None:
@@ -57,12 +52,10 @@ def play_trajectory(
 
     obs, _, _ = env.reset()
     cmd = torch.tensor([[float(vx), 0.0, 0.0]])
-    sl = obs_slices()["velocity_command"]
     steps = max(1, int(round(seconds / env.control_dt)))
     qpos = np.empty((steps, 19))
     for k in range(steps):
-        env.commands_mgr.commands[:] = cmd
-        obs[:, sl] = cmd
+        env.set_commands(cmd, obs)
         f = env.frame
         qpos[k] = torch.cat([f.base_pos_w[0], f.base_quat_w[0], f.joint_pos[0]]).numpy()
         obs, *_ = env.step(policy(obs))

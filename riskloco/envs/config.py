@@ -209,6 +209,43 @@ class VelocityEnvConfig:
             raise ValueError(f"commands.resample_s must be > 0, got {c.resample_s}")
 
 
+def evaluation_config(
+    num_envs: int,
+    *,
+    seed: int = 0,
+    variant: str = "fast",
+    scenario: str = "nominal",
+    episode_length_s: float | None = None,
+    scripted_commands: bool = False,
+    base: VelocityEnvConfig | None = None,
+) -> VelocityEnvConfig:
+    """The training MDP set up for evaluation: ``num_envs`` worlds on the ``variant``
+    contacts in ``scenario``, commands over the full range (no curriculum).
+
+    ``episode_length_s`` replaces the time-out when given. ``scripted_commands``: commands
+    never resample and every robot starts at the origin facing +x, for tasks that write the
+    commands themselves each step (:meth:`VelocityEnv.set_commands`).
+    """
+    from dataclasses import replace
+
+    cfg = base or VelocityEnvConfig()
+    commands = replace(cfg.commands, curriculum=False)
+    randomization = cfg.randomization
+    if scripted_commands:
+        commands = replace(commands, resample_s=1e9)
+        randomization = replace(randomization, yaw_range=(0.0, 0.0), xy_range=0.0)
+    return replace(
+        cfg,
+        num_envs=num_envs,
+        seed=seed,
+        scenario=scenario,
+        episode_length_s=cfg.episode_length_s if episode_length_s is None else episode_length_s,
+        sim=replace(cfg.sim, variant=variant),
+        commands=commands,
+        randomization=randomization,
+    )
+
+
 def _check_range(name: str, lo: float, hi: float, allowed: tuple[float, float]) -> None:
     if not (allowed[0] <= lo <= hi <= allowed[1]):
         raise ValueError(
@@ -226,4 +263,5 @@ __all__ = [
     "SceneConfig",
     "TerminationConfig",
     "VelocityEnvConfig",
+    "evaluation_config",
 ]

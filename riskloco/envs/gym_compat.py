@@ -18,6 +18,8 @@ from typing import Any
 import numpy as np
 import torch
 
+from riskloco.envs.tiny import EpisodeTracker
+
 __all__ = ["GymBatchedEnv", "make_gym_batched"]
 
 
@@ -62,16 +64,14 @@ class GymBatchedEnv:
         self._low = torch.as_tensor(low.reshape(-1), dtype=torch.float32)
         self._high = torch.as_tensor(high.reshape(-1), dtype=torch.float32)
         self._act_dtype = act_space.dtype
-        self._ep_ret = torch.zeros(self.num_envs)
-        self._ep_len = torch.zeros(self.num_envs, dtype=torch.long)
+        self._episodes = EpisodeTracker(self.num_envs)
 
     def _obs(self, obs: np.ndarray) -> torch.Tensor:
         return torch.as_tensor(np.asarray(obs, dtype=np.float32).reshape(self.num_envs, -1))
 
     def reset(self, seed: int | None = None):
         obs, _info = self.vec.reset(seed=seed)
-        self._ep_ret.zero_()
-        self._ep_len.zero_()
+        self._episodes.reset()
         o = self._obs(obs)
         return o, o.clone(), {}
 
@@ -94,16 +94,7 @@ class GymBatchedEnv:
             )
             final[torch.as_tensor(idx)] = torch.as_tensor(fin)
         out_info: dict[str, Any] = {"final_critic_obs": final, "log": {}}
-        self._ep_ret += reward
-        self._ep_len += 1
-        done = terminated | truncated
-        if bool(done.any()):
-            out_info["episode"] = {
-                "return": self._ep_ret[done].clone(),
-                "length": self._ep_len[done].clone(),
-            }
-            self._ep_ret[done] = 0.0
-            self._ep_len[done] = 0
+        self._episodes.step(reward, terminated | truncated, out_info)
         return o, o.clone(), reward, terminated, truncated, out_info
 
     def close(self) -> None:

@@ -67,7 +67,10 @@ def make_batched(env_id: str, num_envs: int, seed: int = 0, **kwargs: Any) -> An
     return _REGISTRY[env_id](num_envs=num_envs, seed=seed, **kwargs)
 
 
-class _EpisodeTracker:
+class EpisodeTracker:
+    """Running undiscounted return and length per world; puts the ended episodes in
+    ``info["episode"]`` (the batched-env contract) and restarts their counters."""
+
     def __init__(self, n: int):
         self.ret = torch.zeros(n)
         self.len = torch.zeros(n, dtype=torch.long)
@@ -80,6 +83,10 @@ class _EpisodeTracker:
             self.ret[done] = 0.0
             self.len[done] = 0
 
+    def reset(self) -> None:
+        self.ret.zero_()
+        self.len.zero_()
+
 
 class _TinyBase:
     device = torch.device("cpu")
@@ -90,7 +97,7 @@ class _TinyBase:
         self.num_envs = int(num_envs)
         self.seed = int(seed)
         self.gen = torch.Generator().manual_seed(self.seed)
-        self.tracker = _EpisodeTracker(self.num_envs)
+        self.tracker = EpisodeTracker(self.num_envs)
 
     def _rand(self, *shape: int) -> torch.Tensor:
         return torch.rand(*shape, generator=self.gen)
@@ -150,7 +157,7 @@ class TinyReachEnv(_TinyBase):
         if seed is not None:
             self.gen.manual_seed(int(seed))
         self._reset_ids(torch.ones(self.num_envs, dtype=torch.bool))
-        self.tracker = _EpisodeTracker(self.num_envs)
+        self.tracker = EpisodeTracker(self.num_envs)
         obs, cobs = self._obs()
         return obs, cobs, {}
 
@@ -243,7 +250,7 @@ class RiskChoiceEnv(_TinyBase):
             self.gen.manual_seed(int(seed))
         self.phase.zero_()
         self.c.zero_()
-        self.tracker = _EpisodeTracker(self.num_envs)
+        self.tracker = EpisodeTracker(self.num_envs)
         obs, cobs = self._obs()
         return obs, cobs, {}
 

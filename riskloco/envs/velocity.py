@@ -82,6 +82,7 @@ class VelocityEnv:
             self.friction = lo + (hi - lo) * torch.rand(n, generator=self.gen)
             self.sim.set_friction(self.friction)
         self.noise_scale = obs_terms.noise_scale_vector(cfg.noise)
+        self._cmd_slice = obs_terms.obs_slices()["velocity_command"]
         self.reward_weights = {k: v for k, v in cfg.rewards.weights().items() if v != 0.0}
         self.max_tracking = cfg.rewards.track_lin_vel_xy * self.max_episode_steps * self.control_dt
         # buffers
@@ -179,6 +180,18 @@ class VelocityEnv:
         info["log"] = log
         obs, critic = self._observations()
         return obs, critic, reward, terminated, truncated, info
+
+    def set_commands(
+        self, commands: torch.Tensor, obs: torch.Tensor | None = None
+    ) -> torch.Tensor | None:
+        """Replace every world's velocity command (scripted tasks: see
+        :func:`riskloco.envs.config.evaluation_config`); with ``obs``, the command entries of
+        that observation (noise-free) are overwritten too, in place, and it is returned."""
+        self.commands_mgr.commands[:] = commands
+        if obs is None:
+            return None
+        obs[:, self._cmd_slice] = self.commands_mgr.commands
+        return obs
 
     def close(self) -> None:
         pass

@@ -27,7 +27,7 @@ import numpy as np
 import pandas as pd
 import torch
 
-from riskloco.envs.config import VelocityEnvConfig
+from riskloco.envs.config import VelocityEnvConfig, evaluation_config
 from riskloco.envs.scenarios import check_scenario
 from riskloco.studies.common import (
     atomic_write_csv,
@@ -77,14 +77,7 @@ def bandit_env_config(
     scene: str, num_envs: int, variant: str = "fast", seed: int = 0
 ) -> VelocityEnvConfig:
     """The env of one bandit scene (see the module docstring), ``num_envs`` worlds."""
-    base = VelocityEnvConfig()
-    base = replace(
-        base,
-        num_envs=num_envs,
-        seed=seed,
-        sim=replace(base.sim, variant=variant),
-        commands=replace(base.commands, curriculum=False),
-    )
+    base = evaluation_config(num_envs, seed=seed, variant=variant)
     if scene in BANDIT_SCENES:
         return BANDIT_SCENES[scene](base)
     check_scenario(scene)

@@ -21,14 +21,14 @@ import os
 import time
 import warnings
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 import pandas as pd
 import torch
 
-from riskloco.envs.config import VelocityEnvConfig
+from riskloco.envs.config import VelocityEnvConfig, evaluation_config
 from riskloco.envs.scenarios import check_scenario
 
 __all__ = [
@@ -116,15 +116,13 @@ def eval_env_config(
     check_scenario(scenario)
     protocol = get_protocol(protocol)
     cfg = base or VelocityEnvConfig()
-    dt = cfg.sim.dt * cfg.sim.decimation
-    return replace(
-        cfg,
-        num_envs=protocol.num_envs,
+    return evaluation_config(
+        protocol.num_envs,
         seed=seed,
+        variant=variant,
         scenario=scenario,
-        episode_length_s=protocol.episode_steps * dt,
-        sim=replace(cfg.sim, variant=variant),
-        commands=replace(cfg.commands, curriculum=False),
+        episode_length_s=protocol.episode_steps * cfg.control_dt,
+        base=cfg,
     )
 
 

@@ -27,8 +27,7 @@ import numpy as np
 import pandas as pd
 import torch
 
-from riskloco.envs.config import VelocityEnvConfig
-from riskloco.envs.mdp.observations import obs_slices
+from riskloco.envs.config import VelocityEnvConfig, evaluation_config
 from riskloco.studies.common import (
     atomic_write_csv,
     atomic_write_text,
@@ -105,17 +104,15 @@ TASKS: dict[str, HardwareTask] = {
 def task_env_config(task: HardwareTask, trials: int, variant: str, seed: int) -> VelocityEnvConfig:
     """The env of one task: ``trials`` worlds in ``task.scene``, facing +x at the origin,
     training randomisation of gains and joint state, no time-out inside the task."""
-    base = VelocityEnvConfig()
-    return replace(
-        base,
-        num_envs=trials,
+    cfg = evaluation_config(
+        trials,
         seed=seed,
+        variant=variant,
         scenario=task.scene,
         episode_length_s=task.time_limit_s + 10.0,
-        sim=replace(base.sim, variant=variant),
-        commands=replace(base.commands, curriculum=False, resample_s=1e9, standing_fraction=0.0),
-        randomization=replace(base.randomization, yaw_range=(0.0, 0.0), xy_range=0.0),
+        scripted_commands=True,
     )
+    return replace(cfg, commands=replace(cfg.commands, standing_fraction=0.0))
 
 
 def _yaw(quat: torch.Tensor) -> torch.Tensor:
@@ -164,7 +161,6 @@ def run_task(
     obs, _, _ = env.reset()
     n = env.num_envs
     dt = env.control_dt
-    cmd_sl = obs_slices()["velocity_command"]
     ramp_end = _ramp_end(env) if task.scene == "ramp" else float("nan")
     phase = torch.zeros(n, dtype=torch.long)  # flat: 0 out, 1 back
     alive = torch.ones(n, dtype=torch.bool)  # not fallen
@@ -178,8 +174,7 @@ def run_task(
     steps = max(1, int(math.floor(task.time_limit_s / dt + 1e-9)))
     for k in range(steps):
         cmd = _commands(task, frame, phase, k * dt)
-        env.commands_mgr.commands[:] = cmd
-        obs[:, cmd_sl] = cmd
+        env.set_commands(cmd, obs)
         obs, _, rew, term, _, _ = env.step(policy(obs))
         t_now = (k + 1) * dt
         live = alive & ~done

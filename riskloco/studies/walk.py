@@ -10,11 +10,11 @@ drawn from the full training range (|vx|, |vy|, |yaw rate| up to 1), determinist
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
 import torch
 
-from riskloco.envs.config import VelocityEnvConfig
+from riskloco.envs.config import evaluation_config
 
 MAX_TRACKING_ERROR = 0.25
 MIN_SURVIVAL = 0.95
@@ -45,15 +45,7 @@ def walk_metrics(
 ) -> WalkMetrics:
     from riskloco.envs.velocity import VelocityEnv
 
-    base = VelocityEnvConfig()
-    cfg = replace(
-        base,
-        num_envs=num_worlds,
-        seed=seed,
-        episode_length_s=seconds,
-        sim=replace(base.sim, variant=variant),
-        commands=replace(base.commands, curriculum=False),
-    )
+    cfg = evaluation_config(num_worlds, seed=seed, variant=variant, episode_length_s=seconds)
     env = VelocityEnv(cfg)
     obs, _, _ = env.reset()
     steps = env.max_episode_steps
