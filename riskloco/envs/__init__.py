@@ -41,10 +41,7 @@ def batched_ids() -> list[str]:
 
 
 def _load_tiny() -> None:
-    try:
-        import riskloco.envs.tiny  # noqa: F401  (registers its ids)
-    except ImportError:  # pragma: no cover
-        pass
+    import riskloco.envs.tiny  # noqa: F401  (registers its ids; imported late: it imports us)
 
 
 def make_env(env_id: str = GO2_ENV_ID, num_envs: int = 1, seed: int = 0, **kwargs):

@@ -21,10 +21,11 @@ Both keep their full state in ``state_dict()`` (``supports_exact_resume = True``
 
 from __future__ import annotations
 
-from collections.abc import Callable
 from typing import Any
 
 import torch
+
+from riskloco.envs import batched_ids, make_env, register_batched
 
 __all__ = [
     "register_batched",
@@ -35,36 +36,22 @@ __all__ = [
     "RiskChoiceEnv",
 ]
 
-_REGISTRY: dict[str, Callable[..., Any]] = {}
-
-
-def register_batched(env_id: str, ctor: Callable[..., Any]) -> None:
-    """Register ``ctor(num_envs=..., seed=..., **kwargs)`` under ``env_id`` (here and, when it
-    exists, in ``riskloco.envs``' registry that ``make_env`` reads)."""
-    _REGISTRY[env_id] = ctor
-    try:
-        import riskloco.envs as _envs
-
-        pkg_register = getattr(_envs, "register_batched", None)
-        if pkg_register is not None and pkg_register is not register_batched:
-            pkg_register(env_id, ctor)
-    except ImportError:  # pragma: no cover
-        pass
-
 
 def is_registered(env_id: str) -> bool:
-    return env_id in _REGISTRY
+    """Whether ``env_id`` is in the batched-env registry of :mod:`riskloco.envs`."""
+    return env_id in batched_ids()
 
 
 def registered_ids() -> list[str]:
-    return sorted(_REGISTRY)
+    return batched_ids()
 
 
 def make_batched(env_id: str, num_envs: int, seed: int = 0, **kwargs: Any) -> Any:
-    """Build a registered batched env."""
-    if env_id not in _REGISTRY:
+    """Build a registered batched env (:func:`riskloco.envs.make_env` restricted to the
+    registry: an unknown id is a KeyError, never a gymnasium lookup)."""
+    if not is_registered(env_id):
         raise KeyError(f"no batched env {env_id!r}; registered: {registered_ids()}")
-    return _REGISTRY[env_id](num_envs=num_envs, seed=seed, **kwargs)
+    return make_env(env_id, num_envs=num_envs, seed=seed, **kwargs)
 
 
 class EpisodeTracker:

@@ -87,22 +87,12 @@ def default_run_name(cfg: TrainConfig) -> str:
 
 
 def make_train_env(cfg: TrainConfig) -> Any:
-    """Build the env named by cfg.env.id: riskloco ids through ``riskloco.envs.make_env`` (or
-    the tiny registry), anything else through gymnasium.make_vec + gym_compat."""
+    """Build the env named by cfg.env.id with :func:`riskloco.envs.make_env`: riskloco ids
+    from its registry, anything else through gymnasium.make_vec + gym_compat."""
+    from riskloco.envs import make_env
+
     e = cfg.env
-    try:
-        from riskloco.envs import make_env
-    except ImportError:  # pragma: no cover - until the env package exists
-        make_env = None
-    if make_env is not None:
-        return make_env(e.id, num_envs=e.num_envs, seed=cfg.seed, **e.kwargs)
-    from riskloco.envs.tiny import is_registered, make_batched
-
-    if is_registered(e.id):
-        return make_batched(e.id, e.num_envs, cfg.seed, **e.kwargs)
-    from riskloco.envs.gym_compat import make_gym_batched
-
-    return make_gym_batched(e.id, num_envs=e.num_envs, seed=cfg.seed, **e.kwargs)
+    return make_env(e.id, num_envs=e.num_envs, seed=cfg.seed, **e.kwargs)
 
 
 def env_spec_of(env: Any, cfg: TrainConfig) -> dict:
