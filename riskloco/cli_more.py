@@ -355,6 +355,7 @@ def sweep(
     address: str | None = None,
     cpus_per_trial: float = 2.0,
     max_retries: int = 2,
+    share_warmup: bool = True,
 ) -> None:
     """Train a grid (algorithms x alphas x seeds) on the Go2: one trial after another here, or
     as Ray tasks (`--backend ray`, a cluster with `--address`). Finished trials (same config,
@@ -372,6 +373,10 @@ def sweep(
         address: Ray cluster address, e.g. 'auto' or 'ray://head:10001' (implies --backend ray).
         cpus_per_trial: CPUs Ray reserves per trial.
         max_retries: retries of a failing trial.
+        share_warmup: train each seed's PPO trial first and start its CVaR-PPO trials from
+            PPO's checkpoint at the end of lambda's warm-up (150 iterations on the Go2), which
+            is what those trials' first 150 updates are (docs/risk.md); saves about 3.7M env
+            steps per CVaR-PPO trial at 1024 envs.
     """
     from riskloco.sweep import make_grid, run_sweep
 
@@ -393,6 +398,7 @@ def sweep(
         address=address,
         cpus_per_trial=cpus_per_trial,
         max_retries=max_retries,
+        share_warmup=share_warmup,
     )
     failed = [k for k, v in status.items() if v["status"] == "failed"]
     print(f"{len(status) - len(failed)}/{len(status)} trials done; status in {root}/sweep.json")

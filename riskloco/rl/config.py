@@ -35,6 +35,9 @@ __all__ = [
     "env_config",
     "policy_alpha",
     "config_hash",
+    "shaping_dict",
+    "warmup_iters",
+    "GO2_WARMUP_ITERS",
     "PolicyConfig",
     "PPOConfig",
     "RiskConfig",
@@ -609,15 +612,45 @@ def config_to_dict(cfg: Any) -> Any:
     return cfg
 
 
-def config_hash(cfg: TrainConfig) -> str:
-    """SHA-256 (16 hex digits) of everything that shapes the trained result apart from its
-    length: the config without ``total_steps`` (a longer run of the same config extends it)
-    and without the runner block (log folder, progress bar, save interval, ...)."""
+#: lambda's warm-up on the Go2 task (iterations) when --risk.lagrangian.lam-warmup-iters is
+#: not given: about when PPO first walks there (docs/risk.md)
+GO2_WARMUP_ITERS = 150
+
+
+def warmup_iters(cfg: TrainConfig) -> int:
+    """The lambda warm-up in iterations: the configured value, else the task's default
+    (:data:`GO2_WARMUP_ITERS` on the Go2, 0 on every other env)."""
+    w = cfg.risk.lagrangian.lam_warmup_iters
+    if w is not None:
+        return int(w)
+    return GO2_WARMUP_ITERS if cfg.env.id == GO2_ENV_ID else 0
+
+
+def shaping_dict(cfg: TrainConfig) -> dict[str, Any]:
+    """The settings that shape the trained result apart from its length, canonical: the config
+    without ``total_steps`` and the runner block (log folder, progress bar, save interval, ...),
+    without the blocks the algorithm does not read (``risk`` for PPO, ``capped`` but for capped
+    PPO, ``dppo`` but for DPPO), and with lambda's warm-up resolved to its value (a default of
+    ``None`` and the task's default written out are the same run)."""
     d = config_to_dict(cfg)
     d.pop("runner", None)
     d.pop("total_steps", None)
     d.get("env", {}).pop("seed", None)  # the Go2 copy of --seed
-    text = json.dumps(d, sort_keys=True, default=str)
+    if cfg.algo == "ppo":
+        d.pop("risk", None)
+    else:
+        d["risk"]["lagrangian"]["lam_warmup_iters"] = warmup_iters(cfg)
+    if cfg.algo != "capped-ppo":
+        d.pop("capped", None)
+    if cfg.algo != "dppo":
+        d.pop("dppo", None)
+    return d
+
+
+def config_hash(cfg: TrainConfig) -> str:
+    """SHA-256 (16 hex digits) of :func:`shaping_dict`: two configs with the same hash train
+    the same policy (a longer run of the same config extends it)."""
+    text = json.dumps(shaping_dict(cfg), sort_keys=True, default=str)
     return hashlib.sha256(text.encode()).hexdigest()[:16]
 
 

@@ -110,10 +110,10 @@ SCALES: dict[str, Scale] = {
     ),
     "local": Scale(
         name="local",
-        alphas=(0.05, 0.25),
-        seeds=1,
+        alphas=(0.05, 0.1, 0.25, 0.5, 0.75),
+        seeds=2,
         num_envs=1024,
-        family_steps=8_000_000,
+        family_steps=10_000_000,
         study_seeds=3,
         study_steps=500_000,
         study_envs=512,

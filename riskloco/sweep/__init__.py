@@ -21,8 +21,8 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any, Literal
 
-from riskloco.io import atomic_write_json, check_output_dir
-from riskloco.rl.checkpoint import CheckpointError, load_checkpoint
+from riskloco.io import atomic_write_json, atomic_write_text, check_output_dir
+from riskloco.rl.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
 from riskloco.rl.config import (
     ALGORITHMS,
     TrainConfig,
@@ -30,6 +30,7 @@ from riskloco.rl.config import (
     config_hash,
     config_to_dict,
     policy_alpha,
+    warmup_iters,
 )
 from riskloco.rl.risk import check_alpha
 from riskloco.rl.runner import train
@@ -43,6 +44,8 @@ __all__ = [
     "is_finished",
     "run_trial",
     "run_sweep",
+    "warm_start",
+    "warmup_source",
 ]
 
 MARKER = "DONE"
@@ -120,11 +123,85 @@ def is_finished(root: str | Path, trial: Trial, base: TrainConfig) -> bool:
     return _marker_ok(Path(root) / trial.name, cfg)
 
 
-def run_trial(cfg: TrainConfig | dict, fail_marker: str | None = None) -> dict[str, Any]:
+def warmup_source(cfg: TrainConfig, ppo_cfg: TrainConfig | None) -> Path | None:
+    """The PPO checkpoint a CVaR-PPO trial ``cfg`` can start from (module docstring), or None.
+
+    ``ppo_cfg`` is the sweep's PPO trial of the same seed (None: the sweep has none). The
+    source is ``ppo_cfg``'s ``ckpt_{W:06d}.pt`` when ``cfg`` is CVaR-PPO with a warm-up of W
+    > 0 iterations, the two configs agree on everything but the algorithm and the risk block
+    (same :func:`config_hash` as PPO) and the PPO run saves a checkpoint at iteration W inside
+    both runs' lengths. The file need not exist yet (the PPO trial may still be to train).
+    """
+    if ppo_cfg is None or cfg.algo != "cvar-ppo" or ppo_cfg.algo != "ppo":
+        return None
+    w = warmup_iters(cfg)
+    if w <= 0 or w % ppo_cfg.runner.save_interval != 0:
+        return None
+    if w > min(cfg.num_iterations, ppo_cfg.num_iterations):
+        return None
+    if config_hash(replace(cfg, algo="ppo")) != config_hash(ppo_cfg):
+        return None
+    run = Path(ppo_cfg.runner.log_dir) / str(ppo_cfg.runner.run_name)
+    return run / "checkpoints" / f"ckpt_{w:06d}.pt"
+
+
+def warm_start(ppo_checkpoint: str | Path, cfg: TrainConfig) -> Path:
+    """Start the CVaR-PPO run ``cfg`` from a PPO run's checkpoint at the end of the warm-up;
+    returns the new run's ``last.pt`` (resume it to train on).
+
+    The new checkpoint is the PPO one (weights, optimiser, normalisers, RNG, env state,
+    iteration, env steps) with ``cfg`` as its config and a fresh risk state, which is the
+    state a CVaR-PPO run has when its warm-up ends. The PPO run's ``metrics.csv`` rows up to
+    the warm-up (they are the new run's warm-up iterations) are copied in and a
+    ``WARM_START`` file names the source. Raises ValueError when the checkpoint is not that
+    PPO run's at iteration W, or the run folder already holds a checkpoint.
+    """
+    src = Path(ppo_checkpoint)
+    ck = load_checkpoint(src)
+    w = warmup_iters(cfg)
+    if ck.get("algo") != "ppo":
+        raise ValueError(f"{src}: expected a PPO checkpoint, got algo={ck.get('algo')!r}")
+    if int(ck["iteration"]) != w:
+        raise ValueError(f"{src}: iteration {ck['iteration']}, the warm-up ends at {w}")
+    if config_hash(config_from_dict(ck["config"])) != config_hash(replace(cfg, algo="ppo")):
+        raise ValueError(f"{src}: its PPO run differs from {cfg.runner.run_name} beyond the risk")
+    run = Path(cfg.runner.log_dir) / str(cfg.runner.run_name)
+    last = run / "checkpoints" / "last.pt"
+    if last.exists():
+        raise ValueError(f"{run} already holds a run ({last})")
+    ck["algo"] = cfg.algo
+    ck["config"] = config_to_dict(replace(cfg, runner=replace(cfg.runner, resume=None)))
+    ck["algo_state"] = {}
+    ck["name"] = run.name
+    rs = ck.get("runner_state") or {}
+    if "algo_runtime" in rs:
+        rs["algo_runtime"] = {}
+    (run / "checkpoints").mkdir(parents=True, exist_ok=True)
+    metrics = src.parent.parent / "metrics.csv"
+    if metrics.is_file():
+        lines = metrics.read_text().splitlines(keepends=True)
+        keep = [
+            ln
+            for ln in lines[1:]
+            if ln.split(",", 1)[0].isdigit() and int(ln.split(",", 1)[0]) <= w
+        ]
+        atomic_write_text(run / "metrics.csv", "".join(lines[:1] + keep))
+    atomic_write_text(
+        run / "WARM_START",
+        f"warm-started from {src.resolve()} (PPO, iteration {w}, {ck['env_steps']} env steps)\n",
+    )
+    save_checkpoint(last, ck)
+    return last
+
+
+def run_trial(
+    cfg: TrainConfig | dict, fail_marker: str | None = None, warm_from: str | None = None
+) -> dict[str, Any]:
     """Train one trial to its configured steps and write its DONE marker; the body every
     backend runs. Resumes from the run folder's ``last.pt`` when it holds the same config
-    (a crashed or interrupted trial goes on where it stopped). Returns ``{"run_dir",
-    "seconds", "env_steps", "resumed"}``.
+    (a crashed or interrupted trial goes on where it stopped); otherwise, with ``warm_from``
+    (a PPO checkpoint from :func:`warmup_source`) present, starts from it (:func:`warm_start`).
+    Returns ``{"run_dir", "seconds", "env_steps", "resumed", "warm_start"}``.
 
     ``fail_marker`` (tests): fail once, leaving that file, then succeed on the retry.
     """
@@ -139,6 +216,7 @@ def run_trial(cfg: TrainConfig | dict, fail_marker: str | None = None) -> dict[s
             raise RuntimeError(f"injected failure (marker {m})")
     last = run_dir / "checkpoints" / "last.pt"
     resumed = False
+    started_from = None
     if last.is_file():
         try:
             ck = load_checkpoint(last)
@@ -147,6 +225,11 @@ def run_trial(cfg: TrainConfig | dict, fail_marker: str | None = None) -> dict[s
                 resumed = True
         except CheckpointError:
             pass  # a damaged last.pt: train the trial again from the start
+    if not resumed and not last.exists() and warm_from is not None and Path(warm_from).is_file():
+        cfg = replace(cfg, runner=replace(cfg.runner, resume=str(warm_start(warm_from, cfg))))
+        started_from = str(warm_from)
+    elif resumed and (run_dir / "WARM_START").is_file():
+        started_from = (run_dir / "WARM_START").read_text().strip()
     t0 = time.time()
     run_dir = Path(train(cfg))
     secs = time.time() - t0
@@ -164,9 +247,16 @@ def run_trial(cfg: TrainConfig | dict, fail_marker: str | None = None) -> dict[s
             "total_steps": cfg.total_steps,
             "iterations": int(ck["iteration"]),
             "seconds": secs,
+            "warm_start": started_from,
         },
     )
-    return {"run_dir": str(run_dir), "seconds": secs, "env_steps": steps, "resumed": resumed}
+    return {
+        "run_dir": str(run_dir),
+        "seconds": secs,
+        "env_steps": steps,
+        "resumed": resumed,
+        "warm_start": started_from,
+    }
 
 
 _ANSI = re.compile(r"\x1b\[[0-9;?]*[A-Za-z]")
@@ -193,6 +283,7 @@ def run_sweep(
     fail_once: Sequence[str] = (),
     log: Callable[[str], Any] = print,
     progress: bool = True,
+    share_warmup: bool = True,
 ) -> dict[str, dict]:
     """Run ``trials`` (derived from ``base_cfg`` by :func:`trial_config`) on ``backend``;
     returns ``{trial name: status}`` and writes ``sweep.json`` (atomically) in ``root``.
@@ -209,6 +300,8 @@ def run_sweep(
         fail_once: trial names that fail on their first try (tests).
         log: where messages go.
         progress: print progress lines with an ETA.
+        share_warmup: start CVaR-PPO trials from their seed's PPO trial at the end of the
+            warm-up (module docstring); PPO trials are then trained first.
     """
     root = Path(root)
     check_output_dir(root, "sweep folder")
@@ -237,6 +330,16 @@ def run_sweep(
     marker = {
         t.name: (str(root / f".fail_once_{t.name}") if t.name in fail_once else None) for t in todo
     }
+    warm: dict[str, str | None] = {t.name: None for t in todo}
+    if share_warmup:
+        ppo_cfg = {t.seed: cfgs[t.name] for t in trials if t.algo == "ppo"}
+        for t in todo:
+            src = warmup_source(cfgs[t.name], ppo_cfg.get(t.seed))
+            warm[t.name] = None if src is None else str(src)
+        todo.sort(key=lambda t: t.algo != "ppo")  # stable: the PPO trials first
+        n = sum(v is not None for v in warm.values())
+        if n:
+            log(f"shared warm-up: {n} CVaR-PPO trial(s) start from their seed's PPO trial")
 
     def finish(t: Trial, res: dict | None, err: BaseException | None, tries: int) -> None:
         if err is None:
@@ -257,7 +360,9 @@ def run_sweep(
             log(f"training {t.name} ({cfgs[t.name].total_steps:,} env steps)")
             for attempt in range(1, max_retries + 2):
                 try:
-                    res = run_trial(cfgs[t.name], marker[t.name])
+                    res = run_trial(cfgs[t.name], marker[t.name], warm[t.name])
+                    if warm[t.name] and not res["warm_start"]:
+                        log(f"{t.name}: no PPO checkpoint at {warm[t.name]}; trained in full")
                 except (KeyboardInterrupt, SystemExit):
                     raise
                 except Exception as e:  # noqa: BLE001 - reported, retried, the others go on
@@ -269,12 +374,19 @@ def run_sweep(
                     finish(t, res, None, attempt)
                 break
     elif todo:
-        _run_ray(todo, cfgs, marker, address, cpus_per_trial, max_retries, root, finish, log)
+        # with a shared warm-up the PPO trials run first, then the rest (which start from them)
+        first = [t for t in todo if t.algo == "ppo"] if any(warm.values()) else todo
+        rest = [t for t in todo if t not in first]
+        for part in (first, rest):
+            if part:
+                _run_ray(
+                    part, cfgs, marker, warm, address, cpus_per_trial, max_retries, finish, log
+                )
     atomic_write_json(root / "sweep.json", status)
     return status
 
 
-def _run_ray(todo, cfgs, marker, address, cpus_per_trial, max_retries, root, finish, log) -> None:
+def _run_ray(todo, cfgs, marker, warm, address, cpus_per_trial, max_retries, finish, log) -> None:
     import ray
 
     started_here = not ray.is_initialized()
@@ -288,7 +400,7 @@ def _run_ray(todo, cfgs, marker, address, cpus_per_trial, max_retries, root, fin
         )(run_trial)
         refs = {}
         for t in todo:
-            refs[remote.remote(config_to_dict(cfgs[t.name]), marker[t.name])] = t
+            refs[remote.remote(config_to_dict(cfgs[t.name]), marker[t.name], warm[t.name])] = t
             log(f"submitted {t.name}")
         pending = list(refs)
         while pending:

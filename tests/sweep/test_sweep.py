@@ -118,3 +118,101 @@ def test_local_backend_retries_and_reports(tmp_path):
     assert st["ppo_a1_s2"]["status"] == "failed" and "injected failure" in err and "\x1b" not in err
     saved = json.loads((tmp_path / "x" / "sweep.json").read_text())
     assert saved["ppo_a1_s2"]["status"] == "failed"
+
+
+def _warm_base(tmp_path, iters: int = 6, warmup: int = 2) -> TrainConfig:
+    from dataclasses import replace
+
+    from riskloco.rl.config import RiskConfig
+    from riskloco.rl.risk import LagrangianConfig
+
+    base = _tiny_base(tmp_path, iters * 32)
+    return replace(
+        base,
+        risk=RiskConfig(lagrangian=LagrangianConfig(lam_warmup_iters=warmup, lr_lam=0.5)),
+        runner=replace(base.runner, save_interval=warmup),
+    )
+
+
+def test_shared_warmup_equals_training_from_scratch(tmp_path):
+    """A CVaR-PPO trial started from its seed's PPO trial at the end of the warm-up ends with
+    the same weights, optimiser and risk state as the trial trained from scratch (tiny env:
+    exact resume), and the constraint acted after the warm-up (its weights are not PPO's)."""
+    import torch
+
+    from riskloco.rl.checkpoint import load_checkpoint
+
+    trials = [Trial("cvar-ppo", 0.25, 0), Trial("ppo", 1.0, 0)]  # PPO listed last on purpose
+    logs: list[str] = []
+    shared = run_sweep(
+        _warm_base(tmp_path / "a"), trials, tmp_path / "a", progress=False, log=logs.append
+    )
+    alone = run_sweep(
+        _warm_base(tmp_path / "b"),
+        trials,
+        tmp_path / "b",
+        progress=False,
+        log=lambda m: None,
+        share_warmup=False,
+    )
+    name = "cvar-ppo_a0.25_s0"
+    assert shared[name]["warm_start"].endswith("ppo_a1_s0/checkpoints/ckpt_000002.pt")
+    assert alone[name]["warm_start"] is None
+    assert any("shared warm-up: 1" in m for m in logs)
+    assert (tmp_path / "a" / name / "WARM_START").is_file()
+    assert json.loads((tmp_path / "a" / name / "DONE").read_text())["warm_start"]
+    a = load_checkpoint(tmp_path / "a" / name / "checkpoints" / "last.pt")
+    b = load_checkpoint(tmp_path / "b" / name / "checkpoints" / "last.pt")
+    p = load_checkpoint(tmp_path / "b" / "ppo_a1_s0" / "checkpoints" / "last.pt")
+    assert a["iteration"] == b["iteration"] == 6
+    for k, v in b["model"].items():
+        assert torch.equal(a["model"][k], v), k
+    assert a["algo_state"] == b["algo_state"]
+    assert a["algo_state"]["lagrangian"]["lam"] > 0.0
+    assert any(not torch.equal(p["model"][k], v) for k, v in b["model"].items())
+    # the warm-up rows of the PPO run are the trial's first rows
+    rows = (tmp_path / "a" / name / "metrics.csv").read_text().splitlines()
+    assert [r.split(",")[0] for r in rows[1:]] == [str(i) for i in range(1, 7)]
+
+
+def test_warmup_source_only_for_a_matching_ppo_trial(tmp_path):
+    from dataclasses import replace
+
+    from riskloco.sweep import warmup_source
+
+    base = _warm_base(tmp_path)
+    cvar = trial_config(base, Trial("cvar-ppo", 0.1, 0), tmp_path)
+    ppo = trial_config(base, Trial("ppo", 1.0, 0), tmp_path)
+    src = warmup_source(cvar, ppo)
+    assert src == tmp_path / "ppo_a1_s0" / "checkpoints" / "ckpt_000002.pt"
+    assert warmup_source(cvar, None) is None
+    assert warmup_source(trial_config(base, Trial("cppo", 0.1, 0), tmp_path), ppo) is None
+    other_lr = replace(ppo, ppo=replace(ppo.ppo, learning_rate=5e-4))
+    assert warmup_source(cvar, other_lr) is None
+    other_seed = trial_config(base, Trial("ppo", 1.0, 1), tmp_path)
+    assert warmup_source(cvar, other_seed) is None
+    odd = replace(ppo, runner=replace(ppo.runner, save_interval=3))  # no ckpt at iteration 2
+    assert warmup_source(cvar, odd) is None
+    no_warmup = _warm_base(tmp_path, warmup=0)
+    assert warmup_source(trial_config(no_warmup, Trial("cvar-ppo", 0.1, 0), tmp_path), ppo) is None
+
+
+def test_config_hash_ignores_settings_the_algorithm_does_not_read():
+    from dataclasses import replace
+
+    from riskloco.rl.config import Go2EnvConfig, RiskConfig, config_hash
+    from riskloco.rl.risk import LagrangianConfig
+
+    ppo = TrainConfig(algo="ppo", env=Go2EnvConfig(num_envs=8))
+    assert config_hash(ppo) == config_hash(replace(ppo, risk=RiskConfig(alpha=0.25)))
+    cvar = replace(ppo, algo="cvar-ppo", risk=RiskConfig(alpha=0.25))
+    explicit = replace(
+        cvar, risk=RiskConfig(alpha=0.25, lagrangian=LagrangianConfig(lam_warmup_iters=150))
+    )
+    assert config_hash(cvar) == config_hash(explicit)  # None is the Go2's 150
+    assert config_hash(cvar) != config_hash(replace(cvar, risk=RiskConfig(alpha=0.1)))
+    shorter = replace(
+        cvar, risk=RiskConfig(alpha=0.25, lagrangian=LagrangianConfig(lam_warmup_iters=10))
+    )
+    assert config_hash(cvar) != config_hash(shorter)
+    assert config_hash(cvar) != config_hash(ppo)

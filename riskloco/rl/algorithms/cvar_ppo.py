@@ -25,19 +25,16 @@ mean return too).
 from __future__ import annotations
 
 from dataclasses import replace
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import torch
 from torch import Tensor
 
-from riskloco.envs import GO2_ENV_ID
 from riskloco.rl.algorithms.base import PPO, Processed
+from riskloco.rl.config import GO2_WARMUP_ITERS, warmup_iters
 from riskloco.rl.losses import LagrangianTerm
 from riskloco.rl.ppo import Rollout
 from riskloco.rl.risk import LagrangianState, check_alpha, init_from_batch, lagrangian_step
-
-if TYPE_CHECKING:  # pragma: no cover
-    from riskloco.rl.config import TrainConfig
 
 __all__ = ["GO2_WARMUP_ITERS", "CVaRPPO", "cvar_penalty", "warmup_iters"]
 
@@ -50,19 +47,6 @@ def cvar_penalty(per_step: Tensor, eta: float, adv_std: float | None) -> Tensor:
     """
     p = torch.clamp(eta - per_step, min=0.0)
     return p if adv_std is None else p / (adv_std + 1e-8)
-
-
-#: lambda's warm-up on the Go2 task when --risk.lagrangian.lam-warmup-iters is not given
-GO2_WARMUP_ITERS = 150
-
-
-def warmup_iters(cfg: TrainConfig) -> int:
-    """The lambda warm-up in iterations: the configured value, else the task's default
-    (:data:`GO2_WARMUP_ITERS` on the Go2, 0 on every other env)."""
-    w = cfg.risk.lagrangian.lam_warmup_iters
-    if w is not None:
-        return int(w)
-    return GO2_WARMUP_ITERS if cfg.env.id == GO2_ENV_ID else 0
 
 
 class CVaRPPO(PPO):
@@ -143,6 +127,12 @@ class CVaRPPO(PPO):
         logs["risk/eta"] = self.state.eta
         logs["risk/lambda"] = self.state.lam
         logs["risk/beta"] = self.state.beta
+        if iteration == self.lcfg.lam_warmup_iters - 1:
+            # the warm-up ends: the risk state starts afresh, so the constrained phase begins
+            # as a run whose first batch is the next one (eta = beta = its VaR, the spread its
+            # std). A run therefore equals PPO for the warm-up continued as CVaR-PPO from a
+            # fresh risk state, which lets a sweep train the warm-up once per seed
+            self.state = LagrangianState.initial(self.lcfg)
         return logs
 
     def algo_state(self) -> dict[str, Any]:
