@@ -227,6 +227,7 @@ class Runner:
         with contextlib.ExitStack() as stack:
             if self.run_dir is not None:
                 stack.enter_context(run_folder_lock(self.run_dir))
+                remove_stale_temporaries(self.run_dir)
                 self._write_config()
             stop = stack.enter_context(_StopSignals())
             log = TrainLogger(self.run_dir, rc.tensorboard, rc.progress, self.iteration, end)
@@ -394,6 +395,23 @@ class Runner:
             self.algo.reset_runtime()
         if restore_rng and ckpt.get("rng") is not None:
             set_rng_state(ckpt["rng"])
+
+
+#: the hidden temporary files :func:`riskloco.io.atomic_path` writes in a run folder
+STALE_TEMPORARIES = ("checkpoints/.*.pt", ".metrics.*.csv", ".config.*.json")
+
+
+def remove_stale_temporaries(run_dir: Path) -> list[Path]:
+    """Delete the writers' temporary files a killed run left in ``run_dir`` (a SIGKILL between
+    a temporary file's creation and its rename); called with the folder's lock held, so no
+    other writer owns them. Returns the files removed. No loader reads such a file."""
+    gone = []
+    for pattern in STALE_TEMPORARIES:
+        for f in run_dir.glob(pattern):
+            if f.is_file():
+                f.unlink(missing_ok=True)
+                gone.append(f)
+    return gone
 
 
 def _resolve_run_dir(cfg: TrainConfig) -> Path:

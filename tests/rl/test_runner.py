@@ -606,3 +606,27 @@ def test_go2_resume_continues_the_env_random_stream_and_curriculum(tmp_path):
     finally:
         env.close()
         ref.close()
+
+
+def test_resume_removes_a_killed_writers_temporary_files(tmp_path):
+    """A SIGKILL between a temporary file's creation and its rename leaves a hidden
+    ``.last.<random>.pt``; the next writer of the folder (holding its lock) removes such files
+    and nothing else."""
+    cfg = small_cfg("ppo", iters=2, runner={"save_interval": 1, "log_dir": str(tmp_path)})
+    r = Runner(tiny_env(cfg), cfg, tmp_path / "run")
+    r.learn(1)
+    ck = tmp_path / "run" / "checkpoints"
+    stale = [
+        ck / ".last.k1l3d_x.pt",
+        ck / ".ckpt_000002.ab12.pt",
+        tmp_path / "run" / ".metrics.zz.csv",
+    ]
+    for f in stale:
+        f.write_bytes(b"half a file")
+    keep = ck / "notes.txt"
+    keep.write_text("mine")
+    resumed = Runner(tiny_env(cfg), cfg, tmp_path / "run")
+    resumed.load(ck / "last.pt")
+    resumed.learn()
+    assert not any(f.exists() for f in stale)
+    assert keep.read_text() == "mine" and (ck / "ckpt_000002.pt").is_file()
