@@ -73,11 +73,31 @@ __all__ = [
     "bandit_kwargs",
     "run_bandit_study",
     "run_select",
+    "paper_arms",
     "convergence_step",
     "window_shares",
 ]
 
 PAPER_STEPS = (1250, 2500, 3750, 5000)
+#: the paper's bandit arms (its hardware study)
+PAPER_ARMS = ("alpha=0.05", "alpha=0.25", "PPO")
+
+
+def paper_arms(checkpoints: Sequence[str]) -> list[str]:
+    """The paper's bandit arms among ``checkpoints``: CVaR-PPO at alpha = 0.05 and 0.25 and
+    PPO (the first checkpoint of each, e.g. seed 0 in family order) when at least two of them
+    are there; else every checkpoint."""
+    from riskloco.rl.checkpoint import load_policy
+    from riskloco.studies.evaluate import policy_label
+
+    picked: dict[str, str] = {}
+    for c in checkpoints:
+        lab = policy_label(load_policy(c))
+        if lab in PAPER_ARMS and lab not in picked:
+            picked[lab] = c
+    return [picked[w] for w in PAPER_ARMS if w in picked] if len(picked) >= 2 else list(checkpoints)
+
+
 #: how R is set when not given (printed in every report)
 RANGE_RULE = "q95 - q05 of the block returns of every arm run alone in the scene"
 #: quantiles of the rule

@@ -14,7 +14,7 @@ from pathlib import Path
 from riskloco.envs.scenarios import parse_scenarios
 from riskloco.io import atomic_write_text
 from riskloco.policies import manifest, shipped_family
-from riskloco.studies.bandit_study import run_bandit_study
+from riskloco.studies.bandit_study import paper_arms, run_bandit_study
 from riskloco.studies.robustness import run_robustness
 
 __all__ = ["run_demo"]
@@ -45,8 +45,10 @@ def run_demo(
         "\n[2/3] online selection with EB-UCB (T = 10 control steps) on flat ground and on the ramp"
     )
     t0 = time.perf_counter()
+    arms = paper_arms(ckpts)
+    print(f"  arms (the paper's): {', '.join(Path(c).stem for c in arms)}")
     ban = run_bandit_study(
-        ckpts,
+        arms,
         o / "bandit",
         scenes=("flat", "ramp"),
         trials=7,

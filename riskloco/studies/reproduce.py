@@ -31,11 +31,10 @@ from typing import Any
 from riskloco.envs.scenarios import parse_scenarios
 from riskloco.io import atomic_write_json, check_output_dir
 from riskloco.policies import shipped_family
-from riskloco.rl.checkpoint import load_policy
 from riskloco.rl.config import Go2EnvConfig, PolicyConfig, PPOConfig, RunnerConfig, TrainConfig
-from riskloco.studies.bandit_study import run_bandit_study
+from riskloco.studies.bandit_study import paper_arms, run_bandit_study
 from riskloco.studies.configs import TrainingStudy
-from riskloco.studies.evaluate import get_protocol, policy_label
+from riskloco.studies.evaluate import get_protocol
 from riskloco.studies.hardware import TASKS, run_hardware
 from riskloco.studies.progress import Progress
 from riskloco.studies.report import write_report
@@ -202,18 +201,6 @@ def family_checkpoints(
     return [str(fam / t.name / "checkpoints" / "last.pt") for t in trials]
 
 
-def _bandit_arms(ckpts: list[str]) -> list[str]:
-    """The paper's bandit arms: alpha = 0.05, alpha = 0.25 and PPO (first seed of each), when
-    the family has them; else the whole family."""
-    want = ("alpha=0.05", "alpha=0.25", "PPO")
-    picked: dict[str, str] = {}
-    for c in ckpts:
-        lab = policy_label(load_policy(c))
-        if lab in want and lab not in picked:
-            picked[lab] = c
-    return [picked[w] for w in want if w in picked] if len(picked) >= 2 else list(ckpts)
-
-
 def _work(sc: Scale, n_family: int, n_policies: int, n_algos: int) -> dict[str, float]:
     """World-steps each step simulates (the ETA's unit)."""
     proto = get_protocol(sc.protocol)
@@ -315,7 +302,7 @@ def run_reproduce(
                 ckpts, o / "hardware", trials=sc.hardware_trials, variant=v, tasks=tasks
             ),
         )
-    arms = _bandit_arms(ckpts)
+    arms = paper_arms(ckpts)
     step(
         "bandit",
         lambda: run_bandit_study(

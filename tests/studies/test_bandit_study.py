@@ -248,3 +248,17 @@ def test_run_select_prints_r_and_confidence(family, tmp_path, capsys):
     assert fixed["reward_range"] == 3.0 and "3 (given)" in capsys.readouterr().out
     with pytest.raises(ValueError, match="--worlds"):
         run_select([family["ppo"]], worlds=0, out=tmp_path)
+
+
+def test_paper_arms_picks_the_papers_three_from_a_family():
+    from pathlib import Path
+
+    from riskloco.policies import shipped_family
+    from riskloco.studies.bandit_study import paper_arms
+
+    fam = shipped_family()
+    arms = paper_arms(fam + fam)  # a second seed of each: the first one is taken
+    assert [Path(a).stem for a in arms] == ["cvar_ppo_a0.05", "cvar_ppo_a0.25", "ppo"]
+    assert all(a in fam[: len(fam)] for a in arms)
+    ppo = [p for p in fam if Path(p).stem == "ppo"]
+    assert paper_arms(ppo) == ppo  # fewer than two of the paper's arms: every checkpoint
