@@ -120,7 +120,11 @@ class OnlineSelector:
             return self.policies[groups[0][0]](obs)
         actions = None
         for k, idx in groups:
-            a_k = self.policies[k](obs[idx])
+            pol = self.policies[k]
+            if getattr(pol, "needs_rewards", False):  # capped PPO: its worlds' running returns
+                a_k = pol(obs[idx], rows=idx)
+            else:
+                a_k = pol(obs[idx])
             if actions is None:
                 if hasattr(a_k, "new_empty"):
                     actions = a_k.new_empty((self.n_worlds, *a_k.shape[1:]))
@@ -154,6 +158,9 @@ class OnlineSelector:
             raise ValueError(f"n_blocks must be an integer >= 1, got {n_blocks!r}")
         if self._obs is None:
             self._obs = self.env.reset(seed=self.seed)[0]
+            for p in self.policies:  # capped PPO's running returns start again
+                if hasattr(p, "reset_rewards"):
+                    p.reset_rewards()
         grad_ctx = _no_grad()
         iterator: Any = range(n_blocks)
         if progress:
@@ -174,6 +181,9 @@ class OnlineSelector:
                 for _t in range(self.block_steps):
                     actions = self._act(obs, groups)
                     obs, _critic, reward, terminated, truncated, _info = self.env.step(actions)
+                    for p in self.policies:  # each world's running return (capped PPO)
+                        if hasattr(p, "observe"):
+                            p.observe(reward, terminated | truncated)
                     ret += _to_numpy(reward).astype(np.float64).reshape(self.n_worlds)
                     ended += (_to_numpy(terminated) | _to_numpy(truncated)).reshape(self.n_worlds)
                 self._obs = obs

@@ -39,6 +39,8 @@ __all__ = [
     "build_checkpoint",
     "restore_algorithm",
     "obs_extra_of",
+    "feed_rewards",
+    "reset_rewards",
 ]
 
 
@@ -217,8 +219,10 @@ class Policy(nn.Module):
     mean), the observation normaliser applied inside.
 
     Attributes: ``alpha`` (1.0 for plain PPO), ``algo``, ``name``, ``env_spec``, ``config``.
-    ``extra_obs[E]`` (capped PPO): the algorithm's appended observation, here its value at an
-    episode's start (the whole budget), appended to every obs row.
+    ``extra_obs[E]`` (capped PPO): the algorithm's appended observation, the remaining budget
+    (C - R) * obs_scale. Fed the rewards (:meth:`observe`, which every evaluation loop of the
+    project calls through :func:`feed_rewards`) the policy keeps each world's running return R
+    as training did; without a feed (a robot) it sees the budget of an episode's start, C.
     """
 
     def __init__(
@@ -244,12 +248,50 @@ class Policy(nn.Module):
             config,
         )
         self.eval()
+        #: capped PPO: (cap C, obs_scale) of the budget feature; None for every other policy
+        self.budget: tuple[float, float] | None = None
+        self._run_ret: Tensor | None = None
 
-    def forward(self, obs: Tensor) -> Tensor:
+    @property
+    def needs_rewards(self) -> bool:
+        """Whether the policy's input depends on the rewards so far (capped PPO's budget)."""
+        return self.budget is not None and math.isfinite(self.budget[0])
+
+    def observe(self, reward: Tensor, done: Tensor) -> None:
+        """After each env step: each world's reward r[N] and episode end done[N] (the running
+        return restarts at 0 in the worlds that ended). A no-op for a policy that does not
+        need it."""
+        if not self.needs_rewards:
+            return
+        r = torch.as_tensor(reward, dtype=torch.float32).reshape(-1)
+        d = torch.as_tensor(done, dtype=torch.bool).reshape(-1)
+        run = self._run_ret if self._run_ret is not None else torch.zeros_like(r)
+        run = run + r
+        self._run_ret = torch.where(d, torch.zeros_like(run), run)
+
+    def reset_rewards(self) -> None:
+        """Forget the running returns (a new batch of episodes starts)."""
+        self._run_ret = None
+
+    def forward(self, obs: Tensor, rows: Tensor | None = None) -> Tensor:
+        """Actions for ``obs[M, O]``; ``rows[M]`` (capped PPO fed rewards for all N worlds):
+        the worlds the M rows are, when the policy acts on a subset of them."""
         with torch.no_grad():
             obs = obs.to(torch.float32)
             if self.extra_obs is not None:
-                obs = torch.cat([obs, self.extra_obs.expand(*obs.shape[:-1], -1)], -1)
+                extra = self.extra_obs.expand(*obs.shape[:-1], -1)
+                run = self._run_ret
+                if run is not None and rows is not None:
+                    run = run[rows]
+                if self.needs_rewards and run is not None and obs.dim() == 2:
+                    if run.shape[0] != obs.shape[0]:
+                        raise ValueError(
+                            f"{self.name}: rewards were fed for {run.shape[0]} worlds, the "
+                            f"observation has {obs.shape[0]} rows; call reset_rewards()"
+                        )
+                    cap, scale = self.budget  # type: ignore[misc]
+                    extra = ((cap - run) * scale).unsqueeze(-1)
+                obs = torch.cat([obs, extra], -1)
             return self.actor(self.obs_norm(obs))
 
     def __repr__(self) -> str:
@@ -271,7 +313,26 @@ def policy_from_checkpoint(ckpt: dict[str, Any]) -> Policy:
         cap = float(st.get("cap", float("inf")))
         value = cap * float(st.get("obs_scale", 1.0)) if math.isfinite(cap) else 0.0
         extra = torch.full((n_extra,), value)
-    return Policy(actor, norm, cfg.alpha, ckpt["algo"], ckpt.get("name", ""), spec, cfg, extra)
+    pol = Policy(actor, norm, cfg.alpha, ckpt["algo"], ckpt.get("name", ""), spec, cfg, extra)
+    if n_extra:
+        pol.budget = (cap, float(st.get("obs_scale", 1.0)))
+    return pol
+
+
+def feed_rewards(policy: Any, reward: Tensor, done: Tensor) -> None:
+    """``policy.observe(reward, done)`` when the policy has it (capped PPO's running return);
+    every evaluation loop calls this after each env step."""
+    observe = getattr(policy, "observe", None)
+    if observe is not None:
+        observe(reward, done)
+
+
+def reset_rewards(policy: Any) -> None:
+    """``policy.reset_rewards()`` when the policy has it; evaluation loops call this before
+    their first step."""
+    fn = getattr(policy, "reset_rewards", None)
+    if fn is not None:
+        fn()
 
 
 def load_policy(path: str | Path) -> Policy:

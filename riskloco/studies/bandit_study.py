@@ -51,6 +51,7 @@ import torch
 
 from riskloco.envs.config import VelocityEnvConfig, evaluation_config
 from riskloco.envs.scenarios import check_scenario
+from riskloco.rl.checkpoint import feed_rewards, reset_rewards
 from riskloco.studies.common import (
     atomic_write_csv,
     atomic_write_text,
@@ -161,10 +162,12 @@ def arm_block_returns(
         env = VelocityEnv(bandit_env_config(scene, worlds, variant, seed))
         try:
             obs, _, _ = env.reset()
+            reset_rewards(pol)
             for b in range(n_blocks):
                 acc = torch.zeros(worlds, dtype=torch.float64)
                 for _ in range(block_steps):
-                    obs, _, rew, *_ = env.step(pol(obs))
+                    obs, _, rew, term, trunc, _info = env.step(pol(obs))
+                    feed_rewards(pol, rew, term | trunc)
                     acc += rew.double()
                 out[k, b] = acc.numpy()
                 if progress is not None:

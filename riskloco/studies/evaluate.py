@@ -30,6 +30,7 @@ import torch
 
 from riskloco.envs.config import VelocityEnvConfig, evaluation_config
 from riskloco.envs.scenarios import check_scenario
+from riskloco.rl.checkpoint import feed_rewards, reset_rewards
 from riskloco.studies.progress import Progress
 from riskloco.studies.stats import t95
 
@@ -181,12 +182,14 @@ def rollout_returns(
     """
     obs, _, _ = env.reset()
     n = env.num_envs
+    reset_rewards(policy)
     rows_world, rows_ret, rows_len, rows_term = [], [], [], []
     for _ in range(num_steps):
         act = torch.as_tensor(policy(obs))
-        obs, _, _rew, term, trunc, info = env.step(act)
+        obs, _, rew, term, trunc, info = env.step(act)
         term = torch.as_tensor(term).reshape(n)
         done = term | torch.as_tensor(trunc).reshape(n)
+        feed_rewards(policy, rew, done)
         if bool(done.any()):
             ids = torch.nonzero(done).squeeze(1)
             ep = info.get("episode")

@@ -28,6 +28,7 @@ import pandas as pd
 import torch
 
 from riskloco.envs.config import VelocityEnvConfig, evaluation_config
+from riskloco.rl.checkpoint import feed_rewards, reset_rewards
 from riskloco.studies.common import (
     atomic_write_csv,
     atomic_write_text,
@@ -180,6 +181,7 @@ def run_task(
         raise ValueError(f"trials must be an integer >= 1, got {trials!r}")
     env = VelocityEnv(task_env_config(task, trials, variant, seed))
     obs, _, _ = env.reset()
+    reset_rewards(policy)
     n = env.num_envs
     dt = env.control_dt
     ramp_end = _ramp_end(env) if task.scene == "ramp" else float("nan")
@@ -196,7 +198,8 @@ def run_task(
     for k in range(steps):
         cmd = _commands(task, frame, phase, k * dt)
         env.set_commands(cmd, obs)
-        obs, _, _rew, term, trunc, info = env.step(policy(obs))
+        obs, _, rew, term, trunc, info = env.step(policy(obs))
+        feed_rewards(policy, rew, term | trunc)
         t_now = (k + 1) * dt
         live = alive & ~done
         fell = live & term

@@ -15,6 +15,7 @@ from dataclasses import dataclass
 import torch
 
 from riskloco.envs.config import evaluation_config
+from riskloco.rl.checkpoint import feed_rewards, reset_rewards
 from riskloco.studies.evaluate import ended_returns
 
 MAX_TRACKING_ERROR = 0.25
@@ -49,6 +50,7 @@ def walk_metrics(
     cfg = evaluation_config(num_worlds, seed=seed, variant=variant, episode_length_s=seconds)
     env = VelocityEnv(cfg)
     obs, _, _ = env.reset()
+    reset_rewards(policy)
     steps = env.max_episode_steps
     alive = torch.ones(num_worlds, dtype=torch.bool)
     err_sum = torch.zeros(num_worlds, dtype=torch.float64)
@@ -56,7 +58,8 @@ def walk_metrics(
     # each world's first episode return, as the env reports it in info["episode"]
     ret = torch.full((num_worlds,), float("nan"), dtype=torch.float64)
     for _ in range(steps):
-        obs, _, _rew, term, trunc, info = env.step(policy(obs))
+        obs, _, rew, term, trunc, info = env.step(policy(obs))
+        feed_rewards(policy, rew, term | trunc)
         f = env.frame
         # the command the step was judged against (resampled commands apply from the next step)
         err = torch.norm(env.commands[:, :2] - f.base_lin_vel_b[:, :2], dim=1)

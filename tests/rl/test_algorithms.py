@@ -1,3 +1,4 @@
+import math
 from types import SimpleNamespace
 
 import pytest
@@ -398,3 +399,50 @@ def test_cppo_variants_paper_and_ying():
     assert not torch.equal(out["paper"], out["ying"])
     with pytest.raises(ValueError, match="cppo_variant"):
         make_algorithm(small_cfg("cppo", risk={"cppo_variant": "bogus"}), 4, 4, 2, 1)
+
+
+def test_capped_policy_fed_rewards_sees_the_remaining_budget(tmp_path):
+    """Fed each step's rewards, a capped-PPO policy's budget input is (C - R) * scale with R
+    the world's running return (0 again after an episode ends), as in training; on a subset
+    of worlds it uses those worlds' R; the evaluation loop feeds it."""
+    from riskloco.rl.checkpoint import load_policy
+    from riskloco.rl.runner import train
+    from riskloco.studies.evaluate import rollout_returns
+
+    cfg = small_cfg(
+        "capped-ppo",
+        iters=2,
+        runner={"log_dir": str(tmp_path), "run_name": "c"},
+        capped=CappedConfig(cap_init=3.0),
+    )
+    run = train(cfg, env_factory=tiny_env)
+    pol = load_policy(run / "checkpoints" / "last.pt")
+    cap, scale = pol.budget
+    assert pol.needs_rewards and math.isfinite(cap)
+
+    def expected(obs, run_ret):
+        x = torch.cat([obs, ((cap - run_ret) * scale).unsqueeze(-1)], -1)
+        return pol.actor(pol.obs_norm(x))
+
+    env = tiny_env(cfg)
+    obs, _, _ = env.reset()
+    run_ret = torch.zeros(env.num_envs)
+    ended = 0
+    for _ in range(40):
+        act = pol(obs)
+        torch.testing.assert_close(act, expected(obs, run_ret))
+        obs, _, rew, term, trunc, _ = env.step(act)
+        done = torch.as_tensor(term | trunc)
+        ended += int(done.sum())
+        pol.observe(rew, done)
+        run_ret = torch.where(done, torch.zeros_like(run_ret), run_ret + rew)
+    assert ended > 0 and run_ret.abs().sum() > 0  # both branches were exercised
+    rows = torch.tensor([3, 0])
+    torch.testing.assert_close(pol(obs[rows], rows=rows), expected(obs[rows], run_ret[rows]))
+    with pytest.raises(ValueError, match="reset_rewards"):
+        pol(obs[:2])
+    pol.reset_rewards()
+    start = pol(obs)
+    torch.testing.assert_close(start, expected(obs, torch.zeros(env.num_envs)))
+    rollout_returns(pol, tiny_env(cfg), 10)
+    assert pol._run_ret is not None  # the evaluation loop fed it

@@ -11,8 +11,9 @@ The initial cap is ``capped.cap_init``; without one there is no cap (C = +inf, b
 until the first completed episodes, whose alpha-quantile then sets C.
 
 A policy trained with the budget feature needs it at deployment too: the checkpoint records
-``algo_state["obs_extra"] = 1`` and the cap, and a deployable policy without a reward feed sees
-the budget of an episode's start (C).
+``algo_state["obs_extra"] = 1`` and the cap; the loaded policy keeps each world's running return
+from the rewards the evaluation loops feed it (:meth:`riskloco.rl.checkpoint.Policy.observe`),
+and without a feed (a robot) sees the budget of an episode's start (C).
 """
 
 from __future__ import annotations
