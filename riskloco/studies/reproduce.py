@@ -158,6 +158,28 @@ def train_config(scale: Scale, num_envs: int, steps: int) -> TrainConfig:
     return cfg
 
 
+def training_setup(sc: Scale, out: Path, workers: int = 1) -> tuple[TrainingStudy, TrainConfig]:
+    """The training comparison of ``sc``: the study and the TrainConfig its runs start from.
+
+    The comparison runs the algorithms as the paper prints them, without lambda's warm-up
+    (``lam_warmup_iters = 0``): at the local scale's 500k steps (41 iterations) the Go2's
+    default 150-iteration warm-up would hold lambda at 0 for the whole run and make CVaR-PPO
+    and CPPO PPO itself. The family keeps the default warm-up (docs/risk.md)."""
+    study = TrainingStudy(
+        seeds=sc.study_seeds,
+        steps=sc.study_steps,
+        num_envs=sc.study_envs,
+        workers=workers,
+        out=str(out / "training"),
+        runs=str(out / "runs" / "training_study"),
+    )
+    if sc.tiny_net:
+        study = replace(study, algos="ppo,cvar-ppo")
+    base = train_config(sc, sc.study_envs, sc.study_steps)
+    lag = replace(base.risk.lagrangian, lam_warmup_iters=0)
+    return study, replace(base, risk=replace(base.risk, lagrangian=lag))
+
+
 def _family_folder(spec: str) -> list[str]:
     p = Path(spec)
     if not p.is_dir():
@@ -247,16 +269,7 @@ def run_reproduce(
     sc = SCALES[scale_name]
     runs = o / "runs"
     n_family = len(make_grid(["cvar-ppo", "ppo"], sc.alphas, range(sc.seeds)))
-    study = TrainingStudy(
-        seeds=sc.study_seeds,
-        steps=sc.study_steps,
-        num_envs=sc.study_envs,
-        workers=workers,
-        out=str(o / "training"),
-        runs=str(runs / "training_study"),
-    )
-    if sc.tiny_net:
-        study = replace(study, algos="ppo,cvar-ppo")
+    study, study_base = training_setup(sc, o, workers)
     n_algos = len(study.algos.split(","))
     work = _work(sc, 0 if family else n_family, 3 if family == "shipped" else n_family, n_algos)
     prog = Progress(sum(work.values()), f"reproduce {sc.name}", enabled=progress)
@@ -283,7 +296,7 @@ def run_reproduce(
 
     step(
         "training",
-        lambda: run_training_study(study, base_cfg=train_config(sc, sc.study_envs, sc.study_steps)),
+        lambda: run_training_study(study, base_cfg=study_base),
     )
     step(
         "robustness",

@@ -67,7 +67,7 @@ def run_training_study(study, base_cfg=None) -> dict[str, Path]:
     out = Path(study.out)
     paths = {"curves": atomic_write_csv(curves, out / "training_curves.csv")}
     paths["figure"] = plot_curves(curves, out / "training_performance", study.alpha)[0]
-    paths["report"] = atomic_write_text(out / "training.md", report(curves, study))
+    paths["report"] = atomic_write_text(out / "training.md", report(curves, study, base))
     return paths
 
 
@@ -217,17 +217,23 @@ def final_table(curves: pd.DataFrame, last_frac: float = 0.1) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
-def report(curves: pd.DataFrame, study) -> str:
+def report(curves: pd.DataFrame, study, base=None) -> str:
+    """training.md; ``base`` (the runs' TrainConfig) adds lambda's warm-up to the setup line."""
+    from dataclasses import replace
+
+    from riskloco.rl.config import warmup_iters
+
     t = final_table(curves)
-    meta = json.dumps(
-        {
-            "algos": study.algos,
-            "alpha": study.alpha,
-            "seeds": study.seeds,
-            "steps": study.steps,
-            "num_envs": study.num_envs,
-        }
-    )
+    meta_d = {
+        "algos": study.algos,
+        "alpha": study.alpha,
+        "seeds": study.seeds,
+        "steps": study.steps,
+        "num_envs": study.num_envs,
+    }
+    if base is not None:
+        meta_d["lambda_warmup_iters"] = warmup_iters(replace(base, algo="cvar-ppo"))
+    meta = json.dumps(meta_d)
     return "\n".join(
         [
             "# Training comparison",
