@@ -98,6 +98,27 @@ def _row(finding: str, claim: str, effect: str, verdict: str, basis: str) -> dic
 # ------------------------------------------------------------------------- robustness
 
 
+def _seed_by_seed(
+    g: pd.DataFrame, metrics: list[str], a: str, b: str, n_boot: int, seed: int
+) -> str:
+    """Each training seed's paired difference a - b (seed s of a against seed s of b in the
+    same worlds, a cluster bootstrap over worlds), as text; empty with fewer than two seeds.
+    Seed s of one member and seed s of another are independent trainings, so the pairing is
+    by world only; the per-seed rows show whether the seeds agree in direction, which the
+    pooled interval (with its seed term) cannot with two seeds."""
+    if "seed" not in g.columns:
+        return ""
+    seeds = sorted(set(g.loc[g["policy"] == a, "seed"]) & set(g.loc[g["policy"] == b, "seed"]))
+    if len(seeds) < 2:
+        return ""
+    parts = []
+    for s in seeds:
+        sub = g[(g["seed"] == s) & g["policy"].isin([a, b])]
+        r = replicate(sub, metrics, n_boot=n_boot, seed=seed)
+        parts.append(f"seed {s}: " + ", ".join(f"{m} {r.compare(m, a, b).text()}" for m in metrics))
+    return "; per seed: " + "; ".join(parts)
+
+
 def robustness_claims(
     episodes: pd.DataFrame,
     cvar_col: str = "cvar_0.25",
@@ -108,8 +129,10 @@ def robustness_claims(
     (``robustness_episodes.csv``), every comparison paired by world."""
     rows: list[dict] = []
     reps = {}
+    groups = {}
     for scen, g in episodes.groupby("scenario", sort=False):
         reps[scen] = replicate(g, ["mean", cvar_col], n_boot=n_boot, seed=seed)
+        groups[scen] = g
 
     def has(scen: str, *pols: str) -> bool:
         return scen in reps and all(p in reps[scen].policies for p in pols)
@@ -130,7 +153,8 @@ def robustness_claims(
             _row(
                 "small alpha more robust than PPO",
                 claim,
-                f"mean {cm.text()} ({_word(cm)}); {cvar_col} {cc.text()} ({_word(cc)})",
+                f"mean {cm.text()} ({_word(cm)}); {cvar_col} {cc.text()} ({_word(cc)})"
+                + _seed_by_seed(groups[scen], ["mean", cvar_col], small, "PPO", n_boot, seed),
                 v,
                 f"{small} - PPO, {basis}",
             )

@@ -170,3 +170,20 @@ def test_symmetry_two_policies(named):
     )
     scen = "friction" if named == "alpha=0.25" else "gain"
     assert _verdict(t, f"{scen}: {named} performs best") == PARTLY
+
+
+def test_per_seed_effects_beside_the_pooled_one():
+    """With two seeds per member the claim row also gives each seed's paired difference, so
+    seeds that agree in direction are visible even when the pooled interval (its seed term
+    has one degree of freedom) is a tie; one seed: no per-seed text."""
+    spec = {"push": {"alpha=0.05": 0.3, "PPO": 0.0}}
+    one = robustness_claims(_eps(spec), n_boot=200)
+    two = pd.concat([_eps(spec, seed=0), _eps(spec, seed=1).assign(seed=1)], ignore_index=True)
+    t = robustness_claims(two, n_boot=200)
+    txt = t[t["claim (paper)"].str.startswith("push: alpha=0.05 beats")].iloc[0][
+        "measured effect (95% CI)"
+    ]
+    assert "(tie)" in txt  # pooled over 2 seeds: the seed term makes it a tie
+    assert "per seed: seed 0: mean 0.300 [0.300" in txt and "seed 1: mean 0.300 [0.300" in txt
+    row1 = one[one["claim (paper)"].str.startswith("push: alpha=0.05 beats")].iloc[0]
+    assert "per seed" not in row1["measured effect (95% CI)"]
