@@ -271,7 +271,8 @@ def run_reproduce(
     n_family = len(make_grid(["cvar-ppo", "ppo"], sc.alphas, range(sc.seeds)))
     study, study_base = training_setup(sc, o, workers)
     n_algos = len(study.algos.split(","))
-    work = _work(sc, 0 if family else n_family, 3 if family == "shipped" else n_family, n_algos)
+    n_pol = len(shipped_family()) if family == "shipped" else n_family
+    work = _work(sc, 0 if family else n_family, n_pol, n_algos)
     prog = Progress(sum(work.values()), f"reproduce {sc.name}", enabled=progress)
     print(f"reproduce --scale {sc.name}: output in {o}")
     done_file = o / "steps_done.json"
