@@ -58,26 +58,16 @@ def bench_env(
         nthread = env.sim.nthread
         gen = torch.Generator().manual_seed(0)
         acts = [torch.randn(n, 12, generator=gen) * 0.3 for _ in range(8)]
-        physics = [0.0]
-        real = env.sim._batch.rollout
-
-        def timed(*a, _real=real, physics=physics, **k):
-            t0 = time.perf_counter()
-            r = _real(*a, **k)
-            physics[0] += time.perf_counter() - t0
-            return r
-
-        env.sim._batch.rollout = timed
         steps = max(20, int(seconds * 14000 / n))
         for i in range(10):
             env.step(acts[i % 8])
-        physics[0] = 0.0
+        env.sim.physics_seconds = 0.0
         t0 = time.perf_counter()
         for i in range(steps):
             env.step(acts[i % 8])
         total = time.perf_counter() - t0
         full_sps = n * steps / total
-        phys_sps = n * steps / physics[0]
+        phys_sps = n * steps / env.sim.physics_seconds
         sim = BatchSim(cfg.sim, num_worlds=n, seed=0)
         targets = env.default_joint_pos.expand(n, 12).contiguous()
         for _ in range(5):

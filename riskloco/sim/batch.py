@@ -27,6 +27,7 @@ No Python loop over worlds runs in step, reset_worlds or frame: everything is ar
 from __future__ import annotations
 
 import os
+import time
 from dataclasses import dataclass, fields
 
 import mujoco
@@ -157,6 +158,8 @@ class BatchSim:
         self.dt = float(cfg.dt)
         self.decimation = int(cfg.decimation)
         self.control_dt = self.dt * self.decimation
+        #: wall seconds spent inside MuJoCo's rollout by :meth:`step` (benchmarks read it)
+        self.physics_seconds = 0.0
         self.nthread = int(cfg.nthread or os.cpu_count() or 1)
 
         spec = go2.load_spec(
@@ -428,6 +431,7 @@ class BatchSim:
         self._write_ctrl()
         if not self.cfg.warmstart:
             self._warm[:] = 0.0
+        t0 = time.perf_counter()
         if control is None:
             out = self._batch.rollout(self.decimation, record=("sensordata",), out=self._rec_out)
         else:
@@ -438,6 +442,7 @@ class BatchSim:
                 record=("sensordata",),
                 out=self._rec_out,
             )
+        self.physics_seconds += time.perf_counter() - t0
         self._rec_out = out
         sd = out["sensordata"]  # [N, decimation, nsensordata]
         self._sensor_last[:] = sd[:, -1]

@@ -254,3 +254,19 @@ def test_foot_contact_counts_any_substep():
         np.testing.assert_array_equal(f.foot_contact[0].numpy(), rec.any(axis=0))
         found |= bool((rec.any(axis=0) & ~rec[-1]).any())
     assert found, "no step had a contact that ended before the last substep"
+
+
+def test_physics_seconds_counts_the_time_inside_mujoco():
+    """``physics_seconds`` (what `riskloco bench env` divides by) grows with every step and
+    stays below the wall time of the steps."""
+    import time
+
+    sim = BatchSim(SimConfig(), num_worlds=2)
+    assert sim.physics_seconds == 0.0
+    tgt = np.tile(go2.DEFAULT_JOINT_POS, (2, 1))
+    t0 = time.perf_counter()
+    sim.step(tgt)
+    first = sim.physics_seconds
+    sim.step(tgt)
+    wall = time.perf_counter() - t0
+    assert 0.0 < first < sim.physics_seconds <= wall
