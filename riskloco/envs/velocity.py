@@ -71,6 +71,18 @@ class VelocityEnv:
             ActionDelay(n, 12, delay_sub, cfg.sim.decimation) if delay_sub > 0 else None
         )
         self.push_count = 0
+        # per-world values the startup events draw (envs/mdp/events.py); None while the event
+        # is off, so a reader can tell a nominal world from a randomised one
+        self.friction: torch.Tensor | None = None
+        """[N] sliding friction of every geom (Friction scenario)."""
+        self.foot_friction: torch.Tensor | None = None
+        """[N] the feet's sliding friction (foot_friction mismatch world)."""
+        self.joint_damping: torch.Tensor | None = None
+        """[N] passive damping of the leg joints (damping mismatch world)."""
+        self.trunk_mass_add: torch.Tensor | None = None
+        """[N] kg added to the trunk (mass mismatch world)."""
+        self.motor_strength: torch.Tensor | None = None
+        """[N] motor scale (motor mismatch world)."""
         self.events = EventManager(events.terms(cfg), n, self.control_dt)
         self.push_steps = self.events.period.get(events.push_by_setting_velocity.__name__, 0)
         self.events.startup(self)
