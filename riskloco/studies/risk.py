@@ -9,7 +9,10 @@ plain ``riskloco train`` run folder (``config.json``, ``metrics.csv``,
 ``checkpoints/last.pt``), so the runs can be trained beforehand with ``riskloco train
 --runner.log-dir <out>/runs --runner.run-name <name>``. The study trains the runs that are
 missing, resumes those with a ``last.pt`` short of the budget, and skips finished ones (a
-``DONE`` file, or a ``last.pt`` at the budget).
+``DONE`` file, or a ``last.pt`` at the budget), each through the sweep's trial runner
+(:func:`riskloco.sweep.run_trial`, whose DONE marker records the config hash); a missing
+CVaR-PPO run starts from its seed's PPO run at the end of lambda's warm-up, as a sweep's do
+(:func:`riskloco.sweep.warmup_source`, docs/risk.md).
 
 Reported, in ``risk.md`` with its CSVs and a figure:
 
@@ -36,7 +39,6 @@ have no perturbation worlds (reported as n/a).
 
 from __future__ import annotations
 
-import json
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
@@ -245,16 +247,22 @@ def train_runs(
 ) -> pd.DataFrame:
     """Bring every run to ``steps`` env steps: train the missing ones from ``base`` (its
     algorithm, alpha, seed, budget and run folder replaced), resume the partial ones with
-    their own config, skip the finished ones; a ``DONE`` file marks a run that finished here.
+    their own config, skip the finished ones, all with :func:`riskloco.sweep.run_trial` (its
+    DONE marker records the config hash); a missing CVaR-PPO run starts from its seed's PPO
+    run at the end of the warm-up when that run is in ``specs`` and saved a checkpoint there.
     Returns one row per run: ``run``, ``member``, ``algo``, ``alpha``, ``seed``, ``before``
     (state found), ``env_steps`` (at the end).
 
     Raises:
         ValueError: a run folder for another member; with ``train=False``, runs not finished.
     """
-    from riskloco.rl.runner import train as train_run
+    from riskloco.sweep import run_trial, warmup_source
 
     found = [(s, *run_state(runs_dir / s.name, s, steps)) for s in specs]
+    # each seed's PPO run, the source of its CVaR-PPO runs' shared warm-up (riskloco.sweep)
+    ppo_cfg = {
+        s.seed: _train_config(base, s, runs_dir, steps, progress) for s in specs if s.algo == "ppo"
+    }
     todo = [(s, st) for s, st, _ in found if st != "finished"]
     if todo and not train:
         raise ValueError(
@@ -271,17 +279,22 @@ def train_runs(
                 f"{'resuming' if state == 'partial' else 'training'} {spec.name} "
                 f"({env_steps:,} -> {steps:,} env steps)"
             )
-            if state == "partial":
+            if state == "partial":  # continued with its own config (run_trial resumes it)
                 cfg = _resume_config(run_dir, steps, progress)
+                cfg = replace(cfg, runner=replace(cfg.runner, resume=None))
+                warm = None
             else:
                 cfg = _train_config(base, spec, runs_dir, steps, progress)
-            cfg.validate()
-            train_run(cfg)
+                src = warmup_source(cfg, ppo_cfg.get(spec.seed))
+                warm = None if src is None else str(src)
+            res = run_trial(cfg, warm_from=warm)  # writes the sweep's DONE marker
             _, env_steps = run_state(run_dir, spec, steps)
-            atomic_write_text(
-                run_dir / "DONE", json.dumps({"env_steps": env_steps, "by": "study risk"}) + "\n"
+            how = (
+                f" (warm-up from {Path(res['warm_start']).parent.parent.name})"
+                if warm and res["warm_start"]
+                else ""
             )
-            bar.advance(1, f"{spec.name} done")
+            bar.advance(1, f"{spec.name} done{how}")
         rows.append(
             {
                 "run": spec.name,

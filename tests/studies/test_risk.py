@@ -220,3 +220,25 @@ def test_go2_conditions_are_nominal_and_the_eight_perturbations():
         assert env.cfg.seed == 3 and env.cfg.commands.curriculum is False
     finally:
         env.close()
+
+
+def test_missing_cvar_runs_share_their_seeds_ppo_warmup(tmp_path):
+    """With a lambda warm-up that ends on a saved PPO checkpoint, the study's missing CVaR-PPO
+    runs start from it (the sweep's shared warm-up) and are marked with the config hash."""
+    from riskloco.rl.config import RiskConfig
+    from riskloco.rl.risk import LagrangianConfig
+    from riskloco.studies.risk import run_specs, train_runs
+
+    b = base_cfg()
+    b = replace(
+        b,
+        risk=RiskConfig(lagrangian=LagrangianConfig(lam_warmup_iters=1)),
+        runner=replace(b.runner, save_interval=1),
+    )
+    specs = run_specs([0.25], 1)
+    rows = train_runs(specs, tmp_path, 3 * BATCH, b, progress=False)
+    assert (rows["env_steps"] == 3 * BATCH).all()
+    cvar = tmp_path / "cvar-ppo_a0.25_s0"
+    assert "ppo_s0" in (cvar / "WARM_START").read_text()
+    assert json.loads((cvar / "DONE").read_text())["config_hash"]
+    assert not (tmp_path / "ppo_s0" / "WARM_START").exists()
