@@ -295,6 +295,10 @@ def study_bandit(cfg: Annotated[BanditStudy, tyro.conf.arg(name="")]) -> None:
         raise ValueError(f"--bandit: unknown bandit {cfg.bandit!r}; valid: {', '.join(NAMES)}")
     check_output_dir(cfg.out)
     ckpts = _family_or(cfg.checkpoints)
+    if not cfg.checkpoints:  # the shipped family: the paper's three arms of it
+        from riskloco.studies.bandit_study import paper_arms
+
+        ckpts = paper_arms(ckpts)
     if not 0.0 < cfg.confidence < 1.0:
         raise ValueError(f"--confidence must be in (0, 1), got {cfg.confidence}")
     _positive("--prob-window", cfg.prob_window)

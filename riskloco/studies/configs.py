@@ -79,7 +79,8 @@ class BanditStudy:
     scene; selection probability over time and regret."""
 
     checkpoints: tuple[str, ...] = ()
-    """checkpoints of the arms; empty = the shipped family."""
+    """checkpoints of the arms; empty = the paper's arms of the shipped family (CVaR-PPO at
+    alpha 0.05 and 0.25, and PPO)."""
     scenes: str = "flat,ramp,grass"
     """comma-separated scenes."""
     trials: int = 7
