@@ -8,6 +8,9 @@ policy per scenario.
 
 from __future__ import annotations
 
+import dataclasses
+import hashlib
+import json
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -22,7 +25,13 @@ from riskloco.studies.common import (
     markdown_table,
     save_figure,
 )
-from riskloco.studies.evaluate import EvalProtocol, evaluate, get_protocol, summarize
+from riskloco.studies.evaluate import (
+    EPISODE_COLUMNS,
+    EvalProtocol,
+    evaluate,
+    get_protocol,
+    summarize,
+)
 
 __all__ = [
     "run_robustness",
@@ -49,6 +58,11 @@ def run_robustness(
 
     Returns the paths by kind: ``episodes``, ``summary``, ``figure`` (the PNG), ``figure_svg``,
     ``report``.
+
+    Each checkpoint file's episodes are also kept in ``out_dir/per_policy/<key>.csv`` as soon
+    as it is done, ``key`` a hash of the file's bytes and the evaluation settings; a later
+    run with the same settings reuses them, so an interrupted study resumes where it stopped
+    and members added to a family cost only their own evaluation.
     """
     from riskloco.rl.risk import check_alpha
     from riskloco.studies.common import check_out_dir
@@ -65,9 +79,32 @@ def run_robustness(
             f"robustness study: {len(checkpoints)} policies x {len(scenarios)} scenarios, "
             f"{proto.describe()}"
         )
-    episodes = evaluate(
-        checkpoints, scenarios, proto, variant=variant, seed=seed, progress=progress
-    )
+    cache = out / CACHE_DIR
+    keys = [_cache_key(c, scenarios, proto, variant, seed) for c in checkpoints]
+    cached = {k: cache / f"{k}.csv" for k in keys if k and (cache / f"{k}.csv").is_file()}
+    todo = [c for c, k in zip(checkpoints, keys, strict=True) if k not in cached]
+    if progress and cached:
+        print(f"  {len(cached)} policies evaluated earlier with these settings ({cache}): reused")
+    key_of = {str(c): k for c, k in zip(checkpoints, keys, strict=True) if k}
+
+    def keep(part: pd.DataFrame) -> None:
+        k = key_of.get(str(part["checkpoint"].iloc[0])) if len(part) else None
+        if k:
+            atomic_write_csv(part, cache / f"{k}.csv")
+
+    fresh = (
+        evaluate(todo, scenarios, proto, variant=variant, seed=seed, progress=progress,
+                 on_policy_done=keep)
+        if todo
+        else None
+    )  # fmt: skip
+    parts = []
+    for c, k in zip(checkpoints, keys, strict=True):
+        if k in cached:
+            parts.append(_read_cached(cached[k]))
+        elif fresh is not None:
+            parts.append(fresh[fresh["checkpoint"] == str(c)])
+    episodes = pd.concat(parts, ignore_index=True).loc[:, list(EPISODE_COLUMNS)]
     alphas = sorted({0.1, 0.25, float(cvar_alpha)})
     summary = summarize(episodes, alphas)
     paths = {
@@ -81,6 +118,30 @@ def run_robustness(
         report_markdown(summary, proto.describe(), cvar_alpha, variant, episodes=episodes),
     )
     return paths
+
+
+#: per-policy episode tables of earlier runs, reused when checkpoint and settings match
+CACHE_DIR = "per_policy"
+
+
+def _cache_key(
+    ckpt: Any, scenarios: Sequence[str], proto: EvalProtocol, variant: str, seed: int
+) -> str | None:
+    """SHA-256 (16 hex digits) of a checkpoint file's bytes and the evaluation settings
+    (scenarios, protocol, contact variant, world seed); None for a policy object. The same
+    key means the same episodes: every policy meets worlds rebuilt from ``seed``, whatever
+    else is evaluated with it (tested)."""
+    if not isinstance(ckpt, (str, Path)):
+        return None
+    h = hashlib.sha256(Path(ckpt).read_bytes())
+    h.update(json.dumps([list(scenarios), dataclasses.astuple(proto), variant, seed]).encode())
+    return h.hexdigest()[:16]
+
+
+def _read_cached(path: Path) -> pd.DataFrame:
+    df = pd.read_csv(path)
+    df["terminated"] = df["terminated"].astype(bool)
+    return df
 
 
 def _scenarios(summary: pd.DataFrame) -> list[str]:

@@ -20,8 +20,11 @@ def test_run_robustness_writes_everything(family, tmp_path):
     assert set(paths) == {"episodes", "summary", "figure", "figure_svg", "report"}
     for p in paths.values():
         assert p.is_file() and p.stat().st_size > 0 and p.parent == tmp_path
-    # nothing half-written left behind
-    assert sorted(p.name for p in tmp_path.iterdir()) == sorted(p.name for p in paths.values())
+    # nothing half-written left behind (per_policy/ holds each policy's episodes for reuse)
+    assert sorted(p.name for p in tmp_path.iterdir()) == sorted(
+        [p.name for p in paths.values()] + ["per_policy"]
+    )
+    assert len(list((tmp_path / "per_policy").glob("*.csv"))) == len(ckpts)
 
     ep = pd.read_csv(paths["episodes"])
     assert list(ep.columns) == list(EPISODE_COLUMNS)
@@ -79,3 +82,35 @@ def test_bad_output_or_level_fail_before_simulating(family, tmp_path):
             progress=False,
         )  # fmt: skip
     assert not (tmp_path / "o").exists()
+
+
+def test_a_rerun_reuses_each_policys_episodes_and_they_do_not_depend_on_the_others(
+    family, tmp_path, monkeypatch
+):
+    """A policy's episodes are the same whether it is evaluated alone or with others (the
+    worlds are rebuilt from the seed for each policy), so a rerun, an interrupted study or a
+    family with a member added reuses what was evaluated; another setting is evaluated anew."""
+    import riskloco.studies.robustness as rob
+
+    a, b = family["ppo"], family["a0.25"]
+    both = run_robustness([a, b], SCENARIOS, tmp_path / "both", protocol=TINY, progress=False)
+    alone = run_robustness([b], SCENARIOS, tmp_path / "alone", protocol=TINY, progress=False)
+    e_both, e_alone = pd.read_csv(both["episodes"]), pd.read_csv(alone["episodes"])
+    pd.testing.assert_frame_equal(
+        e_both[e_both["checkpoint"] == str(b)].reset_index(drop=True), e_alone
+    )
+    calls = []
+    real = rob.evaluate
+    monkeypatch.setattr(
+        rob, "evaluate", lambda ck, *x, **k: calls.append(list(ck)) or real(ck, *x, **k)
+    )
+    again = run_robustness([b, a], SCENARIOS, tmp_path / "both", protocol=TINY, progress=False)
+    assert calls == []  # both reused
+    e_again = pd.read_csv(again["episodes"])
+    assert list(dict.fromkeys(e_again["checkpoint"])) == [str(b), str(a)]  # the order asked
+    pd.testing.assert_frame_equal(
+        e_again[e_again["checkpoint"] == str(a)].reset_index(drop=True),
+        e_both[e_both["checkpoint"] == str(a)].reset_index(drop=True),
+    )
+    run_robustness([a], SCENARIOS, tmp_path / "both", protocol=TINY, seed=1, progress=False)
+    assert calls == [[a]]  # other worlds: evaluated
