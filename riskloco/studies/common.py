@@ -13,6 +13,7 @@ import re
 from collections.abc import Iterable, Sequence
 from numbers import Integral, Real
 from pathlib import Path
+from typing import Any
 
 import pandas as pd
 
@@ -108,3 +109,32 @@ def markdown_table(df: pd.DataFrame, floatfmt: str = ".3f") -> str:
     for row in df.itertuples(index=False, name=None):
         lines.append("| " + " | ".join(_cell(v, floatfmt) for v in row) + " |")
     return "\n".join(lines)
+
+
+#: where a study keeps each checkpoint's rows for reuse (a folder under its output)
+STORE_DIR = "per_policy"
+
+
+def store_key(ckpt: Any, settings: Any) -> str | None:
+    """SHA-256 (16 hex digits) of a checkpoint file's bytes and a study's settings (any
+    JSON-able value; dataclasses as tuples), or None for a policy object. Studies keep each
+    checkpoint's rows under this key (:data:`STORE_DIR`) and reuse them when a later run has
+    the same key: every policy meets worlds rebuilt from the study's seed, so its rows do not
+    depend on the other policies evaluated with it."""
+    import dataclasses
+    import hashlib
+    import json
+
+    if not isinstance(ckpt, str | Path):
+        return None
+
+    def plain(x: Any) -> Any:
+        if dataclasses.is_dataclass(x) and not isinstance(x, type):
+            return dataclasses.astuple(x)
+        if isinstance(x, list | tuple):
+            return [plain(v) for v in x]
+        return x
+
+    h = hashlib.sha256(Path(ckpt).read_bytes())
+    h.update(json.dumps(plain(settings), default=str).encode())
+    return h.hexdigest()[:16]

@@ -30,10 +30,12 @@ import torch
 from riskloco.envs.config import VelocityEnvConfig, evaluation_config
 from riskloco.rl.checkpoint import feed_rewards, reset_rewards
 from riskloco.studies.common import (
+    STORE_DIR,
     atomic_write_csv,
     atomic_write_text,
     family_order,
     markdown_table,
+    store_key,
 )
 from riskloco.studies.evaluate import ended_returns, policy_label, policy_seed
 
@@ -307,14 +309,22 @@ def run_hardware(
     # work unit: simulated trial-seconds (an upper bound: a trial may end early)
     work = {id(t): trials * t.time_limit_s for t in todo}
     bar = Progress(len(loaded) * sum(work.values()), "hardware", enabled=progress)
+    store = out / STORE_DIR
     frames = []
-    for pol, _src in loaded:
+    for (pol, _src), item in zip(loaded, checkpoints, strict=True):
         label, pseed = policy_label(pol), policy_seed(pol)
+        key = store_key(item, ["hardware", todo, trials, variant, seed])
+        kept = store / f"{key}_{variant}.csv" if key else None
+        if kept is not None and kept.is_file():  # this checkpoint, these settings: done before
+            frames.append(pd.read_csv(kept))
+            bar.skip(sum(work.values()), f"{label} seed {pseed}: reused ({kept.name})")
+            continue
+        mine = []
         for task in todo:
             df = run_task(pol, task, trials=trials, variant=variant, seed=seed)
             df.insert(0, "seed", pseed)
             df.insert(0, "policy", label)
-            frames.append(df)
+            mine.append(df)
             ok = df["success"].astype(bool)
             comp = df.loc[ok, "completion_s"]
             bar.advance(work[id(task)])
@@ -327,6 +337,9 @@ def run_hardware(
                 )
                 + f"TTL {df['ttl_s'].mean():.1f}s, reward/s {df['reward_per_s'].mean():.3f}"
             )
+        frames.extend(mine)
+        if kept is not None:
+            atomic_write_csv(pd.concat(mine, ignore_index=True), kept)
     trials_df = pd.concat(frames, ignore_index=True)
     table = hardware_table(trials_df)
     comparisons = hardware_comparisons(trials_df)

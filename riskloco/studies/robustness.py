@@ -8,9 +8,6 @@ policy per scenario.
 
 from __future__ import annotations
 
-import dataclasses
-import hashlib
-import json
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -19,11 +16,13 @@ import numpy as np
 import pandas as pd
 
 from riskloco.studies.common import (
+    STORE_DIR,
     atomic_write_csv,
     atomic_write_text,
     family_order,
     markdown_table,
     save_figure,
+    store_key,
 )
 from riskloco.studies.evaluate import (
     EPISODE_COLUMNS,
@@ -79,8 +78,8 @@ def run_robustness(
             f"robustness study: {len(checkpoints)} policies x {len(scenarios)} scenarios, "
             f"{proto.describe()}"
         )
-    cache = out / CACHE_DIR
-    keys = [_cache_key(c, scenarios, proto, variant, seed) for c in checkpoints]
+    cache = out / STORE_DIR
+    keys = [store_key(c, [list(scenarios), proto, variant, seed]) for c in checkpoints]
     cached = {k: cache / f"{k}.csv" for k in keys if k and (cache / f"{k}.csv").is_file()}
     todo = [c for c, k in zip(checkpoints, keys, strict=True) if k not in cached]
     if progress and cached:
@@ -118,24 +117,6 @@ def run_robustness(
         report_markdown(summary, proto.describe(), cvar_alpha, variant, episodes=episodes),
     )
     return paths
-
-
-#: per-policy episode tables of earlier runs, reused when checkpoint and settings match
-CACHE_DIR = "per_policy"
-
-
-def _cache_key(
-    ckpt: Any, scenarios: Sequence[str], proto: EvalProtocol, variant: str, seed: int
-) -> str | None:
-    """SHA-256 (16 hex digits) of a checkpoint file's bytes and the evaluation settings
-    (scenarios, protocol, contact variant, world seed); None for a policy object. The same
-    key means the same episodes: every policy meets worlds rebuilt from ``seed``, whatever
-    else is evaluated with it (tested)."""
-    if not isinstance(ckpt, (str, Path)):
-        return None
-    h = hashlib.sha256(Path(ckpt).read_bytes())
-    h.update(json.dumps([list(scenarios), dataclasses.astuple(proto), variant, seed]).encode())
-    return h.hexdigest()[:16]
 
 
 def _read_cached(path: Path) -> pd.DataFrame:

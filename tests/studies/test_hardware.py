@@ -38,7 +38,9 @@ def test_run_hardware_table_and_report(family, tmp_path):
         ckpts, tmp_path, scenes=("flat", "ramp", "grass"), trials=2, tasks=SHORT, progress=False
     )
     assert set(paths) == {"trials", "table", "report"}
-    assert sorted(p.name for p in tmp_path.iterdir()) == sorted(p.name for p in paths.values())
+    assert sorted(p.name for p in tmp_path.iterdir()) == sorted(
+        [p.name for p in paths.values()] + ["per_policy"]
+    )
     trials = pd.read_csv(paths["trials"])
     assert list(trials.columns) == ["policy", "seed", *TRIAL_COLUMNS]
     assert len(trials) == 3 * 3 * 2
@@ -67,6 +69,22 @@ def test_run_hardware_table_and_report(family, tmp_path):
     assert "| ramp | alpha=0.25 |" in md and "70" in md  # the paper's ramp number beside ours
     assert "n/a (no success)" in md
     assert "## Paired differences against PPO" in md and "| flat | alpha=0.05 |" in md
+
+    # a rerun reuses every checkpoint's trials (none simulated again) and writes the same table
+    import riskloco.studies.hardware as hw
+
+    real, calls = hw.run_task, []
+    hw.run_task = lambda *a, **k: calls.append(1) or real(*a, **k)
+    try:
+        again = run_hardware(
+            ckpts, tmp_path, scenes=("flat", "ramp", "grass"), trials=2, tasks=SHORT, progress=False
+        )
+        assert calls == []
+        pd.testing.assert_frame_equal(pd.read_csv(again["trials"]), trials)
+        run_hardware(ckpts[:1], tmp_path, scenes=("flat",), trials=2, tasks=SHORT, progress=False)
+        assert len(calls) == 1  # other settings (scenes): simulated
+    finally:
+        hw.run_task = real
 
 
 def test_grass_success_is_survival_while_tracking():
