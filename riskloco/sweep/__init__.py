@@ -226,8 +226,13 @@ def run_trial(
         except CheckpointError:
             pass  # a damaged last.pt: train the trial again from the start
     if not resumed and not last.exists() and warm_from is not None and Path(warm_from).is_file():
-        cfg = replace(cfg, runner=replace(cfg.runner, resume=str(warm_start(warm_from, cfg))))
-        started_from = str(warm_from)
+        try:
+            start = warm_start(warm_from, cfg)
+        except (ValueError, CheckpointError):
+            pass  # not that PPO run's warm-up checkpoint (e.g. retrained since): from scratch
+        else:
+            cfg = replace(cfg, runner=replace(cfg.runner, resume=str(start)))
+            started_from = str(warm_from)
     elif resumed and (run_dir / "WARM_START").is_file():
         started_from = (run_dir / "WARM_START").read_text().strip()
     t0 = time.time()

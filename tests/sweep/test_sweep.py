@@ -216,3 +216,22 @@ def test_config_hash_ignores_settings_the_algorithm_does_not_read():
     )
     assert config_hash(cvar) != config_hash(shorter)
     assert config_hash(cvar) != config_hash(ppo)
+
+
+def test_a_foreign_warmup_checkpoint_means_training_from_scratch(tmp_path):
+    """A PPO checkpoint at the warm-up path that is not the trial's PPO run (another learning
+    rate here) is not used: the trial trains in full instead of failing."""
+    from dataclasses import replace
+
+    from riskloco.sweep import run_trial, warmup_source
+
+    base = _warm_base(tmp_path, iters=3)
+    ppo = trial_config(base, Trial("ppo", 1.0, 0), tmp_path)
+    other = replace(ppo, ppo=replace(ppo.ppo, learning_rate=5e-4))
+    run_trial(other)  # writes ppo_a1_s0/checkpoints/ckpt_000002.pt with the other config
+    cvar = trial_config(base, Trial("cvar-ppo", 0.25, 0), tmp_path)
+    src = warmup_source(cvar, ppo)
+    assert src.is_file()
+    res = run_trial(cvar, warm_from=str(src))
+    assert res["warm_start"] is None and res["env_steps"] == 3 * 32
+    assert not (tmp_path / "cvar-ppo_a0.25_s0" / "WARM_START").exists()
