@@ -39,7 +39,9 @@ def run_demo(
         "\n[1/3] robustness: mean and CVaR of return in the nominal and the paper's eight scenarios"
     )
     t0 = time.perf_counter()
-    rob = run_robustness(ckpts, parse_scenarios("all"), o / "robustness", protocol="demo")
+    rob = run_robustness(
+        ckpts, parse_scenarios("all"), o / "robustness", protocol="demo", reuse=False
+    )  # measured in this run, not reused from an earlier demo
     t_rob = time.perf_counter() - t0
     print(
         "\n[2/3] online selection with EB-UCB (T = 10 control steps) on flat ground and on the ramp"

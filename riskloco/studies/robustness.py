@@ -50,6 +50,7 @@ def run_robustness(
     variant: str = "fast",
     seed: int = 0,
     progress: bool = True,
+    reuse: bool = True,
 ) -> dict[str, Path]:
     """Evaluate ``checkpoints`` in ``scenarios`` and write, under ``out_dir``:
     ``robustness_episodes.csv`` (one row per episode), ``robustness_summary.csv`` (one row
@@ -61,7 +62,8 @@ def run_robustness(
     Each checkpoint file's episodes are also kept in ``out_dir/per_policy/<key>.csv`` as soon
     as it is done, ``key`` a hash of the file's bytes and the evaluation settings; a later
     run with the same settings reuses them, so an interrupted study resumes where it stopped
-    and members added to a family cost only their own evaluation.
+    and members added to a family cost only their own evaluation (``reuse=False``: evaluate
+    everything again, e.g. to time it).
     """
     from riskloco.rl.risk import check_alpha
     from riskloco.studies.common import check_out_dir
@@ -80,7 +82,7 @@ def run_robustness(
         )
     cache = out / STORE_DIR
     keys = [store_key(c, [list(scenarios), proto, variant, seed]) for c in checkpoints]
-    cached = {k: cache / f"{k}.csv" for k in keys if k and (cache / f"{k}.csv").is_file()}
+    cached = {k: cache / f"{k}.csv" for k in keys if reuse and k and (cache / f"{k}.csv").is_file()}
     todo = [c for c, k in zip(checkpoints, keys, strict=True) if k not in cached]
     if progress and cached:
         print(f"  {len(cached)} policies evaluated earlier with these settings ({cache}): reused")
