@@ -403,14 +403,19 @@ def bandit_claims(
         share = float(p.loc[best_set, s].sum())
         lo = float(p.loc[best_set, f"{s}_lo"].sum()) if len(best_set) == 1 else float("nan")
         uniform = len(best_set) / k
+        # symmetric: a share whose interval reaches uniform choice is a tie, and a tie (or a
+        # share without an interval) does not count for the paper
         if len(best_set) == 1:
-            v = HOLDS if np.isfinite(lo) and lo > uniform else (PARTLY if share > uniform else NOT)
+            v = HOLDS if np.isfinite(lo) and lo > uniform else NOT
             what = (
                 f"{best_set[0]}: {fmt_ci(share, lo, float(p.loc[best_set[0], f'{s}_hi']), '.2f')}"
             )
         else:
-            v = PARTLY if share > uniform else NOT
-            what = f"{' + '.join(best_set)} (tied for best): {share:.2f} (no interval for a sum)"
+            v = NOT
+            what = (
+                f"{' + '.join(best_set)} (tied for best): {share:.3f} (no interval for a sum, "
+                "so not shown above uniform)"
+            )
         rows.append(
             _row(
                 "bandit",

@@ -128,12 +128,15 @@ def test_bandit_claims():
     )  # fmt: skip
     t = bandit_claims(arm, prob, reg)
     assert _verdict(t, "flat: the best arm is PPO") == PARTLY  # tied with alpha=0.25
-    assert _verdict(t, "prefer the best arm") == PARTLY  # the tied pair: 0.9 > 2/3, no interval
+    # the tied pair: 0.9 > 2/3 but a sum of shares has no interval here, so it is not shown
+    assert _verdict(t, "prefer the best arm") == NOT
     assert _verdict(t, "ramp: best arm") == "n/a (no data)"
     alone = arm.assign(in_best_set=[False, False, True])
     t = bandit_claims(alone, prob, reg)
     assert _verdict(t, "flat: the best arm is PPO") == HOLDS
     assert _verdict(t, "prefer the best arm") == HOLDS  # PPO's share 0.6 [0.45, 0.75] > 1/3
+    tie = prob.assign(**{"50_lo": [0.0, 0.1, 0.30]})  # PPO 0.6 [0.30, 0.75]: reaches 1/3
+    assert _verdict(bandit_claims(alone, tie, reg), "prefer the best arm") == NOT  # a tie
     t = bandit_claims(arm.assign(in_best_set=True), prob, reg)
     assert _verdict(t, "prefer the best arm") == "n/a (no data)"  # all tied: nothing to prefer
     row = t[t["claim (paper)"].str.contains("prefer")].iloc[0]
