@@ -540,7 +540,7 @@ def replay(
     from riskloco.io import atomic_write_csv
     from riskloco.studies.common import markdown_table
 
-    check_input_file(csv, "CSV", suffixes=(".csv",))
+    check_input_file(csv, "CSV", suffixes=(".csv", ".csv.gz"))
     names = _split(bandits)
     for name in names:
         if name not in NAMES:

@@ -195,7 +195,8 @@ def check_input_file(path: str | Path, what: str = "file", suffixes: tuple[str, 
         raise PathError(f"{what} {p} is not readable (permission denied)")
     if p.stat().st_size == 0:
         raise PathError(f"{what} {p} is empty (0 bytes)")
-    if suffixes and p.suffix.lower() not in suffixes:
+    two = "".join(p.suffixes[-2:]).lower()  # e.g. ".csv.gz"
+    if suffixes and p.suffix.lower() not in suffixes and two not in suffixes:
         raise PathError(f"{what} {p} must be a {' or '.join(suffixes)} file")
     return p
 
@@ -229,7 +230,8 @@ def check_output_file(
     p = Path(path)
     if p.is_dir():
         raise PathError(f"{what} {p} is a folder; give a file name")
-    if suffixes and p.suffix.lower() not in suffixes:
+    two = "".join(p.suffixes[-2:]).lower()  # e.g. ".csv.gz"
+    if suffixes and p.suffix.lower() not in suffixes and two not in suffixes:
         raise PathError(f"{what} {p} must end in {' or '.join(suffixes)}")
     if p.exists() and not os.access(p, os.W_OK):
         raise PathError(f"{what} {p} is not writable (permission denied)")

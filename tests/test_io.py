@@ -88,3 +88,15 @@ def test_path_checks_name_the_path(tmp_path):
         rio.check_input_file(tmp_path / "empty.pt", "checkpoint")
     assert rio.check_output_dir(tmp_path / "new" / "folder") == tmp_path / "new" / "folder"
     assert not (tmp_path / "new").exists()  # checks create nothing
+
+
+def test_check_input_file_takes_a_double_suffix(tmp_path):
+    from riskloco.io import PathError, check_input_file
+
+    gz = tmp_path / "episodes.csv.gz"
+    gz.write_bytes(b"x")
+    assert check_input_file(gz, "CSV", suffixes=(".csv", ".csv.gz")) == gz
+    other = tmp_path / "episodes.tar.gz"
+    other.write_bytes(b"x")
+    with pytest.raises(PathError, match="must be a .csv or .csv.gz file"):
+        check_input_file(other, "CSV", suffixes=(".csv", ".csv.gz"))
