@@ -29,7 +29,8 @@ from riskloco.studies.walk import walk_metrics
 RECORDS = ("metrics.csv", "config.json", "DONE", "WARM_START")
 
 
-def summarise_run(run: Path, out: Path) -> dict:
+def summarise_run(run: Path, out: Path) -> tuple[dict, pd.DataFrame]:
+    """The run's row of family_runs.csv and its metrics.csv (records copied to ``out``)."""
     dst = out / "metrics" / run.name
     dst.mkdir(parents=True, exist_ok=True)
     for f in RECORDS:
@@ -44,7 +45,7 @@ def summarise_run(run: Path, out: Path) -> dict:
     wm = walk_metrics(pol)
     lag = (raw.get("algo_state") or {}).get("lagrangian") or {}
     train_s = float((m["env_steps"].diff().fillna(m["env_steps"].iloc[0]) / m["steps_per_s"]).sum())
-    return {
+    row = {
         "run": run.name,
         "policy": policy_label(pol),
         "algo": pol.algo,
@@ -66,6 +67,7 @@ def summarise_run(run: Path, out: Path) -> dict:
         "walk_survival": wm.survival,
         "walks": bool(wm.walks),
     }
+    return row, m
 
 
 def plot(curves: dict[str, pd.DataFrame], order: list[str], path: Path) -> None:
@@ -103,9 +105,9 @@ def main(args: list[str]) -> None:
         raise SystemExit(f"{root}: no run folders with checkpoints/last.pt")
     rows, curves = [], {}
     for run in runs:
-        r = summarise_run(run, out)
+        r, m = summarise_run(run, out)
         rows.append(r)
-        curves[f"{r['policy']}|s{r['seed']}"] = pd.read_csv(run / "metrics.csv")
+        curves[f"{r['policy']}|s{r['seed']}"] = m
         print(
             f"{run.name}: {r['policy']} seed {r['seed']}, {r['env_steps']:,} steps, walks={r['walks']}"
         )

@@ -6,7 +6,6 @@ settings ``riskloco reproduce --scale local`` uses, so the reproduction's steps 
     python scripts/robustness_prefetch.py results/reproduce_local/runs/family results/reproduce_local [--hardware]
 """
 
-import json
 import sys
 from pathlib import Path
 
@@ -14,15 +13,13 @@ from riskloco.envs.scenarios import parse_scenarios
 from riskloco.studies.hardware import run_hardware
 from riskloco.studies.reproduce import SCALES
 from riskloco.studies.robustness import run_robustness
+from riskloco.sweep import read_marker
 
 
 def finished(run: Path) -> bool:
-    """The sweep's DONE marker (JSON with the config hash) at the configured steps."""
-    try:
-        m = json.loads((run / "DONE").read_text())
-    except (OSError, ValueError):
-        return False
-    return isinstance(m, dict) and "config_hash" in m and m["env_steps"] >= m["total_steps"]
+    """The sweep's DONE marker (with the config hash) at the configured steps."""
+    m = read_marker(run)
+    return m is not None and m["env_steps"] >= m["total_steps"]
 
 
 if __name__ == "__main__":

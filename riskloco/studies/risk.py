@@ -217,7 +217,8 @@ def _train_config(base: Any, spec: RunSpec, runs_dir: Path, steps: int, progress
 
 
 def _resume_config(run_dir: Path, steps: int, progress: bool) -> Any:
-    """The run's own config (from its last.pt), continued up to ``steps``."""
+    """The run's own config (from its last.pt), continued up to ``steps`` (its folder's
+    ``last.pt`` holds that config, so :func:`riskloco.sweep.run_trial` resumes it)."""
     from riskloco.rl.checkpoint import load_checkpoint
     from riskloco.rl.config import config_from_dict
 
@@ -230,7 +231,7 @@ def _resume_config(run_dir: Path, steps: int, progress: bool) -> Any:
             saved.runner,
             log_dir=str(run_dir.parent),
             run_name=run_dir.name,
-            resume=str(ck),
+            resume=None,
             progress=progress,
         ),
     )
@@ -281,7 +282,6 @@ def train_runs(
             )
             if state == "partial":  # continued with its own config (run_trial resumes it)
                 cfg = _resume_config(run_dir, steps, progress)
-                cfg = replace(cfg, runner=replace(cfg.runner, resume=None))
                 warm = None
             else:
                 cfg = _train_config(base, spec, runs_dir, steps, progress)

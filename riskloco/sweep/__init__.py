@@ -41,6 +41,7 @@ __all__ = [
     "make_grid",
     "trial_config",
     "done_marker",
+    "read_marker",
     "is_finished",
     "run_trial",
     "run_sweep",
@@ -104,13 +105,20 @@ def done_marker(run_dir: str | Path) -> Path:
     return Path(run_dir) / MARKER
 
 
-def _marker_ok(run_dir: Path, cfg: TrainConfig) -> bool:
+def read_marker(run_dir: str | Path) -> dict | None:
+    """The run folder's DONE marker as written by :func:`run_trial` (``config_hash``,
+    ``env_steps``, ``total_steps``, ...), or None when it is missing or not such a marker."""
     try:
         m = json.loads(done_marker(run_dir).read_text())
     except (OSError, ValueError):
-        return False
+        return None
+    return m if isinstance(m, dict) and "config_hash" in m else None
+
+
+def _marker_ok(run_dir: Path, cfg: TrainConfig) -> bool:
+    m = read_marker(run_dir)
     return (
-        isinstance(m, dict)
+        m is not None
         and m.get("config_hash") == config_hash(cfg)
         and int(m.get("env_steps", -1)) >= cfg.total_steps
     )
