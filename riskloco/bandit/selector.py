@@ -154,13 +154,14 @@ class OnlineSelector:
             ``arm``, ``policy``, ``return`` (sum of the T rewards), ``episodes_ended``
             (terminations + time-outs inside the block).
         """
+        from riskloco.rl.checkpoint import feed_rewards, reset_rewards  # torch: on use only
+
         if isinstance(n_blocks, bool) or not isinstance(n_blocks, Integral) or n_blocks < 1:
             raise ValueError(f"n_blocks must be an integer >= 1, got {n_blocks!r}")
         if self._obs is None:
             self._obs = self.env.reset(seed=self.seed)[0]
             for p in self.policies:  # capped PPO's running returns start again
-                if hasattr(p, "reset_rewards"):
-                    p.reset_rewards()
+                reset_rewards(p)
         grad_ctx = _no_grad()
         iterator: Any = range(n_blocks)
         if progress:
@@ -182,8 +183,7 @@ class OnlineSelector:
                     actions = self._act(obs, groups)
                     obs, _critic, reward, terminated, truncated, _info = self.env.step(actions)
                     for p in self.policies:  # each world's running return (capped PPO)
-                        if hasattr(p, "observe"):
-                            p.observe(reward, terminated | truncated)
+                        feed_rewards(p, reward, terminated | truncated)
                     ret += _to_numpy(reward).astype(np.float64).reshape(self.n_worlds)
                     ended += (_to_numpy(terminated) | _to_numpy(truncated)).reshape(self.n_worlds)
                 self._obs = obs
