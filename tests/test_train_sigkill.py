@@ -1,5 +1,7 @@
 """Fault injection: `riskloco train` killed with SIGKILL at 24 random moments (the tiny env,
 a checkpoint every iteration, so kills land in collection, updates and checkpoint writes).
+Half the kills come at a random time after the start, half at a random time after the child's
+own first checkpoint, so that both kinds land on a fast machine and on a slow one.
 After every kill the last checkpoint loads (data only) and metrics.csv parses with whole rows;
 `--resume` continues from it each time, and the run finally completes with one metrics row
 per iteration and the checkpoint at the end.
@@ -82,6 +84,26 @@ def _check_run(run: Path) -> int:
     return it
 
 
+def _checkpoint_iteration(last: Path) -> int:
+    try:
+        return int(load_checkpoint(last)["iteration"])
+    except Exception:  # noqa: BLE001 (absent, or being replaced right now)
+        return -1
+
+
+def _wait_for_progress(pid: int, last: Path, start: int, timeout: float = 30.0) -> bool:
+    """Poll until the child has written a checkpoint past `start` or has ended; True if it
+    is still running. Makes the kill land mid-run however fast or slow the machine is."""
+    t0 = time.monotonic()
+    while time.monotonic() - t0 < timeout:
+        if os.waitpid(pid, os.WNOHANG)[0] != 0:
+            return False
+        if _checkpoint_iteration(last) > start:
+            return True
+        time.sleep(0.005)
+    return True
+
+
 @pytest.mark.skipif(not hasattr(os, "fork"), reason="needs fork")
 def test_sigkill_at_random_moments_never_corrupts_and_resume_continues(tmp_path, monkeypatch):
     import torch
@@ -95,14 +117,25 @@ def test_sigkill_at_random_moments_never_corrupts_and_resume_continues(tmp_path,
     log = tmp_path / "train.log"
     seen: list[int] = []
     kills = 0
+    kills_mid_run = 0  # kills that landed after the child itself had written a checkpoint
     tries = 0
     while kills < KILLS:
         tries += 1
         assert tries < 3 * KILLS, f"only {kills} kills landed in {tries} tries"
         last = run / "checkpoints" / "last.pt"
+        start = _checkpoint_iteration(last) if last.exists() else 0
         argv = TRAIN + (["--resume", str(last)] if last.exists() else [])
         pid = _fork_train(argv, log)
-        time.sleep(rng.uniform(0.05, 0.8))
+        # Half the kills at a random moment from the start (start-up, collection, the first
+        # writes), half a random moment after the child's own first checkpoint (updates and
+        # later writes), so both kinds land whatever the machine's speed.
+        mid_run = tries % 2 == 0
+        if mid_run:
+            running = _wait_for_progress(pid, last, start)
+            if running:
+                time.sleep(rng.uniform(0.0, 0.05))
+        else:
+            time.sleep(rng.uniform(0.05, 0.8))
         done, status = os.waitpid(pid, os.WNOHANG)
         if done == 0:
             os.kill(pid, signal.SIGKILL)
@@ -113,10 +146,13 @@ def test_sigkill_at_random_moments_never_corrupts_and_resume_continues(tmp_path,
         it = _check_run(run)
         assert not seen or it >= seen[-1], f"the checkpoint went back: {seen[-1]} -> {it}"
         seen.append(it)
+        if done == 0 and it > start:
+            kills_mid_run += 1
         if it >= ITERS:  # completed between kills: a new run, so that kills keep landing
             shutil.rmtree(run)
             seen.clear()
     assert kills >= KILLS
+    assert kills_mid_run >= KILLS // 4, f"only {kills_mid_run} kills landed after a checkpoint"
     # the last resume, not killed, completes the run
     last = run / "checkpoints" / "last.pt"
     argv = TRAIN + (["--resume", str(last)] if last.exists() else [])
@@ -127,4 +163,3 @@ def test_sigkill_at_random_moments_never_corrupts_and_resume_continues(tmp_path,
     m = pd.read_csv(run / "metrics.csv")
     assert list(m["iteration"]) == list(range(1, ITERS + 1))
     assert (m["env_steps"] == m["iteration"] * 64).all()
-    assert max(seen, default=0) > 0, "no kill landed after a checkpoint was written"
