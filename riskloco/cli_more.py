@@ -138,8 +138,15 @@ def run_train(cfg: TrainConfig) -> Path:
         run_dir = Path(cfg.runner.log_dir) / cfg.runner.run_name
         # a folder with a checkpoint holds a run to continue; one without (a start killed
         # before its first save: nothing to resume) is taken over, its metrics rows dropped
-        if any((run_dir / "checkpoints").glob("*.pt")):
+        # (dot-files are a killed writer's temporary files, not checkpoints: riskloco.io)
+        held = sorted(
+            f for f in (run_dir / "checkpoints").glob("*.pt") if not f.name.startswith(".")
+        )
+        if held:
             last = run_dir / "checkpoints" / "last.pt"
+            if not last.is_file():  # removed by hand: name the latest periodic checkpoint
+                periodic = [f for f in held if f.name.startswith("ckpt_")]
+                last = periodic[-1] if periodic else held[-1]
             raise ValueError(
                 f"run folder {run_dir} already holds a run; continue it with --resume {last}, "
                 "or give another --runner.run-name (a new run never writes over an old one)"

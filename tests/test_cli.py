@@ -319,7 +319,17 @@ def test_a_start_killed_before_its_first_checkpoint_can_be_rerun(tmp_path, capsy
     run = runs / "r"
     (run / "checkpoints").mkdir(parents=True)
     (run / "metrics.csv").write_text("iteration,env_steps\n1,64\n")
+    # killed while writing its first last.pt: only the writer's temporary file is there
+    (run / "checkpoints" / ".last.k1l2d.pt").write_bytes(b"half a checkpoint")
     assert main(argv) == 0
+    assert not (run / "checkpoints" / ".last.k1l2d.pt").exists()
     assert (run / "checkpoints" / "last.pt").is_file()
     assert main(argv) == 2
     assert "already holds a run" in capsys.readouterr().err
+    # last.pt removed by hand: the advice names a checkpoint that exists
+    ck = run / "checkpoints"
+    (ck / "last.pt").rename(ck / "ckpt_000009.pt")
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert f"--resume {ck / 'ckpt_000009.pt'}" in err
+    assert "last.pt" not in err

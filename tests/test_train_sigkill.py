@@ -91,17 +91,19 @@ def _checkpoint_iteration(last: Path) -> int:
         return -1
 
 
-def _wait_for_progress(pid: int, last: Path, start: int, timeout: float = 30.0) -> bool:
-    """Poll until the child has written a checkpoint past `start` or has ended; True if it
-    is still running. Makes the kill land mid-run however fast or slow the machine is."""
+def _wait_for_progress(pid: int, last: Path, start: int, timeout: float = 30.0) -> int | None:
+    """Poll until the child has written a checkpoint past `start` or has ended. Returns None
+    while it runs, else its wait status (it has been reaped). Makes the kill land mid-run
+    however fast or slow the machine is."""
     t0 = time.monotonic()
     while time.monotonic() - t0 < timeout:
-        if os.waitpid(pid, os.WNOHANG)[0] != 0:
-            return False
+        done, status = os.waitpid(pid, os.WNOHANG)
+        if done != 0:
+            return status
         if _checkpoint_iteration(last) > start:
-            return True
+            return None
         time.sleep(0.005)
-    return True
+    return None
 
 
 @pytest.mark.skipif(not hasattr(os, "fork"), reason="needs fork")
@@ -129,14 +131,14 @@ def test_sigkill_at_random_moments_never_corrupts_and_resume_continues(tmp_path,
         # Half the kills at a random moment from the start (start-up, collection, the first
         # writes), half a random moment after the child's own first checkpoint (updates and
         # later writes), so both kinds land whatever the machine's speed.
-        mid_run = tries % 2 == 0
-        if mid_run:
-            running = _wait_for_progress(pid, last, start)
-            if running:
+        ended = None
+        if tries % 2 == 0:
+            ended = _wait_for_progress(pid, last, start)
+            if ended is None:
                 time.sleep(rng.uniform(0.0, 0.05))
         else:
             time.sleep(rng.uniform(0.05, 0.8))
-        done, status = os.waitpid(pid, os.WNOHANG)
+        done, status = (pid, ended) if ended is not None else os.waitpid(pid, os.WNOHANG)
         if done == 0:
             os.kill(pid, signal.SIGKILL)
             os.waitpid(pid, 0)

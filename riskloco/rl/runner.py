@@ -347,8 +347,10 @@ class Runner:
             if self.run_dir is None:
                 raise ValueError("no run folder: pass a path")
             ck_dir = self.run_dir / "checkpoints"
-            path = save_checkpoint(ck_dir / f"ckpt_{self.iteration:06d}.pt", payload)
+            # last.pt first: a kill between the two writes then leaves last.pt at least as
+            # new as every ckpt_*.pt, so `--resume .../last.pt` is always the way on
             save_checkpoint(ck_dir / "last.pt", payload)
+            path = save_checkpoint(ck_dir / f"ckpt_{self.iteration:06d}.pt", payload)
             self._prune(ck_dir)
         else:
             path = save_checkpoint(path, payload)

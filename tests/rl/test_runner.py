@@ -630,3 +630,30 @@ def test_resume_removes_a_killed_writers_temporary_files(tmp_path):
     resumed.learn()
     assert not any(f.exists() for f in stale)
     assert keep.read_text() == "mine" and (ck / "ckpt_000002.pt").is_file()
+
+
+def test_a_kill_between_the_two_checkpoint_writes_leaves_last_pt_newest(tmp_path, monkeypatch):
+    """save() writes last.pt before ckpt_N.pt: a process dying between the two writes (the
+    second write raises here) still leaves last.pt, as new as any periodic checkpoint, so the
+    `--resume .../last.pt` the CLI points at exists even after a kill at the first save."""
+    import riskloco.rl.runner as runner_mod
+
+    cfg = small_cfg("ppo", iters=1, runner={"save_interval": 1, "log_dir": str(tmp_path)})
+    real = runner_mod.save_checkpoint
+    calls = []
+
+    def dies_on_the_second_write(path, payload):
+        calls.append(path.name)
+        if len(calls) == 2:
+            raise KeyboardInterrupt("killed between the writes")
+        return real(path, payload)
+
+    r = Runner(tiny_env(cfg), cfg, tmp_path / "run")
+    r.iteration = 1
+    monkeypatch.setattr(runner_mod, "save_checkpoint", dies_on_the_second_write)
+    with pytest.raises(KeyboardInterrupt):
+        r.save()
+    ck = tmp_path / "run" / "checkpoints"
+    assert calls == ["last.pt", "ckpt_000001.pt"]
+    assert (ck / "last.pt").is_file() and not list(ck.glob("ckpt_*.pt"))
+    assert load_checkpoint(ck / "last.pt")["iteration"] == 1
