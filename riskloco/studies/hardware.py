@@ -342,7 +342,7 @@ def run_hardware(
             atomic_write_csv(pd.concat(mine, ignore_index=True), kept)
     trials_df = pd.concat(frames, ignore_index=True)
     table = hardware_table(trials_df)
-    comparisons = hardware_comparisons(trials_df)
+    comparisons = hardware_comparisons(trials_df, limits=scene_limits(todo))
     paths = {
         "trials": atomic_write_csv(trials_df, out / f"hardware_trials_{variant}.csv"),
         "table": atomic_write_csv(table, out / f"hardware_table_{variant}.csv"),
@@ -400,15 +400,37 @@ def hardware_table(trials_df: pd.DataFrame) -> pd.DataFrame:
 PAIRED_QUANTITIES = {"success": "success", "ttl_s": "time-to-live (s)", "reward_per_s": "reward/s"}
 
 
+def quantity_bounds(col: str, limit_s: float | None) -> dict[str, tuple[float, float]]:
+    """The range a per-trial quantity's mean can take, for :func:`replicate`'s ``bounds``:
+    a success share lies in [0, 1], a time-to-live in [0, the scene's time limit]."""
+    if col == "success":
+        return {"mean": (0.0, 1.0)}
+    if col in ("ttl_s", "completion_s", "time_s") and limit_s is not None and limit_s > 0:
+        return {"mean": (0.0, float(limit_s))}
+    return {}
+
+
+def scene_limits(tasks: Sequence[HardwareTask] | Mapping[str, HardwareTask]) -> dict[str, float]:
+    """``{scene: time limit (s)}`` of the tasks run."""
+    items = tasks.values() if isinstance(tasks, Mapping) else tasks
+    return {t.scene: float(t.time_limit_s) for t in items}
+
+
 def hardware_comparisons(
-    trials_df: pd.DataFrame, baseline: str = "PPO", n_boot: int = 2000, seed: int = 0
+    trials_df: pd.DataFrame,
+    baseline: str = "PPO",
+    n_boot: int = 2000,
+    seed: int = 0,
+    limits: Mapping[str, float] | None = None,
 ) -> pd.DataFrame:
     """Each policy minus ``baseline`` per scene on success (a share), time-to-live and
     reward/s, paired by trial (trial ``i`` is the same world for every policy: trials are
     resampled jointly) with the seed term where a policy has several seeds (see
     :mod:`riskloco.studies.stats`). Completion times are not compared pairwise: they exist
-    only for each policy's own successes. Columns scene, policy, quantity, difference, lo,
-    hi, verdict; empty without the baseline."""
+    only for each policy's own successes. Intervals lie within what the quantity can take
+    (a share difference within [-1, 1]; a time-to-live difference within +- the scene's
+    time limit from ``limits``, ``{scene: seconds}``). Columns scene, policy, quantity,
+    difference, lo, hi, verdict; empty without the baseline."""
     from riskloco.studies.stats import replicate, verdict
 
     rows = []
@@ -421,7 +443,14 @@ def hardware_comparisons(
             ep = g.assign(
                 **{"return": g[col].astype(float), "terminated": False, "world": g["trial"]}
             )
-            reps = replicate(ep.drop(columns="scene"), ["mean"], n_boot=n_boot, seed=seed)
+            lim = (limits or {}).get(str(scene))
+            reps = replicate(
+                ep.drop(columns="scene"),
+                ["mean"],
+                n_boot=n_boot,
+                seed=seed,
+                bounds=quantity_bounds(col, lim),
+            )
             for p in reps.policies:
                 if p == baseline:
                     continue

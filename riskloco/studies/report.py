@@ -32,6 +32,7 @@ __all__ = [
     "robustness_claims",
     "training_claims",
     "bandit_claims",
+    "hardware_claims",
     "claim_checks",
     "write_report",
 ]
@@ -98,25 +99,45 @@ def _row(finding: str, claim: str, effect: str, verdict: str, basis: str) -> dic
 # ------------------------------------------------------------------------- robustness
 
 
+def _seed_comparisons(
+    g: pd.DataFrame,
+    metrics: list[str],
+    a: str,
+    b: str,
+    n_boot: int,
+    seed: int,
+    bounds: dict[str, tuple[float, float]] | None = None,
+) -> list[tuple[int, list[Comparison]]]:
+    """Each training seed's paired difference a - b on each metric (seed s of a against
+    seed s of b in the same worlds, a cluster bootstrap over worlds); empty with fewer than
+    two seeds in common. Seed s of one member and seed s of another are independent
+    trainings, so the pairing is by world only; the per-seed rows show whether the seeds
+    agree in direction, which the pooled interval (with its seed term) cannot with two
+    seeds."""
+    if "seed" not in g.columns:
+        return []
+    seeds = sorted(set(g.loc[g["policy"] == a, "seed"]) & set(g.loc[g["policy"] == b, "seed"]))
+    if len(seeds) < 2:
+        return []
+    out = []
+    for s in seeds:
+        sub = g[(g["seed"] == s) & g["policy"].isin([a, b])]
+        r = replicate(sub, metrics, n_boot=n_boot, seed=seed, bounds=bounds)
+        out.append((int(s), [r.compare(m, a, b) for m in metrics]))
+    return out
+
+
 def _seed_by_seed(
     g: pd.DataFrame, metrics: list[str], a: str, b: str, n_boot: int, seed: int
 ) -> str:
-    """Each training seed's paired difference a - b (seed s of a against seed s of b in the
-    same worlds, a cluster bootstrap over worlds), as text; empty with fewer than two seeds.
-    Seed s of one member and seed s of another are independent trainings, so the pairing is
-    by world only; the per-seed rows show whether the seeds agree in direction, which the
-    pooled interval (with its seed term) cannot with two seeds."""
-    if "seed" not in g.columns:
+    """:func:`_seed_comparisons` as text ("; per seed: seed 0: mean ..., ..."); empty with
+    fewer than two seeds."""
+    per = _seed_comparisons(g, metrics, a, b, n_boot, seed)
+    if not per:
         return ""
-    seeds = sorted(set(g.loc[g["policy"] == a, "seed"]) & set(g.loc[g["policy"] == b, "seed"]))
-    if len(seeds) < 2:
-        return ""
-    parts = []
-    for s in seeds:
-        sub = g[(g["seed"] == s) & g["policy"].isin([a, b])]
-        r = replicate(sub, metrics, n_boot=n_boot, seed=seed)
-        parts.append(f"seed {s}: " + ", ".join(f"{m} {r.compare(m, a, b).text()}" for m in metrics))
-    return "; per seed: " + "; ".join(parts)
+    return "; per seed: " + "; ".join(
+        f"seed {s}: " + ", ".join(f"{c.metric} {c.text()}" for c in cs) for s, cs in per
+    )
 
 
 def robustness_claims(
@@ -428,9 +449,105 @@ def bandit_claims(
     return pd.DataFrame(rows)
 
 
-def claim_checks(out: Path, cvar_col: str | None = None) -> pd.DataFrame:
+# --------------------------------------------------------------------------- hardware
+
+#: the paper's hardware findings (section "Hardware Experiments", table
+#: "Policy performance across three environments"), each on its three policies: (scene,
+#: per-trial column, the policy the paper names, higher is better, the claim's words)
+PAPER_HARDWARE = [
+    ("flat", "reward_per_s", "PPO", True, "PPO has the largest reward rate"),
+    ("flat", "completion_s", "PPO", False, "PPO is the fastest"),
+    ("ramp", "success", "alpha=0.25", True, "alpha=0.25 has the highest success rate"),
+    ("ramp", "reward_per_s", "alpha=0.25", True, "alpha=0.25 has the highest reward rate"),
+    ("ramp", "success", "PPO", False, "PPO has the lowest success rate"),
+    ("grass", "success", "alpha=0.05", True, "alpha=0.05 has the best success rate"),
+    ("grass", "ttl_s", "alpha=0.05", True, "alpha=0.05 has the longest time-to-live"),
+    ("grass", "reward_per_s", "PPO", True, "PPO has the highest reward rate"),
+]
+HARDWARE_POLICIES = ("alpha=0.05", "alpha=0.25", "PPO")
+
+
+def hardware_claims(
+    trials: pd.DataFrame,
+    variant: str,
+    limits: dict[str, float] | None = None,
+    n_boot: int = 2000,
+    seed: int = 0,
+) -> pd.DataFrame:
+    """The paper's hardware findings (:data:`PAPER_HARDWARE`) checked on a hardware study's
+    trial table (``hardware_trials_<variant>.csv``), among the paper's three policies.
+
+    Trial ``i`` of a scene is the same world for every policy, so each comparison is paired
+    by trial (a cluster bootstrap over trials, with the seed term where a policy has several
+    seeds) and each training seed's own paired difference is printed beside the pooled one.
+    "X is best" holds when X alone is in the best set (ahead of the others beyond the
+    intervals), is partly there when X is tied for best, and does not hold otherwise (the
+    same rule as the bandit's best arm). Completion times exist only for completed trials:
+    they are compared on the trials that every compared policy and seed completed. Share and
+    time intervals lie within what the quantity can take (``limits``: ``{scene: time limit
+    in s}``; :mod:`riskloco.studies.stats`)."""
+    from riskloco.studies.hardware import quantity_bounds
+
+    rows: list[dict] = []
+    finding = f"hardware ({variant})"
+    basis = "paired by trial (cluster bootstrap over trials; seed term with several seeds)"
+    for scene, col, who, higher, claim in PAPER_HARDWARE:
+        g = trials[(trials["scene"] == scene) & trials["policy"].isin(HARDWARE_POLICIES)]
+        pols = set(g["policy"])
+        if g.empty or who not in pols or len(pols) < 2:
+            rows.append(_row(finding, f"{scene}: {claim}", "no data", NA, basis))
+            continue
+        extra = ""
+        if col == "completion_s":
+            done = g.groupby("trial")["success"].apply(lambda x: bool(x.astype(bool).all()))
+            keep = set(done.index[done.to_numpy()])
+            g = g[g["trial"].isin(keep)]
+            extra = f"; on the {len(keep)} trials every policy and seed completed"
+            if len(keep) < 2:
+                rows.append(
+                    _row(finding, f"{scene}: {claim}", "fewer than 2 trials completed by all",
+                         NA, basis)
+                )  # fmt: skip
+                continue
+        ep = g.assign(
+            **{"return": g[col].astype(float), "terminated": False, "world": g["trial"]}
+        ).drop(columns="scene")
+        bounds = quantity_bounds(col, (limits or {}).get(scene))
+        reps = replicate(ep, ["mean"], n_boot=n_boot, seed=seed, bounds=bounds)
+        best = reps.best_set("mean", higher_is_better=higher)
+        v = (HOLDS if best == [who] else PARTLY) if who in best else NOT
+        fmt = ".2f"
+        parts = []
+        for p in reps.policies:
+            if p == who:
+                continue
+            c = reps.compare("mean", who, p)
+            per = _seed_comparisons(ep, ["mean"], who, p, n_boot, seed, bounds)
+            seeds = "; ".join(f"seed {k}: {cs[0].text(fmt)}" for k, cs in per)
+            parts.append(
+                f"{who} - {p} {c.text(fmt)} ({_word(c)})" + (f" [per seed: {seeds}]" if per else "")
+            )
+        values = ", ".join(f"{p} {reps.value('mean', p):.2f}" for p in reps.policies)
+        rows.append(
+            _row(
+                finding,
+                f"{scene}: {claim}",
+                f"tied at the {'top' if higher else 'bottom'} in {col}: {', '.join(best)} "
+                f"({values}){extra}; " + "; ".join(parts),
+                v,
+                f"{who} against the paper's other policies, {basis}",
+            )
+        )
+    return pd.DataFrame(rows)
+
+
+def claim_checks(
+    out: Path, cvar_col: str | None = None, hardware_limits: dict[str, float] | None = None
+) -> pd.DataFrame:
     """Every finding of the paper checked on the files of a reproduction in ``out``
-    (training/, robustness/, bandit/); missing studies give ``n/a`` rows."""
+    (training/, robustness/, hardware/, bandit/); missing studies give ``n/a`` rows.
+    ``hardware_limits``: ``{scene: time limit in s}`` the hardware study ran with (bounds
+    its time intervals)."""
     out = Path(out)
     frames = []
     curves = out / "training" / "training_curves.csv"
@@ -440,6 +557,10 @@ def claim_checks(out: Path, cvar_col: str | None = None) -> pd.DataFrame:
     if eps.is_file():
         e = pd.read_csv(eps)
         frames.append(robustness_claims(e, cvar_col or "cvar_0.25"))
+    for variant in ("fast", "accurate"):
+        hw = out / "hardware" / f"hardware_trials_{variant}.csv"
+        if hw.is_file():
+            frames.append(hardware_claims(pd.read_csv(hw), variant, hardware_limits))
     am = out / "bandit" / "bandit_arm_means.csv"
     pr = out / "bandit" / "bandit_selection_probability.csv"
     rg = out / "bandit" / "bandit_regret.csv"
@@ -461,7 +582,11 @@ def _read(p: Path) -> str:
 def write_report(out: Path, scale) -> Path:
     """``REPORT.md`` in ``out``: the claim checks, then every study's report."""
     out = Path(out)
-    checks = claim_checks(out)
+    from riskloco.studies.hardware import TASKS
+
+    scale_t = float(getattr(scale, "hardware_limit_scale", 1.0))
+    limits = {t.scene: t.time_limit_s * scale_t for t in TASKS.values()}
+    checks = claim_checks(out, hardware_limits=limits)
     claims_csv = out / "claims.csv"
     from riskloco.studies.common import atomic_write_csv
 

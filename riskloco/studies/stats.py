@@ -24,6 +24,14 @@ CVaR_a of the episode return, the same estimator as :func:`riskloco.rl.risk.cvar
 fractional weight at the boundary), ``fall_rate`` (share of episodes that ended in a fall).
 Intervals are 95% percentile intervals; an estimate whose interval contains 0 (a
 difference) or the threshold (a ratio) is a tie, whichever policy is named first.
+
+**Bounded metrics**: where a metric can only take values in ``[m, M]`` (``fall_rate`` and
+any share in ``[0, 1]``, a time-to-live in ``[0, time limit]``; ``replicate(bounds=...)``),
+a policy's interval is intersected with ``[m, M]`` and a difference's with
+``[m - M, M - m]``. The true value lies in that range, so the intersection keeps the
+interval's coverage; without it the heavy-tailed two-seed term gives share differences
+such as ``[-3.3, 3.3]``, which no reader can use. The verdict is unchanged by it (a tie
+stays a tie).
 """
 
 from __future__ import annotations
@@ -207,6 +215,15 @@ class Replicates:
     undefined: dict[str, np.ndarray] = field(default_factory=dict)
     """``[P]`` per metric: replicates in which a policy had no episode in the resampled
     worlds (left out of its interval, and said so in every comparison that uses it)."""
+    bounds: dict[str, tuple[float, float]] = field(default_factory=dict)
+    """``(m, M)`` per bounded metric: the range its value can take (module docstring)."""
+
+    def _clip(self, metric: str, lo: float, hi: float, diff: bool) -> tuple[float, float]:
+        if metric not in self.bounds:
+            return lo, hi
+        m, big = self.bounds[metric]
+        a, b = (m - big, big - m) if diff else (m, big)
+        return (min(max(lo, a), b), max(min(hi, b), a))
 
     def _col(self, policy: str) -> int:
         try:
@@ -218,14 +235,17 @@ class Replicates:
         return float(self.point[metric][self._col(policy)])
 
     def interval(self, metric: str, policy: str) -> tuple[float, float]:
-        """95% percentile interval of the policy's metric (both parts of the rule)."""
-        return _percentile(self.reps[metric][:, self._col(policy)])
+        """95% percentile interval of the policy's metric (both parts of the rule),
+        within the metric's bounds where it has them."""
+        lo, hi = _percentile(self.reps[metric][:, self._col(policy)])
+        return self._clip(metric, lo, hi, diff=False)
 
     def compare(self, metric: str, a: str, b: str) -> Comparison:
         """``value(a) - value(b)`` with its paired interval."""
         i, j = self._col(a), self._col(b)
         est = float(self.point[metric][i] - self.point[metric][j])
         lo, hi = _percentile(self.reps[metric][:, i] - self.reps[metric][:, j])
+        lo, hi = self._clip(metric, lo, hi, diff=True)
         return Comparison(
             metric,
             a,
@@ -326,6 +346,7 @@ def replicate(
     world_col: str = "world",
     seed_term: bool = True,
     chunk: int = 100,
+    bounds: dict[str, tuple[float, float]] | None = None,
 ) -> Replicates:
     """Bootstrap replicates of each policy's metrics on one scenario's episodes.
 
@@ -339,6 +360,8 @@ def replicate(
         seed: seed of the resampling.
         seed_term: add the seed term for policies with several seeds (module docstring).
         chunk: replicates computed at a time (bounds memory: ``chunk x episodes``).
+        bounds: ``{metric: (m, M)}``, the range a bounded metric can take (module
+            docstring); ``fall_rate`` is always ``(0, 1)``.
     Returns:
         :class:`Replicates`.
     Raises:
@@ -383,7 +406,15 @@ def replicate(
             )
         )
     seeds = {p: len(groups[p]) for p in policies}
-    out = Replicates(policies, seeds, n_cl, paired=paired)
+    rng_of = {"fall_rate": (0.0, 1.0), **(bounds or {})}
+    for m, (lo_b, hi_b) in rng_of.items():
+        if not lo_b < hi_b:
+            raise ValueError(
+                f"bounds for {m!r} must be (min, max) with min < max; got {lo_b, hi_b}"
+            )
+    out = Replicates(
+        policies, seeds, n_cl, paired=paired, bounds={m: rng_of[m] for m in metrics if m in rng_of}
+    )
     rng = np.random.default_rng(seed)
     per_seed_point = {m: {p: [] for p in policies} for m in metrics}
     for p in policies:

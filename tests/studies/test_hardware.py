@@ -157,6 +157,36 @@ def test_comparisons_are_paired_by_trial():
     assert s["difference"] == 0.0 and s["verdict"] == "tie"
 
 
+def test_share_and_time_intervals_stay_in_range_with_two_seeds():
+    """Two seeds that disagree (one never succeeds, one always does): the share difference's
+    interval stays within [-1, 1] and the time-to-live difference's within +- the time limit;
+    without the limit only the share is bounded."""
+    rows = []
+    for i in range(15):
+        for s in (0, 1):
+            rows.append(
+                {
+                    "policy": "alpha=0.25",
+                    "seed": s,
+                    "trial": i,
+                    "scene": "ramp",
+                    "success": bool(s),
+                    "ttl_s": 30.0 * s,
+                    "reward_per_s": 1.0 + s,
+                }
+            )
+        rows.append({"policy": "PPO", "seed": 0, "trial": i, "scene": "ramp", "success": i < 5,
+                     "ttl_s": 10.0, "reward_per_s": 1.0})  # fmt: skip
+    df = pd.DataFrame(rows)
+    c = hardware.hardware_comparisons(df, n_boot=2000, limits={"ramp": 30.0}).set_index("quantity")
+    assert -1.0 <= c.loc["success", "lo"] <= c.loc["success", "hi"] <= 1.0
+    assert c.loc["success", "lo"] == -1.0 and c.loc["success", "hi"] == 1.0  # cut, not narrowed
+    assert c.loc["time-to-live (s)", "lo"] >= -30.0 and c.loc["time-to-live (s)", "hi"] <= 30.0
+    assert c.loc["success", "verdict"] == "tie"
+    free = hardware.hardware_comparisons(df, n_boot=2000).set_index("quantity")
+    assert free.loc["time-to-live (s)", "hi"] > 30.0 and free.loc["success", "hi"] == 1.0
+
+
 def test_tasks_are_validated(family, tmp_path):
     with pytest.raises(ValueError, match="unknown hardware scene"):
         HardwareTask("moon", speed=0.5, time_limit_s=1.0)

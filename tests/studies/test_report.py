@@ -14,7 +14,9 @@ from riskloco.studies.report import (
     NOT,
     PARTLY,
     bandit_claims,
+    claim_checks,
     combine,
+    hardware_claims,
     robustness_claims,
     training_claims,
     write_report,
@@ -190,3 +192,98 @@ def test_per_seed_effects_beside_the_pooled_one():
     assert "per seed: seed 0: mean 0.300 [0.300" in txt and "seed 1: mean 0.300 [0.300" in txt
     row1 = one[one["claim (paper)"].str.startswith("push: alpha=0.05 beats")].iloc[0]
     assert "per seed" not in row1["measured effect (95% CI)"]
+
+
+def _trials(spec: dict[str, dict[str, list[float]]], n: int = 30) -> pd.DataFrame:
+    """spec[scene][policy] = per-seed success shares; trial i succeeds when its shared world
+    difficulty u_i (the same for every policy) is below the share. Success gives a full
+    time-to-live; completion takes 12 s plus the difficulty."""
+    u = (np.arange(n) + 0.5) / n
+    limit = {"flat": 40.0, "ramp": 30.0, "grass": 80.0}
+    rows = []
+    for scene, pols in spec.items():
+        for pol, shares in pols.items():
+            for s, share in enumerate(shares):
+                ok = u < share
+                for i in range(n):
+                    rows.append(
+                        {"policy": pol, "seed": s, "trial": i, "scene": scene,
+                         "success": bool(ok[i]),
+                         "completion_s": 12.0 + u[i] if ok[i] else float("nan"),
+                         "ttl_s": limit[scene] if ok[i] else limit[scene] * u[i] * share,
+                         "reward_per_s": 1.0 + share}
+                    )  # fmt: skip
+    return pd.DataFrame(rows)
+
+
+def test_hardware_claims_best_set_rule_and_symmetry():
+    """The paper's ramp finding (alpha=0.25 succeeds most, PPO least) holds when the data
+    show it beyond the intervals, does not hold when the data show the reverse, and is only
+    partly there when the three policies tie; shares' intervals stay in [-1, 1]."""
+    lim = {"flat": 40.0, "ramp": 30.0, "grass": 80.0}
+    paper = _trials({"ramp": {"alpha=0.05": [0.4], "alpha=0.25": [0.85], "PPO": [0.15]}})
+    t = hardware_claims(paper, "fast", lim, n_boot=500)
+    assert _verdict(t, "ramp: alpha=0.25 has the highest success rate") == HOLDS
+    assert _verdict(t, "ramp: PPO has the lowest success rate") == HOLDS
+    assert _verdict(t, "grass: alpha=0.05 has the best success rate") == "n/a (no data)"
+    rev = _trials({"ramp": {"alpha=0.05": [0.4], "alpha=0.25": [0.15], "PPO": [0.85]}})
+    t = hardware_claims(rev, "fast", lim, n_boot=500)
+    assert _verdict(t, "ramp: alpha=0.25 has the highest success rate") == NOT
+    assert _verdict(t, "ramp: PPO has the lowest success rate") == NOT
+    tie = _trials({"ramp": {"alpha=0.05": [0.5], "alpha=0.25": [0.5], "PPO": [0.5]}})
+    t = hardware_claims(tie, "fast", lim, n_boot=500)
+    assert _verdict(t, "ramp: alpha=0.25 has the highest success rate") == PARTLY
+    assert _verdict(t, "ramp: PPO has the lowest success rate") == PARTLY
+    # only the paper's three policies take part
+    extra = pd.concat([paper, _trials({"ramp": {"alpha=0.75": [1.0]}})], ignore_index=True)
+    t = hardware_claims(extra, "fast", lim, n_boot=500)
+    assert _verdict(t, "ramp: alpha=0.25 has the highest success rate") == HOLDS
+    assert "alpha=0.75" not in " ".join(t["measured effect (95% CI)"])
+
+
+def test_hardware_claims_per_seed_and_bounded_intervals():
+    """Two seeds that agree in direction: the pooled share interval (seed term with 1 dof)
+    is cut to [-1, 1] and ties, each seed's own paired difference is printed beside it."""
+    two = _trials({"grass": {"alpha=0.05": [0.9, 0.6], "alpha=0.25": [0.3, 0.2],
+                             "PPO": [0.25, 0.35]}})  # fmt: skip
+    t = hardware_claims(two, "accurate", {"grass": 80.0}, n_boot=1000)
+    row = t[t["claim (paper)"] == "grass: alpha=0.05 has the best success rate"].iloc[0]
+    assert row["finding"] == "hardware (accurate)"
+    txt = row["measured effect (95% CI)"]
+    # shares 27/30 and 18/30 against 7/30 and 10/30: each seed's own difference is clear
+    assert "alpha=0.05 - PPO 0.47 [-1.00, 1.00] (tie)" in txt
+    per = txt.split("alpha=0.05 - PPO ")[1].split("[per seed: ")[1]
+    for s, d in (("0", "0.67"), ("1", "0.27")):
+        part = per.split(f"seed {s}: ")[1]
+        assert part.startswith(f"{d} [")
+        assert float(part.split("[")[1].split(",")[0]) > 0.0  # above 0 beyond its interval
+    pooled = txt.split("alpha=0.05 - PPO ")[1].split(" (")[0]
+    lo, hi = (float(x) for x in pooled.split("[")[1].rstrip("]").split(", "))
+    assert -1.0 <= lo <= hi <= 1.0
+    ttl = t[t["claim (paper)"] == "grass: alpha=0.05 has the longest time-to-live"].iloc[0]
+    for part in ttl["measured effect (95% CI)"].split("[")[1:]:
+        if "," in part.split("]")[0]:
+            a, b = (float(x) for x in part.split("]")[0].split(", "))
+            assert -80.0 <= a <= b <= 80.0
+
+
+def test_hardware_completion_time_on_trials_all_completed(tmp_path):
+    """Flat: completion times exist only for completed trials, so "PPO is the fastest" is
+    compared on the trials every policy and seed completed; claim_checks reads the hardware
+    study's trial tables of both contact variants."""
+    df = _trials({"flat": {"alpha=0.05": [0.9], "alpha=0.25": [1.0], "PPO": [1.0]}})
+    df.loc[df["policy"] == "PPO", "completion_s"] -= 1.0  # PPO one second faster everywhere
+    t = hardware_claims(df, "fast", {"flat": 40.0}, n_boot=300)
+    row = t[t["claim (paper)"] == "flat: PPO is the fastest"].iloc[0]
+    assert (
+        row["verdict"] == HOLDS
+        and "on the 27 trials every policy and seed completed" in (row["measured effect (95% CI)"])
+    )
+    (tmp_path / "hardware").mkdir()
+    df.to_csv(tmp_path / "hardware" / "hardware_trials_fast.csv", index=False)
+    df.to_csv(tmp_path / "hardware" / "hardware_trials_accurate.csv", index=False)
+    checks = claim_checks(tmp_path, hardware_limits={"flat": 40.0})
+    assert set(checks["finding"]) == {"hardware (fast)", "hardware (accurate)"}
+    assert _verdict(checks[checks["finding"] == "hardware (accurate)"], "PPO is the fastest") == (
+        HOLDS
+    )

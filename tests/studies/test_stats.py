@@ -179,3 +179,31 @@ def test_welch_and_formatting():
     assert math.isnan(welch_interval([1.0], [2.0, 3.0])[1])
     assert fmt_ci(1.0, 0.5, 1.5) == "1.000 [0.500, 1.500]"
     assert fmt_ci(float("nan"), 0, 1) == "n/a"
+
+
+def test_bounded_metric_intervals_stay_in_what_the_metric_can_take():
+    """A share lies in [0, 1]: with two seeds the seed term (t with 1 dof) alone would give a
+    share difference an interval far past [-1, 1]; with the bounds the interval is cut to the
+    possible range, the point estimate and the verdict stay as they were."""
+    worlds = np.zeros((20, 3))
+    a = np.stack([worlds, worlds + 1.0])  # seed 0 never succeeds, seed 1 always does
+    eps = _episodes({"alpha=0.25": a, "PPO": worlds + 0.5})
+    free = replicate(eps, ["mean"], n_boot=4000, seed=1)
+    cf = free.compare("mean", "alpha=0.25", "PPO")
+    assert cf.lo < -1.0 and cf.hi > 1.0  # the unbounded interval is past what a share can do
+    bounded = replicate(eps, ["mean"], n_boot=4000, seed=1, bounds={"mean": (0.0, 1.0)})
+    c = bounded.compare("mean", "alpha=0.25", "PPO")
+    assert (c.lo, c.hi) == (-1.0, 1.0) and c.estimate == cf.estimate == 0.0 and c.sign == 0
+    lo, hi = bounded.interval("mean", "alpha=0.25")
+    assert 0.0 <= lo <= hi <= 1.0 and free.interval("mean", "alpha=0.25")[1] > 1.0
+    # an interval already inside the range is not touched
+    tight = replicate(_episodes({"A": worlds + 0.7, "B": worlds + 0.2}), ["mean"], n_boot=200,
+                      bounds={"mean": (0.0, 1.0)})  # fmt: skip
+    assert tight.compare("mean", "A", "B").lo == pytest.approx(0.5)
+    # fall_rate is always a share: seed 0 of A always falls, seed 1 never
+    fell = _episodes({"A": a, "B": worlds})
+    fell["terminated"] = (fell["policy"] == "A") & (fell["seed"] == 0)
+    cr = replicate(fell, ["fall_rate"], n_boot=2000, seed=2).compare("fall_rate", "A", "B")
+    assert cr.estimate == 0.5 and (cr.lo, cr.hi) == (-1.0, 1.0)
+    with pytest.raises(ValueError, match="min < max"):
+        replicate(eps, ["mean"], n_boot=10, bounds={"mean": (1.0, 0.0)})
