@@ -429,44 +429,69 @@ def hardware_comparisons(
     :mod:`riskloco.studies.stats`). Completion times are not compared pairwise: they exist
     only for each policy's own successes. Intervals lie within what the quantity can take
     (a share difference within [-1, 1]; a time-to-live difference within +- the scene's
-    time limit from ``limits``, ``{scene: seconds}``). Columns scene, policy, quantity,
-    difference, lo, hi, verdict; empty without the baseline."""
+    time limit from ``limits``, ``{scene: seconds}``).
+
+    Columns seed, scene, policy, quantity, difference, lo, hi, verdict. ``seed == "all"``:
+    the pooled comparison; where a policy and the baseline share two or more training
+    seeds, each seed's own paired difference follows (seed ``s`` of the policy against seed
+    ``s`` of the baseline on the same trials): with two seeds the pooled interval's seed
+    term has one degree of freedom, and these rows are what show whether the seeds agree in
+    direction. Empty without the baseline."""
     from riskloco.studies.stats import replicate, verdict
 
+    cols = ["seed", "scene", "policy", "quantity", "difference", "lo", "hi", "verdict"]
     rows = []
     if baseline not in set(trials_df["policy"]):
-        return pd.DataFrame(
-            columns=["scene", "policy", "quantity", "difference", "lo", "hi", "verdict"]
-        )
+        return pd.DataFrame(columns=cols)
+
+    def compare(ep: pd.DataFrame, col: str, lim: float | None, label) -> list[dict]:
+        reps = replicate(ep, ["mean"], n_boot=n_boot, seed=seed, bounds=quantity_bounds(col, lim))
+        out = []
+        for p in reps.policies:
+            if p == baseline:
+                continue
+            c = reps.compare("mean", p, baseline)
+            out.append(
+                {"seed": label, "scene": scene, "policy": p, "quantity": PAIRED_QUANTITIES[col],
+                 "difference": c.estimate, "lo": c.lo, "hi": c.hi, "verdict": verdict(c)}
+            )  # fmt: skip
+        return out
+
+    per_seed = []
     for scene, g in trials_df.groupby("scene", sort=False):
-        for col, name in PAIRED_QUANTITIES.items():
+        lim = (limits or {}).get(str(scene))
+        for col in PAIRED_QUANTITIES:
             ep = g.assign(
                 **{"return": g[col].astype(float), "terminated": False, "world": g["trial"]}
-            )
-            lim = (limits or {}).get(str(scene))
-            reps = replicate(
-                ep.drop(columns="scene"),
-                ["mean"],
-                n_boot=n_boot,
-                seed=seed,
-                bounds=quantity_bounds(col, lim),
-            )
-            for p in reps.policies:
-                if p == baseline:
+            ).drop(columns="scene")
+            rows += compare(ep, col, lim, "all")
+            base_seeds = set(ep.loc[ep["policy"] == baseline, "seed"])
+            for p in pd.unique(ep["policy"]):
+                shared = sorted(set(ep.loc[ep["policy"] == p, "seed"]) & base_seeds)
+                if p == baseline or len(shared) < 2:
                     continue
-                c = reps.compare("mean", p, baseline)
-                rows.append(
-                    {
-                        "scene": scene,
-                        "policy": p,
-                        "quantity": name,
-                        "difference": c.estimate,
-                        "lo": c.lo,
-                        "hi": c.hi,
-                        "verdict": verdict(c),
-                    }
-                )
-    return pd.DataFrame(rows)
+                for k in shared:
+                    sub = ep[(ep["seed"] == k) & ep["policy"].isin([p, baseline])]
+                    per_seed += compare(sub, col, lim, int(k))
+    return pd.DataFrame(rows + per_seed, columns=cols)
+
+
+def _wide(comparisons: pd.DataFrame, index: list[str]) -> pd.DataFrame:
+    """Comparison rows as one table row per ``index``, one column per quantity."""
+    from riskloco.studies.stats import fmt_ci
+
+    cells = [
+        f"{fmt_ci(d, lo, hi, '.2f')} {v}"
+        for d, lo, hi, v in zip(
+            comparisons["difference"], comparisons["lo"], comparisons["hi"], comparisons["verdict"]
+        )
+    ]
+    wide = comparisons.assign(cell=cells).pivot_table(
+        index=index, columns="quantity", values="cell", aggfunc="first", sort=False
+    )
+    wide = wide.reindex(columns=list(PAIRED_QUANTITIES.values())).reset_index()
+    wide.columns.name = None
+    return wide.rename(columns={"success": "success share"})
 
 
 #: the paper's table "Policy performance across three environments" (a real Go2, 15 trials)
@@ -495,7 +520,6 @@ def hardware_markdown(
 ) -> str:
     """The report: this project's table beside the paper's numbers (where the scene and
     policy label match), and the paired comparisons against PPO."""
-    from riskloco.studies.stats import fmt_ci
 
     t = table.copy()
 
@@ -542,35 +566,29 @@ def hardware_markdown(
         lines.append("")
     lines += [markdown_table(merged), ""]
     if comparisons is not None and not comparisons.empty:
-        c = comparisons.assign(
-            cell=[
-                f"{fmt_ci(d, lo, hi, '.2f')} {v}"
-                for d, lo, hi, v in zip(
-                    comparisons["difference"],
-                    comparisons["lo"],
-                    comparisons["hi"],
-                    comparisons["verdict"],
-                )
-            ]
-        )
-        wide = c.pivot_table(
-            index=["scene", "policy"],
-            columns="quantity",
-            values="cell",
-            aggfunc="first",
-            sort=False,
-        )
-        wide = wide.reindex(columns=list(PAIRED_QUANTITIES.values())).reset_index()
-        wide.columns.name = None
-        wide = wide.rename(columns={"success": "success share"})
+        if "seed" not in comparisons.columns:
+            comparisons = comparisons.assign(seed="all")
+        pooled = comparisons["seed"].astype(str) == "all"
         lines += [
             "## Paired differences against PPO",
             "",
             "Each policy minus PPO, trial by trial (trial i is the same world for every",
             "policy; trials resampled jointly), 95% bootstrap intervals; `tie` when the",
-            "interval contains 0.",
+            "interval contains 0. Intervals lie within what the quantity can take (a share",
+            "difference in [-1, 1], a time-to-live difference within +- the time limit).",
             "",
-            markdown_table(wide),
+            markdown_table(_wide(comparisons[pooled], ["scene", "policy"])),
             "",
         ]
+        if (~pooled).any():
+            lines += [
+                "### Each training seed",
+                "",
+                "Seed s of each policy minus seed s of PPO on the same trials (two trainings",
+                "each; the pooled intervals above carry the seed-to-seed spread, these show",
+                "whether the seeds agree in direction).",
+                "",
+                markdown_table(_wide(comparisons[~pooled], ["scene", "policy", "seed"])),
+                "",
+            ]
     return "\n".join(lines)

@@ -183,8 +183,36 @@ def test_share_and_time_intervals_stay_in_range_with_two_seeds():
     assert c.loc["success", "lo"] == -1.0 and c.loc["success", "hi"] == 1.0  # cut, not narrowed
     assert c.loc["time-to-live (s)", "lo"] >= -30.0 and c.loc["time-to-live (s)", "hi"] <= 30.0
     assert c.loc["success", "verdict"] == "tie"
-    free = hardware.hardware_comparisons(df, n_boot=2000).set_index("quantity")
+    free = hardware.hardware_comparisons(df, n_boot=2000)
+    free = free[free["seed"] == "all"].set_index("quantity")
     assert free.loc["time-to-live (s)", "hi"] > 30.0 and free.loc["success", "hi"] == 1.0
+
+
+def test_each_training_seed_is_compared_beside_the_pooled_difference():
+    """Two seeds of each: the pooled share difference ties (1-dof seed term), each seed's own
+    paired difference is printed with its own interval, and the report has both tables."""
+    rows = []
+    for i in range(30):
+        for pol, shares in (("alpha=0.75", (0.6, 0.4)), ("PPO", (0.1, 0.0))):
+            for s, share in enumerate(shares):
+                ok = (i + 0.5) / 30 < share
+                rows.append({"policy": pol, "seed": s, "trial": i, "scene": "ramp",
+                             "success": ok, "ttl_s": 30.0 if ok else 5.0, "time_s": 30.0,
+                             "completion_s": 20.0 if ok else float("nan"), "distance_m": 1.0,
+                             "reward_per_s": 1.0})  # fmt: skip
+    c = hardware.hardware_comparisons(pd.DataFrame(rows), n_boot=1000, limits={"ramp": 30.0})
+    succ = c[c["quantity"] == "success"].set_index("seed")
+    assert list(succ.index) == ["all", 0, 1]
+    assert succ.loc["all", "difference"] == pytest.approx(0.45)
+    assert succ.loc[0, "difference"] == pytest.approx(0.5)
+    assert succ.loc[1, "difference"] == pytest.approx(0.4)
+    assert succ.loc[0, "lo"] > 0 and succ.loc[1, "lo"] > 0  # each seed: alpha=0.75 ahead
+    table = hardware.hardware_table(pd.DataFrame(rows))
+    md = hardware.hardware_markdown(table, 30, "fast", None, c)
+    assert "## Paired differences against PPO" in md and "### Each training seed" in md
+    assert "| ramp | alpha=0.75 | 1 | 0.40 [" in md
+    one = hardware.hardware_comparisons(pd.DataFrame(rows).query("seed == 0"), n_boot=200)
+    assert set(one["seed"]) == {"all"}
 
 
 def test_tasks_are_validated(family, tmp_path):
