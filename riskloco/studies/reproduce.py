@@ -110,7 +110,7 @@ SCALES: dict[str, Scale] = {
     "local": Scale(
         name="local",
         alphas=(0.05, 0.1, 0.25, 0.5, 0.75),
-        seeds=2,
+        seeds=3,
         num_envs=1024,
         family_steps=10_000_000,
         study_seeds=3,
