@@ -16,7 +16,7 @@ from typing import Annotated, Literal
 import tyro
 
 from riskloco.envs.scenarios import SCENARIOS, check_scenario, describe
-from riskloco.io import check_input_file, check_output_dir, check_output_file
+from riskloco.io import check_input_file, check_output_dir, check_output_file, is_temporary
 from riskloco.rl.checkpoint import load_checkpoint
 from riskloco.rl.config import (
     Go2EnvConfig,
@@ -138,10 +138,7 @@ def run_train(cfg: TrainConfig) -> Path:
         run_dir = Path(cfg.runner.log_dir) / cfg.runner.run_name
         # a folder with a checkpoint holds a run to continue; one without (a start killed
         # before its first save: nothing to resume) is taken over, its metrics rows dropped
-        # (dot-files are a killed writer's temporary files, not checkpoints: riskloco.io)
-        held = sorted(
-            f for f in (run_dir / "checkpoints").glob("*.pt") if not f.name.startswith(".")
-        )
+        held = sorted(f for f in (run_dir / "checkpoints").glob("*.pt") if not is_temporary(f))
         if held:
             last = run_dir / "checkpoints" / "last.pt"
             if not last.is_file():  # removed by hand: name the latest periodic checkpoint

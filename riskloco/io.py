@@ -37,6 +37,7 @@ __all__ = [
     "check_input_file",
     "check_output_dir",
     "check_output_file",
+    "is_temporary",
 ]
 
 
@@ -104,6 +105,12 @@ def _make_parent(path: Path) -> None:
     parent.mkdir(parents=True, exist_ok=True)
     for m in reversed(missing):  # make the new folder entries durable too
         fsync_dir(m.parent)
+
+
+def is_temporary(path: str | Path) -> bool:
+    """Whether ``path`` is a writer's temporary file (:func:`atomic_path` names them
+    ``.<stem>.<random><suffix>``), which a killed writer can leave behind: never a result."""
+    return Path(path).name.startswith(".")
 
 
 @contextmanager
@@ -180,6 +187,13 @@ def append_text(path: str | Path, text: str, sync: bool = True) -> None:
 # -- checks made before any work starts ------------------------------------------------------
 
 
+def _suffix_ok(p: Path, suffixes: tuple[str, ...]) -> bool:
+    """No ``suffixes`` given, or ``p`` ends in one of them (one suffix, or two: ".csv.gz")."""
+    if not suffixes:
+        return True
+    return p.suffix.lower() in suffixes or "".join(p.suffixes[-2:]).lower() in suffixes
+
+
 def check_input_file(path: str | Path, what: str = "file", suffixes: tuple[str, ...] = ()) -> Path:
     """``path`` must be an existing, readable, non-empty regular file (with one of
     ``suffixes`` when given). Raises :class:`PathError` naming it."""
@@ -195,8 +209,7 @@ def check_input_file(path: str | Path, what: str = "file", suffixes: tuple[str, 
         raise PathError(f"{what} {p} is not readable (permission denied)")
     if p.stat().st_size == 0:
         raise PathError(f"{what} {p} is empty (0 bytes)")
-    two = "".join(p.suffixes[-2:]).lower()  # e.g. ".csv.gz"
-    if suffixes and p.suffix.lower() not in suffixes and two not in suffixes:
+    if not _suffix_ok(p, suffixes):
         raise PathError(f"{what} {p} must be a {' or '.join(suffixes)} file")
     return p
 
@@ -230,8 +243,7 @@ def check_output_file(
     p = Path(path)
     if p.is_dir():
         raise PathError(f"{what} {p} is a folder; give a file name")
-    two = "".join(p.suffixes[-2:]).lower()  # e.g. ".csv.gz"
-    if suffixes and p.suffix.lower() not in suffixes and two not in suffixes:
+    if not _suffix_ok(p, suffixes):
         raise PathError(f"{what} {p} must end in {' or '.join(suffixes)}")
     if p.exists() and not os.access(p, os.W_OK):
         raise PathError(f"{what} {p} is not writable (permission denied)")

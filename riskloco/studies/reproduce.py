@@ -29,7 +29,7 @@ from pathlib import Path
 from typing import Any
 
 from riskloco.envs.scenarios import parse_scenarios
-from riskloco.io import atomic_write_json, check_output_dir
+from riskloco.io import atomic_write_json, check_output_dir, is_temporary
 from riskloco.policies import shipped_family
 from riskloco.rl.config import Go2EnvConfig, PolicyConfig, PPOConfig, RunnerConfig, TrainConfig
 from riskloco.studies.bandit_study import paper_arms, run_bandit_study
@@ -187,8 +187,7 @@ def _family_folder(spec: str) -> list[str]:
     found = sorted(
         str(x)
         for x in p.rglob("*.pt")
-        if not x.name.startswith(".")  # a writer's temporary file (riskloco.io)
-        and (x.name == "last.pt" or x.parent == p)
+        if not is_temporary(x) and (x.name == "last.pt" or x.parent == p)
     )
     if not found:
         raise ValueError(f"--family {spec}: no checkpoints (*.pt) in it")
