@@ -437,42 +437,33 @@ def hardware_comparisons(
     ``s`` of the baseline on the same trials): with two seeds the pooled interval's seed
     term has one degree of freedom, and these rows are what show whether the seeds agree in
     direction. Empty without the baseline."""
-    from riskloco.studies.stats import replicate, verdict
+    from riskloco.studies.stats import replicate, seed_comparisons, verdict
 
     cols = ["seed", "scene", "policy", "quantity", "difference", "lo", "hi", "verdict"]
-    rows = []
     if baseline not in set(trials_df["policy"]):
         return pd.DataFrame(columns=cols)
 
-    def compare(ep: pd.DataFrame, col: str, lim: float | None, label) -> list[dict]:
-        reps = replicate(ep, ["mean"], n_boot=n_boot, seed=seed, bounds=quantity_bounds(col, lim))
-        out = []
-        for p in reps.policies:
-            if p == baseline:
-                continue
-            c = reps.compare("mean", p, baseline)
-            out.append(
-                {"seed": label, "scene": scene, "policy": p, "quantity": PAIRED_QUANTITIES[col],
-                 "difference": c.estimate, "lo": c.lo, "hi": c.hi, "verdict": verdict(c)}
-            )  # fmt: skip
-        return out
+    def row(label, scene, col: str, c) -> dict:
+        return {"seed": label, "scene": scene, "policy": c.a, "quantity": PAIRED_QUANTITIES[col],
+                "difference": c.estimate, "lo": c.lo, "hi": c.hi, "verdict": verdict(c)}  # fmt: skip
 
-    per_seed = []
+    rows, per_seed = [], []
     for scene, g in trials_df.groupby("scene", sort=False):
         lim = (limits or {}).get(str(scene))
         for col in PAIRED_QUANTITIES:
             ep = g.assign(
                 **{"return": g[col].astype(float), "terminated": False, "world": g["trial"]}
             ).drop(columns="scene")
-            rows += compare(ep, col, lim, "all")
-            base_seeds = set(ep.loc[ep["policy"] == baseline, "seed"])
-            for p in pd.unique(ep["policy"]):
-                shared = sorted(set(ep.loc[ep["policy"] == p, "seed"]) & base_seeds)
-                if p == baseline or len(shared) < 2:
+            bounds = quantity_bounds(col, lim)
+            reps = replicate(ep, ["mean"], n_boot=n_boot, seed=seed, bounds=bounds)
+            for p in reps.policies:
+                if p == baseline:
                     continue
-                for k in shared:
-                    sub = ep[(ep["seed"] == k) & ep["policy"].isin([p, baseline])]
-                    per_seed += compare(sub, col, lim, int(k))
+                rows.append(row("all", scene, col, reps.compare("mean", p, baseline)))
+                for k, cs in seed_comparisons(
+                    ep, ["mean"], p, baseline, n_boot=n_boot, seed=seed, bounds=bounds
+                ):
+                    per_seed.append(row(k, scene, col, cs[0]))
     return pd.DataFrame(rows + per_seed, columns=cols)
 
 
@@ -566,8 +557,6 @@ def hardware_markdown(
         lines.append("")
     lines += [markdown_table(merged), ""]
     if comparisons is not None and not comparisons.empty:
-        if "seed" not in comparisons.columns:
-            comparisons = comparisons.assign(seed="all")
         pooled = comparisons["seed"].astype(str) == "all"
         lines += [
             "## Paired differences against PPO",

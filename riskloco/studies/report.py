@@ -21,7 +21,13 @@ import numpy as np
 import pandas as pd
 
 from riskloco.studies.common import atomic_write_text, markdown_table
-from riskloco.studies.stats import Comparison, fmt_ci, replicate, welch_interval
+from riskloco.studies.stats import (
+    Comparison,
+    fmt_ci,
+    replicate,
+    seed_comparisons,
+    welch_interval,
+)
 
 __all__ = [
     "PAPER_BANDIT",
@@ -99,40 +105,12 @@ def _row(finding: str, claim: str, effect: str, verdict: str, basis: str) -> dic
 # ------------------------------------------------------------------------- robustness
 
 
-def _seed_comparisons(
-    g: pd.DataFrame,
-    metrics: list[str],
-    a: str,
-    b: str,
-    n_boot: int,
-    seed: int,
-    bounds: dict[str, tuple[float, float]] | None = None,
-) -> list[tuple[int, list[Comparison]]]:
-    """Each training seed's paired difference a - b on each metric (seed s of a against
-    seed s of b in the same worlds, a cluster bootstrap over worlds); empty with fewer than
-    two seeds in common. Seed s of one member and seed s of another are independent
-    trainings, so the pairing is by world only; the per-seed rows show whether the seeds
-    agree in direction, which the pooled interval (with its seed term) cannot with two
-    seeds."""
-    if "seed" not in g.columns:
-        return []
-    seeds = sorted(set(g.loc[g["policy"] == a, "seed"]) & set(g.loc[g["policy"] == b, "seed"]))
-    if len(seeds) < 2:
-        return []
-    out = []
-    for s in seeds:
-        sub = g[(g["seed"] == s) & g["policy"].isin([a, b])]
-        r = replicate(sub, metrics, n_boot=n_boot, seed=seed, bounds=bounds)
-        out.append((int(s), [r.compare(m, a, b) for m in metrics]))
-    return out
-
-
 def _seed_by_seed(
     g: pd.DataFrame, metrics: list[str], a: str, b: str, n_boot: int, seed: int
 ) -> str:
-    """:func:`_seed_comparisons` as text ("; per seed: seed 0: mean ..., ..."); empty with
-    fewer than two seeds."""
-    per = _seed_comparisons(g, metrics, a, b, n_boot, seed)
+    """:func:`riskloco.studies.stats.seed_comparisons` as text ("; per seed: seed 0:
+    mean ..., ..."); empty with fewer than two seeds."""
+    per = seed_comparisons(g, metrics, a, b, n_boot=n_boot, seed=seed)
     if not per:
         return ""
     return "; per seed: " + "; ".join(
@@ -499,7 +477,7 @@ def hardware_claims(
             continue
         extra = ""
         if col == "completion_s":
-            done = g.groupby("trial")["success"].apply(lambda x: bool(x.astype(bool).all()))
+            done = g["success"].astype(bool).groupby(g["trial"]).all()
             keep = set(done.index[done.to_numpy()])
             g = g[g["trial"].isin(keep)]
             extra = f"; on the {len(keep)} trials every policy and seed completed"
@@ -522,7 +500,7 @@ def hardware_claims(
             if p == who:
                 continue
             c = reps.compare("mean", who, p)
-            per = _seed_comparisons(ep, ["mean"], who, p, n_boot, seed, bounds)
+            per = seed_comparisons(ep, ["mean"], who, p, n_boot=n_boot, seed=seed, bounds=bounds)
             seeds = "; ".join(f"seed {k}: {cs[0].text(fmt)}" for k, cs in per)
             parts.append(
                 f"{who} - {p} {c.text(fmt)} ({_word(c)})" + (f" [per seed: {seeds}]" if per else "")
@@ -582,10 +560,10 @@ def _read(p: Path) -> str:
 def write_report(out: Path, scale) -> Path:
     """``REPORT.md`` in ``out``: the claim checks, then every study's report."""
     out = Path(out)
-    from riskloco.studies.hardware import TASKS
+    from riskloco.studies.hardware import TASKS, scene_limits
 
     scale_t = float(getattr(scale, "hardware_limit_scale", 1.0))
-    limits = {t.scene: t.time_limit_s * scale_t for t in TASKS.values()}
+    limits = {s: t * scale_t for s, t in scene_limits(TASKS).items()}
     checks = claim_checks(out, hardware_limits=limits)
     claims_csv = out / "claims.csv"
     from riskloco.studies.common import atomic_write_csv

@@ -49,6 +49,7 @@ __all__ = [
     "Comparison",
     "Replicates",
     "replicate",
+    "seed_comparisons",
     "weighted_cvar",
     "metric_value",
     "cluster_weights",
@@ -471,6 +472,37 @@ def verdict(c: Comparison, better: str = "higher") -> str:
     if s < 0:
         return f"{c.b} better"
     return "tie"
+
+
+def seed_comparisons(
+    episodes: pd.DataFrame,
+    metrics: Sequence[str],
+    a: str,
+    b: str,
+    *,
+    n_boot: int = 2000,
+    seed: int = 0,
+    bounds: dict[str, tuple[float, float]] | None = None,
+) -> list[tuple[int, list[Comparison]]]:
+    """Each training seed's own paired difference ``a - b`` on each metric: seed ``s`` of
+    ``a`` against seed ``s`` of ``b`` in the same worlds (a cluster bootstrap over worlds,
+    :func:`replicate` on their episodes). ``[(s, [Comparison per metric]), ...]`` over the
+    seeds both have, empty with fewer than two in common (or no ``seed`` column). Seed s of
+    one member and seed s of another are independent trainings, so the pairing is by world
+    only; these differences show whether the seeds agree in direction, which a pooled
+    interval (its seed term) cannot with few seeds."""
+    if "seed" not in episodes.columns:
+        return []
+    pol = episodes["policy"]
+    seeds = sorted(set(episodes.loc[pol == a, "seed"]) & set(episodes.loc[pol == b, "seed"]))
+    if len(seeds) < 2:
+        return []
+    out = []
+    for s in seeds:
+        sub = episodes[(episodes["seed"] == s) & pol.isin([a, b])]
+        r = replicate(sub, metrics, n_boot=n_boot, seed=seed, bounds=bounds)
+        out.append((int(s), [r.compare(m, a, b) for m in metrics]))
+    return out
 
 
 def paired_table(
