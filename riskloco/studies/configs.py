@@ -11,7 +11,7 @@ from riskloco.domains import Checked, Each, Int, Real, Text
 
 __all__ = ["TrainingStudy", "RobustnessStudy", "HardwareStudy", "BanditStudy"]
 
-Protocol = Literal["paper", "local", "smoke", "demo"]
+Protocol = Literal["paper", "local", "smoke", "demo", "long"]
 Variant = Literal["fast", "accurate"]
 #: a CVaR level (0, 1]; a bandit's confidence (0, 1)
 _ALPHA = Real(0.0, 1.0, lo_open=True)

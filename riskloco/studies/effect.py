@@ -4,7 +4,9 @@ For every named world it runs the policy (deterministic actions) in ``num_envs``
 ``num_steps`` control steps with episodes of ``episode_steps`` (the paper's protocol: 100),
 once in the world and once in ``nominal``, with the same env seed, and compares them world
 by world: for world i, the mean episode return and the fall rate (terminated / ended
-episodes) in the scenario minus the same in nominal. The effect is the mean of those paired
+episodes) in the scenario minus the same in nominal, and the falls split by the time since
+the spawn (the episode's start): within the first 50 control steps (1 s; share of the
+world's episodes) and after them (share of the episodes that lived past them). The effect is the mean of those paired
 differences with a 95% t-interval over worlds; an interval that contains 0 is a tie, so a
 scenario that does nothing shows at a glance.
 
@@ -24,6 +26,8 @@ import numpy as np
 import pandas as pd
 import torch
 
+from riskloco.studies.stats import SPAWN_STEPS
+
 __all__ = ["ScenarioEffect", "paired_interval", "per_world", "scenario_effects", "run_effect"]
 
 
@@ -41,6 +45,16 @@ class ScenarioEffect:
     scenario_falls: float
     d_falls: float
     d_falls_ci: tuple[float, float]
+    nominal_spawn_falls: float = float("nan")
+    scenario_spawn_falls: float = float("nan")
+    d_spawn_falls: float = float("nan")
+    d_spawn_falls_ci: tuple[float, float] = (float("nan"), float("nan"))
+    nominal_walk_falls: float = float("nan")
+    scenario_walk_falls: float = float("nan")
+    d_walk_falls: float = float("nan")
+    d_walk_falls_ci: tuple[float, float] = (float("nan"), float("nan"))
+    """falls split by the time since the spawn (module docstring); walk: over the worlds
+    where both runs had an episode that lived past the spawn (NaN with fewer than 2)"""
 
     @property
     def relative_return(self) -> float:
@@ -71,12 +85,37 @@ def paired_interval(d: np.ndarray) -> tuple[float, float, float]:
     return m, m - h, m + h
 
 
-def per_world(episodes: pd.DataFrame, num_envs: int) -> pd.DataFrame:
-    """Mean return and fall rate per world (index 0..num_envs-1) from a frame with columns
-    world, return, terminated; a world that finished no episode has NaN."""
+def per_world(
+    episodes: pd.DataFrame, num_envs: int, spawn_steps: int = SPAWN_STEPS
+) -> pd.DataFrame:
+    """Mean return, fall rate and (with a ``length`` column) the spawn-split falls per world
+    (index 0..num_envs-1) from a frame with columns world, return, terminated: ``spawn``
+    (share of the world's episodes that fell within ``spawn_steps``), ``walk`` (share of
+    those that lived past them that fell later); a world that finished no episode has NaN,
+    as has ``walk`` for a world whose episodes all ended within the spawn."""
     g = episodes.groupby("world")
     out = pd.DataFrame({"return": g["return"].mean(), "falls": g["terminated"].mean()})
+    if "length" in episodes.columns:
+        fell = episodes["terminated"].astype(bool)
+        early = episodes["length"] <= spawn_steps
+        e = episodes.assign(_spawn=(fell & early).astype(float), _past=(~early).astype(float))
+        e["_walk"] = (fell & ~early).astype(float)
+        gg = e.groupby("world")
+        out["spawn"] = gg["_spawn"].mean()
+        past = gg["_past"].sum()
+        out["walk"] = (gg["_walk"].sum() / past).where(past > 0)
     return out.reindex(range(num_envs))
+
+
+def _paired(base: pd.Series, w: pd.Series) -> tuple[float, float, float, tuple[float, float]]:
+    """(nominal, scenario, effect, interval) over the worlds defined in both; NaN with
+    fewer than 2 such worlds."""
+    ok = base.notna() & w.notna()
+    if int(ok.sum()) < 2:
+        nan = float("nan")
+        return nan, nan, nan, (nan, nan)
+    m, lo, hi = paired_interval((w - base)[ok].to_numpy())
+    return float(base[ok].mean()), float(w[ok].mean()), m, (lo, hi)
 
 
 def _run(policy, scenario: str, num_envs: int, num_steps: int, episode_steps: int, variant, seed):
@@ -130,7 +169,8 @@ def scenario_effects(
     if progress:
         print(
             f"{'nominal':>24s} | {base['return'].mean():7.3f} | {'':26s} {'':7s} | "
-            f"{base['falls'].mean():6.1%} |",
+            f"{base['falls'].mean():6.1%} | {'':24s} | {base['spawn'].mean():6.1%} | "
+            f"{'':24s} | {base['walk'].mean():6.1%} |",
             flush=True,
         )
     out = []
@@ -143,6 +183,8 @@ def scenario_effects(
         df = (w["falls"] - base["falls"])[ok].to_numpy()
         mr, lr, hr = paired_interval(dr)
         mf, lf, hf = paired_interval(df)
+        sp = _paired(base["spawn"][ok], w["spawn"][ok])
+        wk = _paired(base["walk"][ok], w["walk"][ok])
         out.append(
             ScenarioEffect(
                 scenario=scen,
@@ -155,6 +197,14 @@ def scenario_effects(
                 scenario_falls=float(w["falls"][ok].mean()),
                 d_falls=mf,
                 d_falls_ci=(lf, hf),
+                nominal_spawn_falls=sp[0],
+                scenario_spawn_falls=sp[1],
+                d_spawn_falls=sp[2],
+                d_spawn_falls_ci=sp[3],
+                nominal_walk_falls=wk[0],
+                scenario_walk_falls=wk[1],
+                d_walk_falls=wk[2],
+                d_walk_falls_ci=wk[3],
             )
         )
         if progress:
@@ -162,14 +212,20 @@ def scenario_effects(
     return out
 
 
+def _share(v: float, d: float, ci: tuple[float, float]) -> str:
+    if math.isnan(d):
+        return f"{'n/a':>6s} | {'n/a':>24s}"
+    return f"{v:6.1%} | {d:+6.1%} [{ci[0]:+.1%}, {ci[1]:+.1%}]"
+
+
 def _row(e: ScenarioEffect) -> str:
     lo, hi = e.d_return_ci
-    flo, fhi = e.d_falls_ci
     tag = "no effect (tie)" if (e.return_tie and e.falls_tie) else ""
     return (
         f"{e.scenario:>24s} | {e.scenario_return:7.3f} | {e.d_return:+7.3f} [{lo:+.3f}, {hi:+.3f}] "
-        f"{e.relative_return:+7.1%} | {e.scenario_falls:6.1%} | {e.d_falls:+6.1%} "
-        f"[{flo:+.1%}, {fhi:+.1%}] {tag}"
+        f"{e.relative_return:+7.1%} | {_share(e.scenario_falls, e.d_falls, e.d_falls_ci)} | "
+        f"{_share(e.scenario_spawn_falls, e.d_spawn_falls, e.d_spawn_falls_ci)} | "
+        f"{_share(e.scenario_walk_falls, e.d_walk_falls, e.d_walk_falls_ci)} {tag}"
     )
 
 
@@ -195,10 +251,12 @@ def run_effect(
     print(
         f"scenario effects on {policy}: {num_envs} worlds x {num_steps} control steps, "
         f"{episode_steps}-step episodes, variant {variant}, seed {seed}; "
-        "each scenario minus nominal, paired over worlds, 95% t-intervals"
+        "each scenario minus nominal, paired over worlds, 95% t-intervals; falls split by "
+        f"the time since the spawn (first {SPAWN_STEPS} control steps, and after)"
     )
     print(
         f"{'scenario':>24s} | {'return':>7s} | {'d return [95% CI]':>26s} {'rel':>7s} | "
-        f"{'falls':>6s} | d falls [95% CI]"
+        f"{'falls':>6s} | {'d falls [95% CI]':>24s} | {'spawn':>6s} | {'d spawn falls':>24s} | "
+        f"{'walk':>6s} | d walking falls"
     )
     return scenario_effects(pol, names, num_envs, num_steps, episode_steps, variant, seed)

@@ -7,10 +7,14 @@ Protocols (``--protocol``):
 ``local``  128 worlds, 1000 steps, 100-step episodes (about 1,280 episodes): fits 2 cores
 ``smoke``  32 worlds, 200 steps, 100-step episodes: seconds, for tests and CI
 ``demo``   64 worlds, 300 steps, 100-step episodes: what ``make demo`` runs
+``long``   256 worlds, one episode each of up to 1000 steps (20 s): the robot spawns once
+           and walks, as on a robot; the episode ends at a fall or at 20 s
 
 Actions are deterministic (the policy mean). Commands span the full training range (no
-curriculum). A world that falls is reset at once and starts a new episode, so a fall costs
-the rest of that episode's return. Every policy meets the same worlds: the eval env is
+curriculum), resampled every 10 s. In the 100-step protocols a world that falls is reset at
+once and starts a new episode, so a fall costs the rest of that episode's return, and half
+of what they measure is the first second after a spawn; ``long`` keeps only each world's
+first episode, so a fall costs the rest of the 20 s and the spawn is 5% of it. Every policy meets the same worlds: the eval env is
 rebuilt from the same seed for each (common random numbers).
 """
 
@@ -21,7 +25,7 @@ import os
 import time
 import warnings
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
@@ -32,7 +36,7 @@ from riskloco.envs.config import VelocityEnvConfig, evaluation_config
 from riskloco.envs.scenarios import check_scenario
 from riskloco.rl.checkpoint import feed_rewards, reset_rewards
 from riskloco.studies.progress import Progress
-from riskloco.studies.stats import t95
+from riskloco.studies.stats import SPAWN_SPLIT, t95
 
 __all__ = [
     "EPISODE_COLUMNS",
@@ -71,12 +75,14 @@ EPISODE_COLUMNS = (
 @dataclass(frozen=True)
 class EvalProtocol:
     """``num_envs`` worlds run ``num_steps`` control steps; episodes time out after
-    ``episode_steps`` steps."""
+    ``episode_steps`` steps. ``first_only``: only each world's first episode counts (one
+    spawn per world; the episodes begun after a fall are dropped)."""
 
     name: str
     num_envs: int
     num_steps: int
     episode_steps: int
+    first_only: bool = False
 
     def __post_init__(self) -> None:
         for f in ("num_envs", "num_steps", "episode_steps"):
@@ -90,10 +96,19 @@ class EvalProtocol:
             )
 
     def describe(self) -> str:
+        if self.first_only:
+            return (
+                f"protocol '{self.name}': {self.num_envs} worlds, one episode each of up to "
+                f"{self.episode_steps} control steps (ends at a fall), deterministic actions"
+            )
         return (
             f"protocol '{self.name}': {self.num_envs} worlds x {self.num_steps} control steps, "
             f"reset every {self.episode_steps} steps, deterministic actions"
         )
+
+    def per_part(self, num_envs: int) -> EvalProtocol:
+        """The same protocol on ``num_envs`` worlds (a part of a study's conditions)."""
+        return replace(self, num_envs=int(num_envs))
 
 
 PROTOCOLS: dict[str, EvalProtocol] = {
@@ -101,6 +116,7 @@ PROTOCOLS: dict[str, EvalProtocol] = {
     "local": EvalProtocol("local", 128, 1000, 100),
     "smoke": EvalProtocol("smoke", 32, 200, 100),
     "demo": EvalProtocol("demo", 64, 300, 100),
+    "long": EvalProtocol("long", 256, 1000, 1000, first_only=True),
 }
 
 
@@ -166,10 +182,13 @@ def rollout_returns(
     env,
     num_steps: int,
     on_step: Callable[[int], None] | None = None,
+    first_only: bool = False,
 ) -> pd.DataFrame:
     """Run ``policy`` for ``num_steps`` control steps in a batched ``env``; one row per
     ended episode: ``world``, ``return`` (undiscounted), ``length`` (control steps),
-    ``terminated`` (True: a fall; False: a time-out).
+    ``terminated`` (True: a fall; False: a time-out). ``first_only``: only each world's
+    first ended episode (the protocol ``long``); the rollout stops once every world has
+    ended one.
 
     The episode statistics are the env's own, read from ``info["episode"]`` (the batched-env
     contract, docs/CONTRACTS.md): the env emits the ended episodes in world order, so their
@@ -184,6 +203,7 @@ def rollout_returns(
     n = env.num_envs
     reset_rewards(policy)
     rows_world, rows_ret, rows_len, rows_term = [], [], [], []
+    seen = torch.zeros(n, dtype=torch.bool)  # first_only: worlds that have ended an episode
     for _ in range(num_steps):
         act = torch.as_tensor(policy(obs))
         obs, _, rew, term, trunc, info = env.step(act)
@@ -211,8 +231,12 @@ def rollout_returns(
             rows_ret.append(ret.double().numpy().copy())
             rows_len.append(torch.as_tensor(ep["length"]).reshape(-1).long().numpy().copy())
             rows_term.append(torch.as_tensor(ended_term).reshape(-1).bool().numpy().copy())
+            if first_only:
+                seen[ids] = True
         if on_step is not None:
             on_step(n)
+        if first_only and bool(seen.all()):
+            break
     if not rows_world:
         return pd.DataFrame(
             {
@@ -222,7 +246,7 @@ def rollout_returns(
                 "terminated": pd.Series(dtype=bool),
             }
         )
-    return pd.DataFrame(
+    out = pd.DataFrame(
         {
             "world": np.concatenate(rows_world).astype(np.int64),
             "return": np.concatenate(rows_ret),
@@ -230,6 +254,9 @@ def rollout_returns(
             "terminated": np.concatenate(rows_term).astype(bool),
         }
     )
+    if first_only:  # rows are in time order: a world's first row is its first episode
+        out = out.drop_duplicates("world", keep="first").reset_index(drop=True)
+    return out
 
 
 def load_policy_item(item) -> tuple[Any, str]:
@@ -396,7 +423,11 @@ def evaluate_policy(
         what = f"{label} seed {pseed} | {scen}"
         try:
             df = rollout_returns(
-                pol, env, proto.num_steps, on_step=lambda n, w=what: bar.advance(n, w)
+                pol,
+                env,
+                proto.num_steps,
+                on_step=lambda n, w=what: bar.advance(n, w),
+                first_only=proto.first_only,
             )
         finally:
             env.close()
@@ -533,7 +564,9 @@ def run_evaluate(
             ]
             if "PPO" in set(eps["policy"]) and eps["policy"].nunique() > 1:
                 cv = [f"cvar_{a:g}" for a in alphas]
-                table = paired_table(eps, "PPO", ["mean", *cv, "fall_rate"], n_boot=1000)
+                table = paired_table(
+                    eps, "PPO", ["mean", *cv, "fall_rate", *SPAWN_SPLIT], n_boot=1000
+                )
                 text += [
                     "## Paired differences against PPO",
                     "",
@@ -626,18 +659,21 @@ def summarize(
     episodes when the frame has no ``world`` column).
 
     Returns one row per (policy, scenario): ``policy``, ``scenario``, ``seeds``,
-    ``episodes``, then for each metric ``m`` in (mean, cvar_<a>..., fall_rate) the columns
-    ``m`` and ``m_ci`` (the interval's half width).
+    ``episodes``, then for each metric ``m`` in (mean, cvar_<a>..., fall_rate and, when the
+    episodes have a ``length``, the falls split by the time since the spawn:
+    spawn_fall_rate, walk_fall_rate, :mod:`riskloco.studies.stats`) the columns ``m`` and
+    ``m_ci`` (the interval's half width).
 
     Raises:
         ValueError: an episode return is NaN (named by policy and scenario; it is not
             dropped silently).
     """
     from riskloco.rl.risk import check_alpha, cvar
-    from riskloco.studies.stats import replicate
+    from riskloco.studies.stats import metric_value, replicate
 
     alphas = [check_alpha(a) for a in alphas]
-    metrics = ["mean", *[f"cvar_{a:g}" for a in alphas], "fall_rate"]
+    split = list(SPAWN_SPLIT) if "length" in episodes.columns else []
+    metrics = ["mean", *[f"cvar_{a:g}" for a in alphas], "fall_rate", *split]
     nan = episodes["return"].isna()
     if nan.any():
         bad = episodes.loc[nan].groupby(["policy", "scenario"]).size()
@@ -659,6 +695,10 @@ def summarize(
         }
         for a in alphas:
             row[f"cvar_{a:g}"] = float(cvar(r, a))
+        for m in split:
+            row[m] = metric_value(
+                g["return"].to_numpy(), g["terminated"].to_numpy(), m, g["length"].to_numpy()
+            )
         rows.append(row)
     per_seed = pd.DataFrame(rows)
     out = []

@@ -64,7 +64,11 @@ TRIAL_COLUMNS = (
     "ttl_s",
     "reward_per_s",
     "distance_m",
+    "spawn_fall",
+    "walk_fall",
 )
+#: a fall within this many seconds of the trial's start is a spawn fall (50 control steps)
+SPAWN_S = 1.0
 #: columns of :func:`hardware_table`
 TABLE_COLUMNS = (
     "scene",
@@ -80,6 +84,8 @@ TABLE_COLUMNS = (
     "reward_per_s",
     "reward_per_s_std",
     "distance_m",
+    "spawn_fall_pct",
+    "walk_fall_pct",
 )
 
 
@@ -251,6 +257,8 @@ def run_task(
             "ttl_s": t_end.numpy(),
             "reward_per_s": (reward / t_end).numpy(),
             "distance_m": distance.numpy(),
+            "spawn_fall": (~alive & (t_end <= SPAWN_S)).numpy(),
+            "walk_fall": (~alive & (t_end > SPAWN_S)).numpy(),
         }
     ).loc[:, list(TRIAL_COLUMNS)]
 
@@ -354,13 +362,36 @@ def run_hardware(
     return paths
 
 
+def with_spawn_split(trials_df: pd.DataFrame) -> pd.DataFrame:
+    """``trials_df`` with ``spawn_fall`` / ``walk_fall`` (a fall within :data:`SPAWN_S` of the
+    trial's start, or later), derived from ``fell`` and ``ttl_s`` where absent (trial tables
+    written before the split)."""
+    if {"spawn_fall", "walk_fall"} <= set(trials_df.columns) or "fell" not in trials_df:
+        return trials_df
+    fell = trials_df["fell"].astype(bool)
+    early = trials_df["ttl_s"].astype(float) <= SPAWN_S
+    return trials_df.assign(spawn_fall=fell & early, walk_fall=fell & ~early)
+
+
+def _fall_split(g: pd.DataFrame) -> dict[str, float]:
+    if "spawn_fall" not in g:
+        return {"spawn_fall_pct": float("nan"), "walk_fall_pct": float("nan")}
+    past = int((~g["spawn_fall"].astype(bool)).sum())  # trials that lived past the spawn
+    walk = 100.0 * float(g["walk_fall"].astype(float).sum()) / past if past else float("nan")
+    return {"spawn_fall_pct": 100.0 * float(g["spawn_fall"].astype(float).mean()),
+            "walk_fall_pct": walk}  # fmt: skip
+
+
 def hardware_table(trials_df: pd.DataFrame) -> pd.DataFrame:
     """Per (scene, policy): trials and successes; ``time_s`` / ``time_s_std`` (ddof 0) the
     paper's "Time/TTL" column: the completion time over the *successful* trials for flat and
     ramp (NaN with no success; ``time_n`` says how many trials it averages), the
     time-to-live over all trials for grass; ``ttl_s`` / ``ttl_s_std`` the time-to-live over
-    all trials in every scene; success %, mean and std of reward/s, mean distance. Rows in
-    scene order flat, ramp, grass, then by family order."""
+    all trials in every scene; success %, mean and std of reward/s, mean distance; the falls
+    split by the time since the spawn: ``spawn_fall_pct`` (% of trials that fell within
+    :data:`SPAWN_S`), ``walk_fall_pct`` (% of the trials that lived past it that fell later;
+    NaN when none did). Rows in scene order flat, ramp, grass, then by family order."""
+    trials_df = with_spawn_split(trials_df)
     rows = []
     for (scene, pol), g in trials_df.groupby(["scene", "policy"], sort=False):
         ok = g["success"].astype(bool)
@@ -383,6 +414,7 @@ def hardware_table(trials_df: pd.DataFrame) -> pd.DataFrame:
                 "reward_per_s": float(g["reward_per_s"].mean()),
                 "reward_per_s_std": float(g["reward_per_s"].std(ddof=0)),
                 "distance_m": float(g["distance_m"].mean()),
+                **_fall_split(g),
             }
         )
     df = pd.DataFrame(rows, columns=list(TABLE_COLUMNS))
@@ -397,13 +429,21 @@ def hardware_table(trials_df: pd.DataFrame) -> pd.DataFrame:
 
 
 #: per-trial quantities compared between policies, paired by trial
-PAIRED_QUANTITIES = {"success": "success", "ttl_s": "time-to-live (s)", "reward_per_s": "reward/s"}
+PAIRED_QUANTITIES = {
+    "success": "success",
+    "ttl_s": "time-to-live (s)",
+    "reward_per_s": "reward/s",
+    "spawn_fall": "falls in the first 1 s",
+    "walk_fall": "falls after 1 s",
+}
+#: the paired quantities where lower is better
+FALL_QUANTITIES = ("spawn_fall", "walk_fall")
 
 
 def quantity_bounds(col: str, limit_s: float | None) -> dict[str, tuple[float, float]]:
     """The range a per-trial quantity's mean can take, for :func:`replicate`'s ``bounds``:
     a success share lies in [0, 1], a time-to-live in [0, the scene's time limit]."""
-    if col == "success":
+    if col in ("success", "spawn_fall", "walk_fall"):
         return {"mean": (0.0, 1.0)}
     if col in ("ttl_s", "completion_s", "time_s") and limit_s is not None and limit_s > 0:
         return {"mean": (0.0, float(limit_s))}
@@ -442,15 +482,18 @@ def hardware_comparisons(
     cols = ["seed", "scene", "policy", "quantity", "difference", "lo", "hi", "verdict"]
     if baseline not in set(trials_df["policy"]):
         return pd.DataFrame(columns=cols)
+    trials_df = with_spawn_split(trials_df)
 
     def row(label, scene, col: str, c) -> dict:
+        better = "lower" if col in FALL_QUANTITIES else "higher"
         return {"seed": label, "scene": scene, "policy": c.a, "quantity": PAIRED_QUANTITIES[col],
-                "difference": c.estimate, "lo": c.lo, "hi": c.hi, "verdict": verdict(c)}  # fmt: skip
+                "difference": c.estimate, "lo": c.lo, "hi": c.hi,
+                "verdict": verdict(c, better)}  # fmt: skip
 
     rows, per_seed = [], []
     for scene, g in trials_df.groupby("scene", sort=False):
         lim = (limits or {}).get(str(scene))
-        for col in PAIRED_QUANTITIES:
+        for col in (c for c in PAIRED_QUANTITIES if c in g.columns):
             ep = g.assign(
                 **{"return": g[col].astype(float), "terminated": False, "world": g["trial"]}
             ).drop(columns="scene")
@@ -525,9 +568,12 @@ def hardware_markdown(
     t["succ (%)"] = [f"{v:.0f}" for v in t["success_pct"]]
     t["reward/s"] = [f"{a:.2f} ± {b:.2f}" for a, b in zip(t["reward_per_s"], t["reward_per_s_std"])]
     t["dist (m)"] = [f"{v:.1f}" for v in t["distance_m"]]
+    t["falls <= 1 s (%)"] = ["n/a" if np.isnan(v) else f"{v:.0f}" for v in t["spawn_fall_pct"]]
+    t["falls > 1 s (%)"] = ["n/a" if np.isnan(v) else f"{v:.0f}" for v in t["walk_fall_pct"]]
     t = t[
-        ["scene", "policy", "trials", "time/TTL (s)", "TTL (s)", "succ (%)", "reward/s", "dist (m)"]
-    ]
+        ["scene", "policy", "trials", "time/TTL (s)", "TTL (s)", "succ (%)", "reward/s",
+         "dist (m)", "falls <= 1 s (%)", "falls > 1 s (%)"]
+    ]  # fmt: skip
     merged = t.merge(PAPER_TABLE, on=["scene", "policy"], how="left")
     for c in PAPER_TABLE.columns[2:]:
         merged[c] = merged[c].fillna("")
@@ -539,8 +585,10 @@ def hardware_markdown(
         "of them; a fall or a time-out completes nothing), and the time-to-live for grass.",
         "TTL is the time-to-live of every trial (until its fall, else the time limit or the",
         "completed course). Dist is the mean path walked along x (a grass success with a",
-        "short distance stood still). The paper's numbers, measured on a real Go2, stand",
-        "beside this project's simulated ones.",
+        "short distance stood still). Falls are split by the time since the spawn: within",
+        "1 s of the trial's start (% of trials), and later (% of the trials that lived past",
+        "1 s). The paper's numbers, measured on a real Go2, stand beside this project's",
+        "simulated ones.",
         "",
     ]
     if tasks:

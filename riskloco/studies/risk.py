@@ -75,7 +75,7 @@ from riskloco.studies.evaluate import (
     rollout_returns,
 )
 from riskloco.studies.progress import Progress
-from riskloco.studies.stats import fmt_ci, replicate, t_interval, welch_interval
+from riskloco.studies.stats import SHARES, fmt_ci, replicate, t_interval, welch_interval
 
 __all__ = [
     "CANDIDATES",
@@ -99,7 +99,7 @@ __all__ = [
 ]
 
 #: metrics of the final policies
-METRICS = ("mean", "cvar_0.1", "fall_rate")
+METRICS = ("mean", "cvar_0.1", "fall_rate", "spawn_fall_rate", "walk_fall_rate")
 #: the tail the finding is about
 TAIL = "cvar_0.1"
 #: CVaR levels of D~ read from metrics.csv
@@ -208,7 +208,7 @@ class RiskStudy(Checked):
     """env steps of every run (the same budget for all)."""
     num_envs: Annotated[int, Int(1, 1 << 16)] = 1024
     """parallel Go2 worlds per run (used only for runs the study trains itself)."""
-    protocol: Literal["paper", "local", "smoke", "demo"] = "local"
+    protocol: Literal["paper", "local", "smoke", "demo", "long"] = "local"
     """evaluation protocol of the final policies: worlds x steps, reset every 100 steps."""
     variant: Literal["fast", "accurate"] = "fast"
     """contact model of the evaluation."""
@@ -570,9 +570,7 @@ def eval_conditions(
         from riskloco.envs.velocity import VelocityEnv
         from riskloco.studies.evaluate import eval_env_config
 
-        per = EvalProtocol(
-            proto.name, max(1, n // len(PAPER_SCENARIOS)), proto.num_steps, proto.episode_steps
-        )
+        per = proto.per_part(max(1, n // len(PAPER_SCENARIOS)))
 
         def go2(scen: str, p: EvalProtocol) -> Callable[[], Any]:
             return lambda: VelocityEnv(eval_env_config(scen, p, variant, seed))
@@ -645,6 +643,7 @@ def evaluate_runs(
                         env,
                         proto.num_steps,
                         on_step=lambda k, w=f"{r.run} | {part}": bar.advance(k, w),
+                        first_only=proto.first_only,
                     )
                     n_worlds = int(env.num_envs)
                 finally:
@@ -668,18 +667,25 @@ def evaluate_runs(
 
 
 def summarize_conditions(
-    eps: pd.DataFrame, n_boot: int, seed: int = 0
+    eps: pd.DataFrame, n_boot: int, seed: int = 0, spawn_steps: int = 50
 ) -> tuple[pd.DataFrame, pd.DataFrame]:
     """Per member and condition the metrics with paired intervals, and every pair of
-    members compared (paired by world, seed term across seeds)."""
+    members compared (paired by world, seed term across seeds); ``spawn_steps``: the
+    spawn of the spawn-split fall shares."""
     rows, comps = [], []
     for cond, g in eps.groupby("condition", sort=False):
-        reps = replicate(g.drop(columns=["condition"]), METRICS, n_boot=n_boot, seed=seed)
+        reps = replicate(
+            g.drop(columns=["condition"]),
+            METRICS,
+            n_boot=n_boot,
+            seed=seed,
+            spawn_steps=spawn_steps,
+        )
         for p in reps.policies:
             row = {"condition": cond, "member": p, "seeds": reps.seeds[p], "worlds": reps.worlds}
             for m in METRICS:
                 lo, hi = reps.interval(m, p)
-                if m == "fall_rate":  # a share: the seed term must not leave [0, 1]
+                if m in SHARES:  # a share: the seed term must not leave [0, 1]
                     lo, hi = max(lo, 0.0), min(hi, 1.0)
                 row[m], row[f"{m}_lo"], row[f"{m}_hi"] = reps.value(m, p), lo, hi
             rows.append(row)
@@ -1192,13 +1198,18 @@ def _report(
                 for d, lo, hi in zip(comps["difference"], comps["lo"], comps["hi"])
             ],
             verdict=[
-                "tie"
-                if s == 0
-                else (f"{a} ahead" if (s > 0) != (m == "fall_rate") else f"{b} ahead")
+                "tie" if s == 0 else (f"{a} ahead" if (s > 0) != (m in SHARES) else f"{b} ahead")
                 for s, a, b, m in zip(comps["sign"], comps["a"], comps["b"], comps["metric"])
             ],
         ).loc[:, ["condition", "a", "b", "metric", "difference", "verdict", "note"]]
-        lines += ["Difference = a - b (for fall_rate lower is better).", "", markdown_table(c), ""]
+        lines += [
+            "Difference = a - b (for the fall shares lower is better; spawn_fall_rate: falls "
+            "within 1 s of an episode's start, walk_fall_rate: later falls of the episodes "
+            "that lived past it).",
+            "",
+            markdown_table(c),
+            "",
+        ]
     lines += ["## CVaR of D~ over training", ""]
     if curves.empty:
         lines += ["_(absent: " + ("; ".join(notes) or "no metrics") + ")_", ""]
@@ -1289,7 +1300,7 @@ def run_risk_study(
         scenes=study.screen,
     )
     paths["episodes"] = atomic_write_csv(eps, out / "risk_episodes.csv")
-    summary, comps = summarize_conditions(eps, study.n_boot)
+    summary, comps = summarize_conditions(eps, study.n_boot, spawn_steps=study.spawn_steps)
     order = family_tail_order(comps, specs)
     screen = None
     if study.screen:

@@ -31,6 +31,7 @@ from riskloco.studies.evaluate import (
     get_protocol,
     summarize,
 )
+from riskloco.studies.stats import SHARES, SPAWN_SPLIT, SPAWN_STEPS
 
 __all__ = [
     "run_robustness",
@@ -211,7 +212,7 @@ def best_sets(episodes: pd.DataFrame, metric: str, n_boot: int = 2000) -> pd.Dat
     rows = []
     for scen, g in episodes.groupby("scenario", sort=False):
         r = replicate(g, [metric], n_boot=n_boot, seed=0)
-        s = r.best_set(metric, higher_is_better=metric != "fall_rate")
+        s = r.best_set(metric, higher_is_better=metric not in SHARES)
         rows.append({"scenario": scen, "best": s[0] if s else "n/a", "tied": ", ".join(s[1:])})
     return pd.DataFrame(rows)
 
@@ -249,6 +250,24 @@ def report_markdown(
         markdown_table(_pm_table(summary, "fall_rate", pols, ".2f")),
         "",
     ]
+    if "spawn_fall_rate" in summary.columns:
+        lines += [
+            f"## Falls by time since the spawn (first {SPAWN_STEPS} control steps, and after)",
+            "",
+            f"Spawn: share of episodes that fell within {SPAWN_STEPS} control steps "
+            f"({SPAWN_STEPS / 50:g} s) of their start. Walking: share of the episodes that "
+            "lived past them that fell later. A robot spawns once per run; an evaluation "
+            "with short episodes spawns every episode.",
+            "",
+            "Spawn:",
+            "",
+            markdown_table(_pm_table(summary, "spawn_fall_rate", pols, ".3f")),
+            "",
+            "Walking:",
+            "",
+            markdown_table(_pm_table(summary, "walk_fall_rate", pols, ".3f")),
+            "",
+        ]
     if episodes is not None and len(episodes):
         bm = best_sets(episodes, "mean").rename(
             columns={"best": "best by mean", "tied": "tied with it (mean)"}
@@ -266,7 +285,8 @@ def report_markdown(
             "",
         ]
         if "PPO" in set(episodes["policy"]) and episodes["policy"].nunique() > 1:
-            table = paired_table(episodes, "PPO", ["mean", cv, "fall_rate"])
+            split = list(SPAWN_SPLIT) if "length" in episodes.columns else []
+            table = paired_table(episodes, "PPO", ["mean", cv, "fall_rate", *split])
             lines += [
                 "## Paired differences against PPO",
                 "",

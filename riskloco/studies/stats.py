@@ -21,7 +21,11 @@ The rule (documented in the reports that use it):
 
 Metrics (``metric`` strings): ``mean`` (mean episode return), ``cvar_<a>`` (lower-tail
 CVaR_a of the episode return, the same estimator as :func:`riskloco.rl.risk.cvar`, with
-fractional weight at the boundary), ``fall_rate`` (share of episodes that ended in a fall).
+fractional weight at the boundary), ``fall_rate`` (share of episodes that ended in a fall),
+and the falls split by the time since the spawn (the episode's start; ``spawn_steps``
+control steps, 50 = 1 s at 50 Hz): ``spawn_fall_rate`` (share of episodes that fell within
+the first ``spawn_steps`` steps) and ``walk_fall_rate`` (share of the episodes that lived
+past ``spawn_steps`` steps that fell after them). The two need the episodes' ``length``.
 Intervals are 95% percentile intervals; an estimate whose interval contains 0 (a
 difference) or the threshold (a ratio) is a tie, whichever policy is named first.
 
@@ -52,6 +56,10 @@ __all__ = [
     "seed_comparisons",
     "weighted_cvar",
     "metric_value",
+    "ratio_parts",
+    "SPAWN_STEPS",
+    "SHARES",
+    "SPAWN_SPLIT",
     "cluster_weights",
     "fmt_ci",
     "welch_interval",
@@ -61,14 +69,22 @@ __all__ = [
 
 _CVAR = re.compile(r"^cvar_([0-9.eE+-]+)$")
 LEVEL = 0.95
+#: control steps after an episode's start that count as the spawn (1 s at 50 Hz)
+SPAWN_STEPS = 50
+#: metrics that are a share of episodes: a ratio of per-episode sums (:func:`ratio_parts`)
+SHARES = ("fall_rate", "spawn_fall_rate", "walk_fall_rate")
+#: shares that need the episodes' length
+SPAWN_SPLIT = ("spawn_fall_rate", "walk_fall_rate")
 
 
 def _metric_alpha(metric: str) -> float | None:
-    if metric in ("mean", "fall_rate"):
+    if metric == "mean" or metric in SHARES:
         return None
     m = _CVAR.match(metric)
     if not m:
-        raise ValueError(f"unknown metric {metric!r}; valid: mean, fall_rate, cvar_<alpha>")
+        raise ValueError(
+            f"unknown metric {metric!r}; valid: mean, cvar_<alpha>, {', '.join(SHARES)}"
+        )
     a = float(m.group(1))
     if not 0.0 < a <= 1.0:
         raise ValueError(f"CVaR level in {metric!r} must lie in (0, 1], got {a}")
@@ -103,16 +119,52 @@ def weighted_cvar(sorted_x: np.ndarray, w: np.ndarray, alpha: float) -> np.ndarr
     return np.where(tot[:, 0] > 0, out, np.nan)
 
 
-def metric_value(returns: np.ndarray, fell: np.ndarray, metric: str) -> float:
-    """The point estimate of ``metric`` on one set of episodes."""
+def ratio_parts(
+    metric: str,
+    returns: np.ndarray,
+    fell: np.ndarray,
+    length: np.ndarray | None = None,
+    spawn_steps: int = SPAWN_STEPS,
+) -> tuple[np.ndarray, np.ndarray]:
+    """``(num, den)``, each ``[n]``: the metric (``mean`` or a share) is
+    ``sum(w * num) / sum(w * den)`` for episode weights ``w``.
+
+    Raises:
+        ValueError: a spawn-split share without ``length``.
+    """
+    r = np.asarray(returns, dtype=np.float64)
+    f = np.asarray(fell, dtype=np.float64)
+    if metric == "mean":
+        return r, np.ones_like(r)
+    if metric == "fall_rate":
+        return f, np.ones_like(f)
+    if length is None:
+        raise ValueError(f"metric {metric!r} needs the episodes' length (column 'length')")
+    early = np.asarray(length) <= int(spawn_steps)
+    if metric == "spawn_fall_rate":
+        return f * early, np.ones_like(f)
+    if metric == "walk_fall_rate":
+        return f * ~early, (~early).astype(np.float64)
+    raise ValueError(f"{metric!r} is not a ratio metric; valid: mean, {', '.join(SHARES)}")
+
+
+def metric_value(
+    returns: np.ndarray,
+    fell: np.ndarray,
+    metric: str,
+    length: np.ndarray | None = None,
+    spawn_steps: int = SPAWN_STEPS,
+) -> float:
+    """The point estimate of ``metric`` on one set of episodes (``length``: ``[n]`` control
+    steps, needed by the spawn-split shares); NaN when it is undefined (no episode, or for
+    ``walk_fall_rate`` none that lived past the spawn)."""
     a = _metric_alpha(metric)
     r = np.asarray(returns, dtype=np.float64)
     if r.size == 0:
         return float("nan")
-    if metric == "mean":
-        return float(r.mean())
-    if metric == "fall_rate":
-        return float(np.asarray(fell, dtype=np.float64).mean())
+    if a is None:
+        num, den = ratio_parts(metric, r, fell, length, spawn_steps)
+        return float(num.sum() / den.sum()) if den.sum() > 0 else float("nan")
     return float(weighted_cvar(np.sort(r), np.ones((1, r.size)), a)[0])
 
 
@@ -348,6 +400,7 @@ def replicate(
     seed_term: bool = True,
     chunk: int = 100,
     bounds: dict[str, tuple[float, float]] | None = None,
+    spawn_steps: int = SPAWN_STEPS,
 ) -> Replicates:
     """Bootstrap replicates of each policy's metrics on one scenario's episodes.
 
@@ -362,11 +415,15 @@ def replicate(
         seed_term: add the seed term for policies with several seeds (module docstring).
         chunk: replicates computed at a time (bounds memory: ``chunk x episodes``).
         bounds: ``{metric: (m, M)}``, the range a bounded metric can take (module
-            docstring); ``fall_rate`` is always ``(0, 1)``.
+            docstring); the shares (``fall_rate``, ``spawn_fall_rate``,
+            ``walk_fall_rate``) are always ``(0, 1)``.
+        spawn_steps: control steps that count as the spawn (the spawn-split shares, which
+            need a ``length`` column).
     Returns:
         :class:`Replicates`.
     Raises:
-        ValueError: several scenarios in ``episodes``, NaN returns, unknown metric.
+        ValueError: several scenarios in ``episodes``, NaN returns, unknown metric, a
+            spawn-split share without a ``length`` column.
     """
     if "scenario" in episodes.columns and episodes["scenario"].nunique() > 1:
         raise ValueError(
@@ -375,6 +432,12 @@ def replicate(
         )
     for m in metrics:
         _metric_alpha(m)
+    if "length" not in episodes.columns and any(m in SPAWN_SPLIT for m in metrics):
+        raise ValueError(
+            "the spawn-split shares ("
+            + ", ".join(m for m in metrics if m in SPAWN_SPLIT)
+            + ") need the episodes' length (column 'length')"
+        )
     if episodes.empty:
         raise ValueError("no episodes to compare")
     nan = episodes["return"].isna()
@@ -395,7 +458,10 @@ def replicate(
     from riskloco.studies.common import family_order
 
     policies = [p for p in family_order(ep["policy"].astype(str))]
-    groups: dict[str, list[tuple[np.ndarray, np.ndarray, np.ndarray]]] = {p: [] for p in policies}
+    groups: dict[str, list[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray | None]]] = {
+        p: [] for p in policies
+    }
+    has_len = "length" in ep.columns
     for (pol, _s), g in ep.groupby([ep["policy"].astype(str), "seed"], sort=True):
         r = g["return"].to_numpy(dtype=np.float64)
         order = np.argsort(r, kind="stable")
@@ -404,10 +470,11 @@ def replicate(
                 r[order],
                 g["terminated"].to_numpy(dtype=np.float64)[order],
                 cl_index[g.index.to_numpy()][order],
+                g["length"].to_numpy()[order] if has_len else None,
             )
         )
     seeds = {p: len(groups[p]) for p in policies}
-    rng_of = {"fall_rate": (0.0, 1.0), **(bounds or {})}
+    rng_of = {**{m: (0.0, 1.0) for m in SHARES}, **(bounds or {})}
     for m, (lo_b, hi_b) in rng_of.items():
         if not lo_b < hi_b:
             raise ValueError(
@@ -419,9 +486,9 @@ def replicate(
     rng = np.random.default_rng(seed)
     per_seed_point = {m: {p: [] for p in policies} for m in metrics}
     for p in policies:
-        for r, fell, _c in groups[p]:
+        for r, fell, _c, ln in groups[p]:
             for m in metrics:
-                per_seed_point[m][p].append(metric_value(r, fell, m))
+                per_seed_point[m][p].append(metric_value(r, fell, m, ln, spawn_steps))
     for m in metrics:
         out.point[m] = np.array([np.mean(per_seed_point[m][p]) for p in policies])
         out.reps[m] = np.empty((n_boot, len(policies)))
@@ -431,16 +498,16 @@ def replicate(
         w = cluster_weights(n_cl, b, rng)  # one draw of worlds for every policy and seed
         for j, p in enumerate(policies):
             acc = {m: np.zeros(b) for m in metrics}
-            for r, fell, c in groups[p]:
+            for r, fell, c, ln in groups[p]:
                 we = w[:, c]  # [b, n] weight of each episode = its world's multiplicity
                 tot = we.sum(axis=1)
                 for m in metrics:
                     a = _metric_alpha(m)
                     with np.errstate(invalid="ignore", divide="ignore"):
-                        if m == "mean":
-                            v = we @ r / tot
-                        elif m == "fall_rate":
-                            v = we @ fell / tot
+                        if a is None:
+                            num, den = ratio_parts(m, r, fell, ln, spawn_steps)
+                            d = we @ den
+                            v = np.where(d > 0, (we @ num) / d, np.nan)
                         else:
                             v = weighted_cvar(r, we, a)
                     acc[m] += np.where(tot > 0, v, np.nan)
@@ -537,7 +604,7 @@ def paired_table(
                         "difference": c.estimate,
                         "lo": c.lo,
                         "hi": c.hi,
-                        "verdict": verdict(c, "lower" if m == "fall_rate" else "higher"),
+                        "verdict": verdict(c, "lower" if m in SHARES else "higher"),
                         "seeds": c.seeds_a,
                         "baseline_seeds": c.seeds_b,
                         "worlds": c.worlds,

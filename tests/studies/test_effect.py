@@ -57,3 +57,32 @@ def test_bad_arguments():
         scenario_effects(_standing, ["push"], num_envs=1, num_steps=20, episode_steps=10)
     with pytest.raises(ValueError, match="episode_steps"):
         scenario_effects(_standing, ["push"], num_envs=2, num_steps=5, episode_steps=10)
+
+
+def test_per_world_splits_falls_by_time_since_the_spawn():
+    # world 0: a fall at step 10 (spawn) and one at step 80 (walking) of the 2 that lived past
+    # 50 steps; world 1: a spawn fall only (no episode lived past the spawn: walk undefined)
+    ep = pd.DataFrame(
+        {
+            "world": [0, 0, 0, 1],
+            "return": [0.1, 0.8, 1.0, 0.1],
+            "terminated": [True, True, False, True],
+            "length": [10, 80, 100, 30],
+        }
+    )
+    w = per_world(ep, 2)
+    assert w.loc[0, "spawn"] == pytest.approx(1 / 3) and w.loc[0, "walk"] == pytest.approx(0.5)
+    assert w.loc[1, "spawn"] == 1.0 and math.isnan(w.loc[1, "walk"])
+
+
+def test_effect_reports_spawn_and_walking_falls_in_mujoco():
+    # a standing Go2 on the real env: on the incline it slides over within a second of its
+    # spawn (spawn falls); pushes knock it over later (walking falls, none at the spawn)
+    incline, push = scenario_effects(
+        _standing, ["incline", "push"], num_envs=8, num_steps=150, episode_steps=150,
+        progress=False,
+    )  # fmt: skip
+    assert incline.d_spawn_falls > 0.5 and incline.d_spawn_falls_ci[0] > 0
+    assert incline.scenario_spawn_falls <= incline.scenario_falls + 1e-12
+    assert push.d_spawn_falls == 0.0 and push.d_spawn_falls_ci == (0.0, 0.0)
+    assert push.d_walk_falls > 0 and push.d_walk_falls == pytest.approx(push.d_falls)

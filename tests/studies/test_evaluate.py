@@ -62,7 +62,8 @@ def test_summary_cvar_below_mean_and_finite_intervals(episodes):
     assert list(s.columns) == [
         "policy", "scenario", "seeds", "episodes",
         "mean", "mean_ci", "cvar_0.1", "cvar_0.1_ci", "cvar_0.25", "cvar_0.25_ci",
-        "fall_rate", "fall_rate_ci",
+        "fall_rate", "fall_rate_ci", "spawn_fall_rate", "spawn_fall_rate_ci",
+        "walk_fall_rate", "walk_fall_rate_ci",
     ]  # fmt: skip
     assert (s["cvar_0.1"] <= s["cvar_0.25"] + 1e-12).all()
     assert (s["cvar_0.25"] <= s["mean"] + 1e-12).all()
@@ -171,6 +172,37 @@ def test_standing_still_beats_flailing():
     assert s.loc["alpha=0.5", "mean"] > s.loc["alpha=0.75", "mean"]
     assert s.loc["alpha=0.5", "fall_rate"] < s.loc["alpha=0.75", "fall_rate"]
     assert s.loc["alpha=0.75", "fall_rate"] > 0.5
+
+
+def _flail(seed: int) -> _Scripted:
+    g = torch.Generator().manual_seed(seed)
+    return _Scripted(
+        "flail", lambda obs: torch.where(torch.rand(obs.shape[0], 12, generator=g) < 0.5, -6.0, 6.0)
+    )
+
+
+def test_long_protocol_keeps_one_spawn_per_world():
+    # in MuJoCo: a flailing Go2 falls, is reset and falls again; the long protocol keeps
+    # only each world's first episode (one spawn per world), which is the same episode the
+    # resetting protocol saw first
+    many = EvalProtocol("t", num_envs=4, num_steps=120, episode_steps=120)
+    once = EvalProtocol("t", num_envs=4, num_steps=120, episode_steps=120, first_only=True)
+    a = evaluate([_flail(0)], ["nominal"], many, progress=False)
+    b = evaluate([_flail(0)], ["nominal"], once, progress=False)
+    assert a.groupby("world").size().max() > 1  # falls restart episodes without first_only
+    assert sorted(b["world"]) == [0, 1, 2, 3]
+    first = a.groupby("world", sort=True).head(1).sort_values("world").reset_index(drop=True)
+    got = b.sort_values("world").reset_index(drop=True)
+    pd.testing.assert_frame_equal(first[["world", "return", "length", "terminated"]],
+                                  got[["world", "return", "length", "terminated"]])  # fmt: skip
+    assert b["terminated"].all() and (b["length"] <= 50).all()  # it falls at the spawn
+    s = summarize(b).iloc[0]
+    assert s["spawn_fall_rate"] == 1.0 and s["fall_rate"] == 1.0
+    assert math.isnan(s["walk_fall_rate"])  # no episode lived past the spawn
+    long = PROTOCOLS["long"]
+    assert long.first_only and long.episode_steps == long.num_steps == 1000
+    assert "one episode each" in long.describe()
+    assert long.per_part(32) == EvalProtocol("long", 32, 1000, 1000, first_only=True)
 
 
 def test_same_worlds_for_every_policy():

@@ -100,6 +100,38 @@ def test_grass_success_is_survival_while_tracking():
     flail = run_task(_flail, replace(task, time_limit_s=2.0), trials=3)
     assert flail["fell"].all() and not flail["success"].any()
     assert (flail["time_s"] < 2.0).all()  # a fall ends the trial early
+    # the split by time since the spawn, from the simulated trials: a fall at ttl <= 1 s is
+    # a spawn fall, a later one a walking fall, and every fall is exactly one of the two
+    early = flail["ttl_s"] <= hardware.SPAWN_S
+    assert (flail["spawn_fall"] == (flail["fell"] & early)).all()
+    assert (flail["walk_fall"] == (flail["fell"] & ~early)).all()
+    assert not stand["spawn_fall"].any() and not stand["walk_fall"].any()
+
+
+def test_falls_split_by_time_since_the_spawn_in_table_and_comparisons():
+    # 8 trials, the pattern of 4 twice: PPO falls at 0.5 s in trials 0-1 (spawn) and at 3 s
+    # in trial 2 (walking); alpha=0.05 never falls at the spawn but falls at 3 s in trials 2-3
+    rows = []
+    for pol, ttl, fell in (
+        ("PPO", [0.5, 0.5, 3.0, 10.0], [True, True, True, False]),
+        ("alpha=0.05", [10.0, 10.0, 3.0, 3.0], [False, False, True, True]),
+    ):
+        for i in range(8):
+            f, t = fell[i % 4], ttl[i % 4]
+            rows.append(
+                {"policy": pol, "seed": 0, "trial": i, "scene": "grass", "success": not f,
+                 "fell": f, "time_s": t, "completion_s": np.nan, "ttl_s": t,
+                 "reward_per_s": 1.0, "distance_m": 1.0}
+            )  # fmt: skip
+    t = hardware.hardware_table(pd.DataFrame(rows)).set_index("policy")
+    assert t.loc["PPO", "spawn_fall_pct"] == 50.0 and t.loc["PPO", "walk_fall_pct"] == 50.0
+    assert t.loc["alpha=0.05", "spawn_fall_pct"] == 0.0
+    assert t.loc["alpha=0.05", "walk_fall_pct"] == 50.0
+    c = hardware.hardware_comparisons(pd.DataFrame(rows), n_boot=300).set_index("quantity")
+    sp = c.loc["falls in the first 1 s"]
+    # fewer falls is better: the verdict reads the sign the other way round from success
+    assert sp["difference"] == pytest.approx(-0.5) and sp["verdict"] == "alpha=0.05 better"
+    assert sp["lo"] >= -1.0 and sp["hi"] <= 1.0
 
 
 def test_ramp_completion_time(monkeypatch):

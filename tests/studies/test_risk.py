@@ -14,6 +14,7 @@ import pytest
 from riskloco.rl.config import PolicyConfig, PPOConfig, RunnerConfig, TinyEnvConfig, TrainConfig
 from riskloco.studies.evaluate import EvalProtocol
 from riskloco.studies.risk import (
+    METRICS,
     RiskStudy,
     RunSpec,
     dtilde_curves,
@@ -109,7 +110,10 @@ def test_same_worlds_and_paired_summary(study):
         ).all()
     assert (summ["cvar_0.1"] <= summ["mean"] + 1e-9).all()
     comps = pd.read_csv(paths["comparisons"])
-    assert len(comps) == 2 * 3 * 3  # conditions x pairs x metrics
+    assert len(comps) == 2 * 3 * len(METRICS)  # conditions x pairs x metrics
+    assert {"spawn_fall_rate", "walk_fall_rate"} <= set(METRICS)
+    sh = summ[["fall_rate", "spawn_fall_rate"]]
+    assert (sh["spawn_fall_rate"] <= sh["fall_rate"] + 1e-9).all()  # a part of the falls
 
 
 def test_report_and_figure(study):

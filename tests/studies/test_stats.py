@@ -207,3 +207,31 @@ def test_bounded_metric_intervals_stay_in_what_the_metric_can_take():
     assert cr.estimate == 0.5 and (cr.lo, cr.hi) == (-1.0, 1.0)
     with pytest.raises(ValueError, match="min < max"):
         replicate(eps, ["mean"], n_boot=10, bounds={"mean": (1.0, 0.0)})
+
+
+def test_falls_split_by_time_since_the_spawn():
+    # 10 episodes of one world each: 3 fall within 50 steps (spawn), 2 of the 7 that live
+    # past the spawn fall later (walking); the others time out
+    length = np.array([5, 20, 50, 51, 300, 1000, 1000, 1000, 1000, 1000])
+    fell = np.array([1, 1, 1, 1, 1, 0, 0, 0, 0, 0], dtype=bool)
+    ret = length * 0.01
+    assert metric_value(ret, fell, "spawn_fall_rate", length) == pytest.approx(0.3)
+    assert metric_value(ret, fell, "walk_fall_rate", length) == pytest.approx(2 / 7)
+    assert metric_value(ret, fell, "fall_rate", length) == pytest.approx(0.5)
+    # the spawn is a parameter: with 60 steps the fall at 51 counts as a spawn fall
+    assert metric_value(ret, fell, "spawn_fall_rate", length, spawn_steps=60) == pytest.approx(0.4)
+    with pytest.raises(ValueError, match="needs the episodes' length"):
+        metric_value(ret, fell, "walk_fall_rate")
+    eps = pd.DataFrame(
+        {"policy": "PPO", "seed": 0, "world": np.arange(10), "return": ret,
+         "terminated": fell, "length": length}
+    )  # fmt: skip
+    other = eps.assign(policy="alpha=0.05", terminated=np.zeros(10, dtype=bool))
+    r = replicate(pd.concat([eps, other]), ["spawn_fall_rate", "walk_fall_rate"], n_boot=400)
+    assert r.value("spawn_fall_rate", "PPO") == pytest.approx(0.3)
+    lo, hi = r.interval("walk_fall_rate", "PPO")
+    assert 0.0 <= lo <= 2 / 7 <= hi <= 1.0
+    c = r.compare("spawn_fall_rate", "alpha=0.05", "PPO")
+    assert c.estimate == pytest.approx(-0.3) and c.hi < 0  # paired by world: beyond the interval
+    with pytest.raises(ValueError, match="need the episodes' length"):
+        replicate(eps.drop(columns=["length"]), ["spawn_fall_rate"], n_boot=10)
