@@ -168,7 +168,7 @@ def run_train(cfg: TrainConfig) -> Path:
 def evaluate(
     checkpoints: tyro.conf.Positional[list[str]],
     scenarios: str = "all",
-    protocol: Literal["paper", "local", "smoke", "demo"] = "local",
+    protocol: Literal["paper", "local", "smoke", "demo", "long"] = "local",
     variant: Variant = "fast",
     cvar_alpha: Alphas = (0.1, 0.25),
     out: str = "results/eval",
