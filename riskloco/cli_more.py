@@ -180,7 +180,8 @@ def evaluate(
     Args:
         checkpoints: checkpoint files (.pt) written by `riskloco train` (Go2 policies).
         scenarios: 'all' (nominal + the paper's eight), 'paper', 'hardware', or a comma list.
-        protocol: 'paper' = 1000 worlds x 6000 steps, reset every 100; 'local' = 128 x 1000.
+        protocol: 'paper' = 1000 worlds x 6000 steps, reset every 100; 'local' = 128 x 1000;
+            'long' = 256 worlds, one episode each of up to 20 s (one spawn per world).
         variant: contact model to evaluate on (sim-to-sim: train fast, judge accurate).
         cvar_alpha: CVaR levels to report, each in (0, 1].
         out: output folder (episodes.csv, summary.csv, summary.md, per-policy parts).

@@ -209,7 +209,8 @@ class RiskStudy(Checked):
     num_envs: Annotated[int, Int(1, 1 << 16)] = 1024
     """parallel Go2 worlds per run (used only for runs the study trains itself)."""
     protocol: Literal["paper", "local", "smoke", "demo", "long"] = "local"
-    """evaluation protocol of the final policies: worlds x steps, reset every 100 steps."""
+    """evaluation protocol of the final policies: worlds x steps, reset every 100 steps; 'long':
+    one episode per world of up to 1000 steps (20 s, one spawn each)."""
     variant: Literal["fast", "accurate"] = "fast"
     """contact model of the evaluation."""
     eval_seed: Annotated[int, SEED] = 0
