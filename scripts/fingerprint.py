@@ -2,13 +2,13 @@
 
 Usage: python scripts/fingerprint.py OUT_DIR [--keep]
 
-Run it before and after a change that must not alter behaviour (a refactor), with the same
-OUT_DIR name, then `diff OUT_A/fingerprint.txt OUT_B/fingerprint.txt`: every line is
-`sha256  path` of one output file. Timing columns of metrics.csv (wall time, throughput) and
-the date in SVG figures are dropped before hashing, since they differ between any two runs;
-everything else (training
-metrics, episode tables, summaries, claims, figures) must match byte for byte. One thread,
-CPU, the shipped policies: about 3 minutes on a 2-core machine. `--keep` keeps the outputs.
+Run it before and after a change that must not alter behaviour (a refactor), then
+`diff A/fingerprint.txt B/fingerprint.txt`: every line is `sha256  path` of one output file
+(paths relative to OUT_DIR, which no output records). Timing columns of metrics.csv (wall
+time, throughput) and the date in SVG figures are dropped before hashing, since they differ
+between any two runs; everything else (training metrics, episode tables, summaries, claims,
+figures) must match byte for byte. One thread, CPU, the shipped policies: about 3 minutes on
+a 2-core machine. `--keep` keeps the outputs.
 """
 
 from __future__ import annotations
