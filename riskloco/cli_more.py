@@ -515,7 +515,7 @@ def play(
         vx: forward speed command (m/s), in [-1, 1].
         out: the video file, .mp4 or .gif.
     """
-    from riskloco.deploy.play import play as run_play
+    from riskloco.play import play as run_play
     from riskloco.sim.render import check_backend
     from riskloco.studies.evaluate import load_policies
 

@@ -1,6 +1,7 @@
 """The import graph of the package: no cycles (imports inside functions count: they only hide
-a cycle), no module importing another module's private names, and every module importable on
-its own in a fresh interpreter (so no module works only because another was imported first).
+a cycle), no import running up the floors of :data:`LAYERS`, no module importing another
+module's private names, and every module importable on its own in a fresh interpreter (so no
+module works only because another was imported first).
 """
 
 from __future__ import annotations
@@ -128,6 +129,54 @@ def test_cycle_finder_finds_a_cycle():
     g = {"a": {"b"}, "b": {"c"}, "c": {"a"}, "d": {"a"}, "e": set()}
     assert _cycles(g) == [["a", "b", "c"]]
     assert _cycles({"a": {"b"}, "b": set()}) == []
+
+
+#: the floors of the package, bottom first: a module may import its own floor and those below
+#: it, never one above (imports inside functions count). Each name is a top-level module or
+#: subpackage of riskloco; the package's own ``__init__`` (which registers the envs) is the
+#: entry point, above every floor.
+LAYERS: list[tuple[str, ...]] = [
+    ("domains", "io", "doctor", "progress", "paper"),  # no riskloco imports but these
+    ("robots",),  # the Go2's constants and model
+    ("sim",),  # batched MuJoCo
+    ("envs",),  # the MDP
+    ("rl", "policies"),  # algorithms, runner, checkpoints; the shipped policies
+    ("bandit", "play"),  # online selection; a video of a policy
+    ("sweep",),  # grids of trainings
+    ("deploy",),  # the robot
+    ("studies",),  # the paper's studies, reports and the pipeline
+    ("bench",),  # benchmarks
+    ("cli", "cli_more"),  # the command line
+]
+
+
+def _floor(mod: str) -> int | None:
+    parts = mod.split(".")
+    if len(parts) == 1:
+        return None  # the package itself: the entry point
+    for i, names in enumerate(LAYERS):
+        if parts[1] in names:
+            return i
+    raise AssertionError(f"{mod}: riskloco.{parts[1]} is on no floor of LAYERS; add it")
+
+
+def test_layer_checker_flags_an_upward_import():
+    assert _floor("riskloco.sweep") < _floor("riskloco.studies.progress_like")
+    assert _floor("riskloco") is None
+
+
+def test_no_import_runs_up_the_floors():
+    bad = []
+    for m, p in MODULES.items():
+        fm = _floor(m)
+        for target, _, line in _imports(m, p):
+            ft = _floor(target)
+            if fm is not None and ft is not None and ft > fm:
+                bad.append(
+                    f"{p.relative_to(ROOT)}:{line} ({LAYERS[fm][0]} floor) imports {target} "
+                    f"({LAYERS[ft][0]} floor, above it)"
+                )
+    assert not bad, "imports that run up the floors:\n" + "\n".join(bad)
 
 
 #: cycles known and being removed (delete the entry with the cycle; never add one)

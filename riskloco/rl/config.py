@@ -439,7 +439,7 @@ class RunnerConfig(Checked):
     idle during the update, but on a machine busy with other processes OpenMP threads wait
     on each other: a 2-thread update measured 4-14x slower there)."""
     progress: bool = True
-    """show a progress bar with an ETA."""
+    """print progress lines with an ETA (at most every 10 s)."""
     tensorboard: bool = True
     """write TensorBoard event files into the run folder."""
     keep_checkpoints: Annotated[int, Int(0)] = 0

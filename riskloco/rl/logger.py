@@ -1,4 +1,4 @@
-"""Training logs: TensorBoard, ``metrics.csv`` and the progress bar, one object.
+"""Training logs: TensorBoard, ``metrics.csv`` and the progress lines, one object.
 
 :class:`TrainLogger` reads the episode statistics from the env's ``info["episode"]`` (the
 returns and lengths of the episodes that ended at a step, docs/CONTRACTS.md) and averages the
@@ -21,6 +21,7 @@ from typing import Any
 import torch
 
 from riskloco.io import append_text, atomic_write_text
+from riskloco.progress import Progress
 from riskloco.rl.risk import cvar
 
 __all__ = [
@@ -99,51 +100,14 @@ class EpisodeStats:
         return out
 
 
-class _Progress:
-    """A rich progress bar with ETA (a no-op when disabled)."""
-
-    def __init__(self, enabled: bool, total: int, start: int):
-        self.bar = None
-        if not enabled:
-            return
-        from rich.progress import (
-            BarColumn,
-            MofNCompleteColumn,
-            Progress,
-            TextColumn,
-            TimeElapsedColumn,
-            TimeRemainingColumn,
-        )
-
-        self.bar = Progress(
-            TextColumn("[bold]train"),
-            BarColumn(),
-            MofNCompleteColumn(),
-            TimeElapsedColumn(),
-            TextColumn("eta"),
-            TimeRemainingColumn(),
-            TextColumn("{task.fields[info]}"),
-        )
-        self.task = self.bar.add_task("train", total=total, completed=start, info="")
-        self.bar.start()
-
-    def update(self, it: int, info: str) -> None:
-        if self.bar is not None:
-            self.bar.update(self.task, completed=it, info=info)
-
-    def close(self) -> None:
-        if self.bar is not None:
-            self.bar.stop()
-
-
 class TrainLogger:
-    """TensorBoard scalars, metrics.csv rows and the progress bar of one training run.
+    """TensorBoard scalars, metrics.csv rows and the progress lines of one training run.
 
     Args:
         run_dir: the run folder (None: nothing is written).
-        tensorboard: write event files; progress: show the bar.
+        tensorboard: write event files; progress: print progress lines.
         start_iteration: the iteration the run (re)starts from (0 for a new run).
-        end_iteration: the last iteration (the bar's total).
+        end_iteration: the last iteration (the progress lines' total).
     """
 
     def __init__(
@@ -166,7 +130,10 @@ class TrainLogger:
                 purge = self.start + 1 if self.start > 0 else None
                 self._writer = SummaryWriter(log_dir=str(self.run_dir), purge_step=purge)
             self._prepare_metrics()
-        self._progress = _Progress(progress, end_iteration, self.start)
+        self._last_iteration = int(end_iteration)
+        self._progress = Progress(max(end_iteration, 1), "train", enabled=progress)
+        if self.start > 0:  # iterations of the run resumed: not part of the measured rate
+            self._progress.skip(self.start, f"resumed at iteration {self.start}")
 
     # -- per step / per iteration --------------------------------------------------------
     def process_env_step(self, info: dict[str, Any]) -> None:
@@ -188,11 +155,15 @@ class TrainLogger:
         info += f"  steps/s {logs.get('perf/steps_per_s', float('nan')):.0f}"
         if "train/mean_episode_return" in logs:
             info += f"  return {logs['train/mean_episode_return']:.3g}"
-        self._progress.update(iteration, info)
+        done = iteration - self._progress.done
+        if iteration >= self._last_iteration:
+            self._progress.done = float(iteration)
+            self._progress.finished(f"iteration {iteration}  {info}")
+        else:
+            self._progress.advance(done, f"iteration {iteration}  {info}")
         return logs
 
     def close(self) -> None:
-        self._progress.close()
         if self._writer is not None:
             self._writer.flush()
             self._writer.close()

@@ -58,7 +58,7 @@ from riskloco.studies.common import (
     markdown_table,
     unique_labels,
 )
-from riskloco.studies.progress import Progress
+from riskloco.progress import Progress
 from riskloco.studies.stats import fmt_ci, replicate, t_interval
 
 __all__ = [

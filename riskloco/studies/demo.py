@@ -63,7 +63,7 @@ def run_demo(
     if video:
         print(f"\n[3/3] a 6 s clip of {Path(ckpts[-1]).stem} walking at 0.5 m/s")
         try:
-            from riskloco.deploy.play import play
+            from riskloco.play import play
             from riskloco.sim.render import check_backend
 
             check_backend()

@@ -35,7 +35,7 @@ import torch
 from riskloco.envs.config import VelocityEnvConfig, evaluation_config
 from riskloco.envs.scenarios import check_scenario
 from riskloco.rl.checkpoint import feed_rewards, reset_rewards
-from riskloco.studies.progress import Progress
+from riskloco.progress import Progress
 from riskloco.studies.stats import SPAWN_SPLIT, t95
 
 __all__ = [
@@ -368,7 +368,7 @@ def evaluate(
     :func:`riskloco.rl.checkpoint.load_policy` returns); every file is loaded and checked
     before the first simulation. ``seed`` seeds the eval env (the same worlds for every
     policy); the ``seed`` column is the policy's training seed. ``progress``: print lines
-    with an ETA (or a :class:`~riskloco.studies.progress.Progress` to advance).
+    with an ETA (or a :class:`~riskloco.progress.Progress` to advance).
     ``on_policy_done(frame)`` receives each policy's episodes (all scenarios) as soon as
     they are done (to write them before the next policy starts).
     """

@@ -307,7 +307,7 @@ def run_hardware(
     """
     from riskloco.studies.common import check_out_dir
     from riskloco.studies.evaluate import load_policies
-    from riskloco.studies.progress import Progress
+    from riskloco.progress import Progress
 
     if isinstance(trials, bool) or not isinstance(trials, int) or trials < 1:
         raise ValueError(f"trials must be an integer >= 1, got {trials!r}")

@@ -36,7 +36,7 @@ from riskloco.studies.bandit_study import paper_arms, run_bandit_study
 from riskloco.studies.configs import TrainingStudy
 from riskloco.studies.evaluate import get_protocol
 from riskloco.studies.hardware import TASKS, run_hardware
-from riskloco.studies.progress import Progress
+from riskloco.progress import Progress
 from riskloco.studies.report import write_report
 from riskloco.studies.robustness import run_robustness
 from riskloco.studies.training import run_training_study

@@ -59,6 +59,7 @@ import numpy as np
 import pandas as pd
 
 from riskloco.domains import SEED, Checked, Each, Int, Real, Text
+from riskloco.progress import Progress
 from riskloco.studies.common import (
     atomic_write_csv,
     atomic_write_text,
@@ -74,7 +75,6 @@ from riskloco.studies.evaluate import (
     get_protocol,
     rollout_returns,
 )
-from riskloco.studies.progress import Progress
 from riskloco.studies.stats import SHARES, fmt_ci, replicate, t_interval, welch_interval
 
 __all__ = [

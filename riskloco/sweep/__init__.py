@@ -38,6 +38,7 @@ from riskloco.io import (
     check_output_dir,
     output_lock,
 )
+from riskloco.progress import Progress
 from riskloco.rl.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
 from riskloco.rl.config import (
     ALGORITHMS,
@@ -51,7 +52,6 @@ from riskloco.rl.config import (
 from riskloco.rl.risk import check_alpha
 from riskloco.rl.runner import RunFolderLocked, run_folder_lock, train
 from riskloco.rl.runs import records
-from riskloco.studies.progress import Progress
 
 __all__ = [
     "Trial",

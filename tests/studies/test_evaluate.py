@@ -336,7 +336,7 @@ def test_finished_policies_survive_a_failure_in_a_later_one(family, tmp_path, mo
 
 
 def test_progress_eta():
-    from riskloco.studies.progress import Progress, format_duration
+    from riskloco.progress import Progress, format_duration
 
     t = [0.0]
     lines = []

@@ -1,7 +1,7 @@
-"""Progress lines with an ETA for long studies (evaluate, study robustness/hardware/bandit/
-risk).
+"""Progress lines with an ETA: the one progress reporter of training, sweeps and studies
+(evaluate, study robustness/hardware/bandit/risk, reproduce).
 
-The work of a study is known up front in some unit (world-steps simulated, runs trained),
+The work is known up front in some unit (iterations, world-steps simulated, runs trained),
 so the ETA is the remaining work at the rate measured so far. Lines go to stdout, flushed,
 at most every ``min_interval_s`` seconds (plus one line whenever a task finishes), so a log
 file or a terminal shows where a five-minute evaluation is without a progress-bar library.

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from riskloco.deploy.play import play, play_trajectory
+from riskloco.play import play, play_trajectory
 
 
 @pytest.fixture(scope="module")
@@ -27,9 +27,11 @@ def test_play_trajectory_shape():
     np.testing.assert_allclose(np.linalg.norm(qpos[:, 3:7], axis=1), 1.0, atol=1e-5)
 
 
-def test_play_writes_a_video(gl_backend, checkpoint, tmp_path):
+def test_play_writes_a_video(gl_backend, tmp_path):
+    from riskloco.policies import DIR
+
     out = play(
-        str(checkpoint), seconds=0.1, out=tmp_path / "clips" / "clip.mp4", width=64, height=48
+        str(DIR / "ppo.pt"), seconds=0.1, out=tmp_path / "clips" / "clip.mp4", width=64, height=48
     )
     assert out == tmp_path / "clips" / "clip.mp4"
     assert out.is_file() and out.stat().st_size > 100

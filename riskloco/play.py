@@ -75,8 +75,8 @@ def play(
 ) -> Path:
     """Write a video of :func:`play_trajectory` to ``out`` (``.mp4`` or ``.gif``) at the
     control rate (50 frames/s); returns the path."""
+    from riskloco.io import atomic_path
     from riskloco.sim.render import render_video
-    from riskloco.studies.common import atomic_path
 
     out_path = Path(out)
     if out_path.suffix.lower() not in (".mp4", ".gif"):
