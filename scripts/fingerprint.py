@@ -18,11 +18,15 @@ import os
 import shutil
 import subprocess
 import sys
+import tempfile
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
-POL = ROOT / "riskloco" / "policies"
-FAMILY = [str(POL / f) for f in ("ppo.pt", "cvar_ppo_a0.05.pt", "cvar_ppo_a0.25.pt")]
+#: the shipped policies are copied here first, so the paths the episode tables record are the
+#: same whichever checkout (or worktree) runs the fingerprint
+POL = Path(tempfile.gettempdir()) / "riskloco-fingerprint-policies"
+NAMES = ("ppo.pt", "cvar_ppo_a0.05.pt", "cvar_ppo_a0.25.pt")
+FAMILY = [str(POL / f) for f in NAMES]
 #: metrics.csv columns that measure time, not behaviour
 TIMING = ("fps", "time", "wall", "sps", "seconds", "per_s", "rollout_s", "update_s", "perf")
 
@@ -74,6 +78,11 @@ def main(argv: list[str]) -> int:
     if out.exists():
         shutil.rmtree(out)
     out.mkdir(parents=True)
+    POL.mkdir(exist_ok=True)
+    for f in NAMES:
+        for suffix in (".pt", ".json"):
+            src = (ROOT / "riskloco" / "policies" / f).with_suffix(suffix)
+            shutil.copyfile(src, (POL / f).with_suffix(suffix))
     env = {**os.environ, "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
     bindir = Path(sys.executable).parent
     for cmd in commands(out):
