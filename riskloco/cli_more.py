@@ -301,20 +301,16 @@ def study_hardware(cfg: Annotated[HardwareStudy, tyro.conf.arg(name="")]) -> Non
 
 def study_bandit(cfg: Annotated[BanditStudy, tyro.conf.arg(name="")]) -> None:
     """The bandit study: online selection among the family, several trials per scene."""
-    from riskloco.bandit import NAMES
     from riskloco.studies.bandit_study import run_bandit_study
 
-    if cfg.total_steps < cfg.block_steps:
-        raise ValueError(f"--total-steps must be >= --block-steps, got {cfg.total_steps}")
-    if cfg.bandit not in NAMES:
-        raise ValueError(f"--bandit: unknown bandit {cfg.bandit!r}; valid: {', '.join(NAMES)}")
+    # the flags are checked by the study itself, before any simulation (check_study_inputs)
+
     check_output_dir(cfg.out)
     ckpts = _family_or(cfg.checkpoints)
     if not cfg.checkpoints:  # the shipped family: the paper's three arms of it
         from riskloco.studies.bandit_study import paper_arms
 
         ckpts = paper_arms(ckpts)
-    reward_range = _range(cfg.reward_range)
     with output_lock(cfg.out, label="riskloco study bandit"):
         paths = run_bandit_study(
             ckpts,

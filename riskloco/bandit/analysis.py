@@ -19,6 +19,7 @@ import numpy as np
 import pandas as pd
 
 from riskloco.io import atomic_savefig
+from riskloco.paper import PAPER_STEPS
 
 __all__ = [
     "cumulative_selections",
@@ -30,8 +31,6 @@ __all__ = [
     "selection_regret_curves",
     "selection_probability",
 ]
-
-PAPER_STEPS = (1250, 2500, 3750, 5000)
 
 
 def _trial_col(history: pd.DataFrame, trial_col: str | None) -> str:

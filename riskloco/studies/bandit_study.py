@@ -38,7 +38,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Sequence
-from dataclasses import replace
+from dataclasses import dataclass, replace
 from functools import partial
 from pathlib import Path
 from typing import Any
@@ -49,6 +49,14 @@ import torch
 
 from riskloco.envs.config import VelocityEnvConfig, evaluation_config
 from riskloco.envs.scenarios import check_scenario
+from riskloco.paper import (
+    PAPER_ARMS,
+    PAPER_BANDIT_STEPS,
+    PAPER_BANDIT_TRIALS,
+    PAPER_BLOCK_STEPS,
+    PAPER_STEPS,
+)
+from riskloco.progress import Progress
 from riskloco.rl.checkpoint import feed_rewards, reset_rewards
 from riskloco.studies.common import (
     atomic_write_csv,
@@ -58,11 +66,9 @@ from riskloco.studies.common import (
     markdown_table,
     unique_labels,
 )
-from riskloco.progress import Progress
 from riskloco.studies.stats import fmt_ci, replicate, t_interval
 
 __all__ = [
-    "PAPER_STEPS",
     "BANDIT_SCENES",
     "RANGE_RULE",
     "bandit_env_config",
@@ -70,6 +76,7 @@ __all__ = [
     "reward_range_rule",
     "resolve_reward_range",
     "bandit_kwargs",
+    "check_study_inputs",
     "run_bandit_study",
     "run_select",
     "paper_arms",
@@ -77,13 +84,9 @@ __all__ = [
     "window_shares",
 ]
 
-PAPER_STEPS = (1250, 2500, 3750, 5000)
-#: the paper's bandit arms (its hardware study)
-PAPER_ARMS = ("alpha=0.05", "alpha=0.25", "PPO")
-
 
 def paper_arms(checkpoints: Sequence[str]) -> list[str]:
-    """The paper's bandit arms among ``checkpoints``: CVaR-PPO at alpha = 0.05 and 0.25 and
+    """The paper's bandit arms (:data:`riskloco.paper.PAPER_ARMS`) among ``checkpoints``: CVaR-PPO at alpha = 0.05 and 0.25 and
     PPO (the first checkpoint of each, e.g. seed 0 in family order) when at least two of them
     are there; else every checkpoint."""
     from riskloco.rl.checkpoint import load_policy
@@ -359,13 +362,95 @@ def _sensitivity(
     return pd.DataFrame(rows)
 
 
+@dataclass(frozen=True)
+class _Plan:
+    """The checked inputs of one bandit study and the sizes derived from them."""
+
+    scenes: list[str]
+    trials: int
+    block_steps: int
+    n_blocks: int
+    ref_blocks: int
+    steps: list[int]
+    bandit: str
+    variant: str
+    seed: int
+    bandit_params: dict | None
+    confidence: float
+    r_spec: float | str
+    prob_window: int
+    n_boot: int
+
+
+def check_study_inputs(
+    scenes: Sequence[str],
+    trials: int,
+    block_steps: int,
+    total_steps: int,
+    bandit: str,
+    variant: str,
+    seed: int,
+    bandit_params: dict | None,
+    reference_steps: int | None,
+    confidence: float,
+    reward_range: float | str | None,
+    prob_window: int,
+    n_boot: int,
+) -> _Plan:
+    """Every input of :func:`run_bandit_study` but the checkpoints, checked before any
+    simulation (the one check: ``riskloco study bandit`` relies on it). Raises ``ValueError``
+    naming the flag and the value."""
+    _check_bandit_name(bandit)
+    reference_steps = total_steps if reference_steps is None else reference_steps
+    _check_counts(
+        trials=trials,
+        block_steps=block_steps,
+        total_steps=total_steps,
+        reference_steps=reference_steps,
+        prob_window=prob_window,
+        n_boot=n_boot,
+    )
+    _check_at_least_a_block(block_steps, total_steps=total_steps, reference_steps=reference_steps)
+    if prob_window < block_steps:
+        raise ValueError(
+            f"--prob-window ({prob_window}) must be >= --block-steps ({block_steps}): a window "
+            "holds whole blocks"
+        )
+    r_spec = resolve_reward_range(reward_range)
+    bandit_kwargs(bandit, confidence, None, seed, bandit_params)  # checks --confidence
+    scenes = list(scenes)
+    if not scenes:
+        raise ValueError("--scenes: need at least one scene")
+    for scene in scenes:
+        if scene not in BANDIT_SCENES:
+            check_scenario(scene)
+    n_blocks = total_steps // block_steps
+    last_step = n_blocks * block_steps
+    return _Plan(
+        scenes=scenes,
+        trials=trials,
+        block_steps=block_steps,
+        n_blocks=n_blocks,
+        ref_blocks=reference_steps // block_steps,
+        steps=[s for s in PAPER_STEPS if s <= last_step] or [last_step],
+        bandit=bandit,
+        variant=variant,
+        seed=seed,
+        bandit_params=bandit_params,
+        confidence=confidence,
+        r_spec=r_spec,
+        prob_window=prob_window,
+        n_boot=n_boot,
+    )
+
+
 def run_bandit_study(
     checkpoints: Sequence[Any],
     out_dir: str | Path,
     scenes: Sequence[str] = ("flat", "ramp", "grass"),
-    trials: int = 7,
-    block_steps: int = 10,
-    total_steps: int = 5000,
+    trials: int = PAPER_BANDIT_TRIALS,
+    block_steps: int = PAPER_BLOCK_STEPS,
+    total_steps: int = PAPER_BANDIT_STEPS,
     bandit: str = "eb-ucb",
     variant: str = "fast",
     seed: int = 0,
@@ -381,198 +466,231 @@ def run_bandit_study(
     ``bandit_history.csv`` (one row per scene, trial and block), ``bandit_arm_means.csv``
     (each arm alone in the bandit's worlds: mean block return with a paired 95% interval,
     ``in_best_set``), ``bandit_selection_probability.csv`` (scene, policy, and per step of
-    :data:`PAPER_STEPS` reached (else the last step) the window share and its ``_lo`` /
-    ``_hi`` bounds), ``bandit_regret.csv`` (per scene and step: the paper's regret and the
-    selection-only regret, mean, std and 95% interval over trials, and the uniform-choice
-    selection-only regret), ``bandit_range.csv`` (the R used per scene and the replay of
-    other choices), per scene ``cumulative_selection_<scene>`` and ``regret_<scene>``
-    figures (PNG and SVG), and ``bandit.md``.
+    :data:`riskloco.paper.PAPER_STEPS` reached (else the last step) the window share and its
+    ``_lo`` / ``_hi`` bounds), ``bandit_regret.csv`` (per scene and step: the paper's regret
+    and the selection-only regret, mean, std and 95% interval over trials, and the
+    uniform-choice selection-only regret), ``bandit_range.csv`` (the R used per scene and the
+    replay of other choices), per scene ``cumulative_selection_<scene>`` and
+    ``regret_<scene>`` figures (PNG and SVG), and ``bandit.md``.
 
     ``checkpoints`` are files or policy objects; policies with the same label get their seed
     appended. ``reference_steps``: how long each arm runs alone (default ``total_steps``).
-    Every input is checked before the first simulation. Returns the paths by kind.
+    Every input is checked before the first simulation (:func:`check_study_inputs`).
+    Returns the paths by kind.
     """
-    from riskloco.bandit import NAMES
-    from riskloco.bandit.analysis import (
-        plot_cumulative_selection,
-        plot_regret,
-        regret_curves,
-        selection_regret_curves,
-    )
-    from riskloco.bandit.batched import make_batched
-    from riskloco.bandit.selector import OnlineSelector
-    from riskloco.envs.velocity import VelocityEnv
     from riskloco.studies.evaluate import load_policies, policy_label, policy_seed
 
-    if bandit not in NAMES:
-        raise ValueError(f"unknown bandit {bandit!r}; valid: {', '.join(NAMES)}")
-    reference_steps = total_steps if reference_steps is None else reference_steps
-    for name, v in (
-        ("trials", trials),
-        ("block_steps", block_steps),
-        ("reference_steps", reference_steps),
-        ("prob_window", prob_window),
-        ("n_boot", n_boot),
-    ):
-        if isinstance(v, bool) or not isinstance(v, int) or v < 1:
-            raise ValueError(f"{name} must be an integer >= 1, got {v!r}")
-    if total_steps < block_steps:
-        raise ValueError(f"total_steps ({total_steps}) must be >= block_steps ({block_steps})")
-    if reference_steps < block_steps:
-        raise ValueError(
-            f"reference_steps ({reference_steps}) must be >= block_steps ({block_steps})"
-        )
-    if prob_window < block_steps:
-        raise ValueError(
-            f"prob_window ({prob_window}) must be >= block_steps ({block_steps}): a window "
-            "holds whole blocks"
-        )
-    r_spec = resolve_reward_range(reward_range)
-    bandit_kwargs(bandit, confidence, None, seed, bandit_params)  # checks --confidence
-    scenes = list(scenes)
-    if not scenes:
-        raise ValueError("need at least one scene")
-    for scene in scenes:
-        if scene not in BANDIT_SCENES:
-            check_scenario(scene)
+    plan = check_study_inputs(
+        scenes, trials, block_steps, total_steps, bandit, variant, seed, bandit_params,
+        reference_steps, confidence, reward_range, prob_window, n_boot,
+    )  # fmt: skip
     if len(checkpoints) < 1:
         raise ValueError("need at least one policy (arm)")
     out = check_out_dir(out_dir)
     policies = [p for p, _ in load_policies(checkpoints)]
     names = unique_labels([policy_label(p) for p in policies], [policy_seed(p) for p in policies])
-    k = len(policies)
-    n_blocks = total_steps // block_steps
-    ref_blocks = reference_steps // block_steps
-    last_step = n_blocks * block_steps
-    steps = [s for s in PAPER_STEPS if s <= last_step] or [last_step]
     bar = Progress(
-        len(scenes) * trials * (k * ref_blocks + n_blocks) * block_steps,
+        len(plan.scenes) * trials * (len(policies) * plan.ref_blocks + plan.n_blocks) * block_steps,
         "bandit study",
         enabled=progress,
     )
-    histories, refs, probs, regrets, ranges = [], [], [], [], []
-    reports: list[dict[str, Any]] = []
     paths: dict[str, Path] = {}
-    for si, scene in enumerate(scenes):
-        bar.finished(
-            f"scene {scene}: each of K={k} arms alone, then {trials} trials x {n_blocks} "
-            f"blocks of T={block_steps}"
+    scenes_done = [
+        _study_scene(plan, si, scene, policies, names, out, bar, paths)
+        for si, scene in enumerate(plan.scenes)
+    ]
+    return _write_study(plan, scenes_done, names, out, paths)
+
+
+def _simulate_scene(
+    plan: _Plan, si: int, scene: str, policies: list, names: list[str], bar: Progress
+) -> dict[str, Any]:
+    """One scene simulated: every arm alone (the reference), then the bandits. Returns the
+    reference block returns ``ref``, its table ``ref_df`` and ``best_set``, the R used
+    (``r_used``, ``r_text``) and the bandits' history ``hist``."""
+    from riskloco.bandit.batched import make_batched
+    from riskloco.bandit.selector import OnlineSelector
+    from riskloco.envs.velocity import VelocityEnv
+
+    trials, block_steps, seed = plan.trials, plan.block_steps, plan.seed
+    bar.finished(
+        f"scene {scene}: each of K={len(policies)} arms alone, then {trials} trials x "
+        f"{plan.n_blocks} blocks of T={block_steps}"
+    )
+    ref = arm_block_returns(
+        policies, scene, block_steps, plan.ref_blocks, trials, plan.variant, seed, bar
+    )
+    ref_df, best_set = _reference_table(ref, names, scene, plan.n_boot, seed)
+    rule = reward_range_rule(ref)
+    if plan.r_spec == "auto":
+        r_used, r_text = rule, f"{rule:.4g} (rule: {RANGE_RULE})"
+    elif plan.r_spec == "online":
+        r_used, r_text = None, "online (each bandit's running max - min of its returns)"
+    else:
+        r_used, r_text = float(plan.r_spec), f"{float(plan.r_spec):.4g} (given)"
+    warm_seed = int(np.random.SeedSequence([seed, si]).generate_state(1)[0])
+    kw = bandit_kwargs(plan.bandit, plan.confidence, r_used, warm_seed, plan.bandit_params)
+    env = VelocityEnv(bandit_env_config(scene, trials, plan.variant, seed))
+    try:
+        sel = OnlineSelector(
+            env,
+            policies,
+            make_batched(plan.bandit, len(policies), trials, **kw),
+            block_steps=block_steps,
+            policy_names=names,
+            seed=seed,
         )
-        ref = arm_block_returns(
-            policies, scene, block_steps, ref_blocks, trials, variant, seed, bar
-        )
-        ref_df, best_set = _reference_table(ref, names, scene, n_boot, seed)
-        refs.append(ref_df)
-        arm_mu = ref_df.set_index("policy")["mean"]
-        best = str(arm_mu.idxmax())
-        best_mean = float(arm_mu.max())
-        rule = reward_range_rule(ref)
-        if r_spec == "auto":
-            r_used, r_text = rule, f"{rule:.4g} (rule: {RANGE_RULE})"
-        elif r_spec == "online":
-            r_used, r_text = None, "online (each bandit's running max - min of its returns)"
-        else:
-            r_used, r_text = float(r_spec), f"{float(r_spec):.4g} (given)"
-        warm_seed = int(np.random.SeedSequence([seed, si]).generate_state(1)[0])
-        kw = bandit_kwargs(bandit, confidence, r_used, warm_seed, bandit_params)
-        env = VelocityEnv(bandit_env_config(scene, trials, variant, seed))
-        try:
-            sel = OnlineSelector(
-                env,
-                policies,
-                make_batched(bandit, k, trials, **kw),
-                block_steps=block_steps,
-                policy_names=names,
-                seed=seed,
-            )
-            hist = run_blocks(sel, n_blocks, bar, trials * block_steps, f"{scene}: bandit block")
-        finally:
-            env.close()
-        # selection probabilities over a window, with intervals over trials
-        sh = window_shares(hist, steps, prob_window, names)
-        wide = sh.pivot(index="policy", columns="step", values="share").reindex(names)
-        p = pd.DataFrame({"scene": scene, "policy": names})
-        for s in steps:
-            p[str(s)] = wide[s].to_numpy()
-            p[f"{s}_lo"] = sh[sh["step"] == s].set_index("policy").reindex(names)["lo"].to_numpy()
-            p[f"{s}_hi"] = sh[sh["step"] == s].set_index("policy").reindex(names)["hi"].to_numpy()
-        probs.append(p)
-        # regret (realised) and selection-only regret, per trial, with t intervals
-        rc = regret_curves(hist, best_mean)
-        gaps = (best_mean - arm_mu.reindex(names)).to_numpy()
-        sc = selection_regret_curves(hist, dict(arm_mu))
-        pseudo = sc["selection_regret"].to_numpy().reshape(trials, n_blocks)
-        real = rc["regret"].to_numpy().reshape(trials, n_blocks)  # both sorted by trial, block
-        uniform_gap = float(np.mean(gaps))
-        rows = []
-        for b in range(n_blocks):
-            m, lo, hi = t_interval(real[:, b])
-            pm, plo, phi = t_interval(pseudo[:, b])
-            rows.append(
-                {
-                    "scene": scene,
-                    "step": (b + 1) * block_steps,
-                    "mean": m,
-                    "std": float(real[:, b].std(ddof=1)) if trials > 1 else 0.0,
-                    "lo": lo,
-                    "hi": hi,
-                    "n": trials,
-                    "selection_mean": pm,
-                    "selection_lo": plo,
-                    "selection_hi": phi,
-                    "uniform_selection": (b + 1) * uniform_gap,
-                }
-            )
-        reg = pd.DataFrame(rows)
-        regrets.append(reg)
-        # how much R matters: replay the reference blocks offline under other choices
-        sens = _sensitivity(ref, names, bandit, confidence, r_used, n_blocks, seed)
-        ranges.append(
-            sens.assign(scene=scene, used=r_text).loc[
-                :,
-                [
-                    "scene",
-                    "R rule",
-                    "R",
-                    "share on best arm, last 20%",
-                    "selection-only regret at H",
-                    "used",
-                ],
-            ]
-        )
-        cum_title = f"Cumulative selection, one {scene} trial ({bandit}, T={block_steps})"
-        paths[f"cumulative_{scene}"] = _atomic_figure(
-            partial(plot_cumulative_selection, hist, trial=0, policies=names, title=cum_title),
-            out / f"cumulative_selection_{scene}",
-        )[0]
-        reg_title = f"Regret over {trials} {scene} trials (mean ± std)"
-        paths[f"regret_{scene}"] = _atomic_figure(
-            partial(plot_regret, hist, best_mean, title=reg_title, arm_means=dict(arm_mu)),
-            out / f"regret_{scene}",
-        )[0]
-        hist = hist.copy()
-        hist.insert(0, "scene", scene)
-        histories.append(hist)
-        final = reg.iloc[-1]
-        reports.append(
+        hist = run_blocks(sel, plan.n_blocks, bar, trials * block_steps, f"{scene}: bandit block")
+    finally:
+        env.close()
+    return {
+        "ref": ref,
+        "ref_df": ref_df,
+        "best_set": best_set,
+        "r_used": r_used,
+        "r_text": r_text,
+        "hist": hist,
+    }
+
+
+def _selection_table(plan: _Plan, hist: pd.DataFrame, names: list[str], scene: str):
+    """Selection probabilities of one scene over the window, with intervals over trials: one
+    row per policy, per step ``<s>``, ``<s>_lo``, ``<s>_hi``."""
+    sh = window_shares(hist, plan.steps, plan.prob_window, names)
+    wide = sh.pivot(index="policy", columns="step", values="share").reindex(names)
+    p = pd.DataFrame({"scene": scene, "policy": names})
+    for s in plan.steps:
+        p[str(s)] = wide[s].to_numpy()
+        p[f"{s}_lo"] = sh[sh["step"] == s].set_index("policy").reindex(names)["lo"].to_numpy()
+        p[f"{s}_hi"] = sh[sh["step"] == s].set_index("policy").reindex(names)["hi"].to_numpy()
+    return p
+
+
+def _regret_table(
+    plan: _Plan, hist: pd.DataFrame, arm_mu: pd.Series, names: list[str], scene: str
+) -> pd.DataFrame:
+    """The realised and the selection-only regret of one scene per step, with t intervals
+    over trials, and the uniform-choice selection-only regret."""
+    from riskloco.bandit.analysis import regret_curves, selection_regret_curves
+
+    trials, n_blocks = plan.trials, plan.n_blocks
+    best_mean = float(arm_mu.max())
+    rc = regret_curves(hist, best_mean)
+    gaps = (best_mean - arm_mu.reindex(names)).to_numpy()
+    sc = selection_regret_curves(hist, dict(arm_mu))
+    pseudo = sc["selection_regret"].to_numpy().reshape(trials, n_blocks)
+    real = rc["regret"].to_numpy().reshape(trials, n_blocks)  # both sorted by trial, block
+    uniform_gap = float(np.mean(gaps))
+    rows = []
+    for b in range(n_blocks):
+        m, lo, hi = t_interval(real[:, b])
+        pm, plo, phi = t_interval(pseudo[:, b])
+        rows.append(
             {
                 "scene": scene,
-                "best": best,
-                "best_set": best_set,
-                "r_text": r_text,
-                "conv": convergence_step(hist, best),
+                "step": (b + 1) * plan.block_steps,
+                "mean": m,
+                "std": float(real[:, b].std(ddof=1)) if trials > 1 else 0.0,
+                "lo": lo,
+                "hi": hi,
+                "n": trials,
+                "selection_mean": pm,
+                "selection_lo": plo,
+                "selection_hi": phi,
+                "uniform_selection": (b + 1) * uniform_gap,
             }
         )
-        bar.finished(
-            f"{scene}: best arm {best} (mean block return {best_mean:.3f}); regret "
-            f"{final['mean']:.2f} [{final['lo']:.2f}, {final['hi']:.2f}], selection-only "
-            f"{final['selection_mean']:.2f}; R = {r_text}"
-        )
-    history = pd.concat(histories, ignore_index=True)
-    reference = pd.concat(refs, ignore_index=True)
-    prob = pd.concat(probs, ignore_index=True)
-    regret = pd.concat(regrets, ignore_index=True)
-    rng_df = pd.concat(ranges, ignore_index=True)
+    return pd.DataFrame(rows)
+
+
+#: the columns of bandit_range.csv
+_RANGE_COLUMNS = [
+    "scene",
+    "R rule",
+    "R",
+    "share on best arm, last 20%",
+    "selection-only regret at H",
+    "used",
+]
+
+
+def _study_scene(
+    plan: _Plan,
+    si: int,
+    scene: str,
+    policies: list,
+    names: list[str],
+    out: Path,
+    bar: Progress,
+    paths: dict[str, Path],
+) -> dict[str, Any]:
+    """One scene of the study: simulated, summarised and its two figures drawn (their paths
+    added to ``paths``). Returns its tables (``ref_df``, ``prob``, ``regret``, ``range``,
+    ``hist``) and its report entry (``report``)."""
+    from riskloco.bandit.analysis import plot_cumulative_selection, plot_regret
+
+    sim = _simulate_scene(plan, si, scene, policies, names, bar)
+    hist, ref_df, r_text = sim["hist"], sim["ref_df"], sim["r_text"]
+    arm_mu = ref_df.set_index("policy")["mean"]
+    best = str(arm_mu.idxmax())
+    best_mean = float(arm_mu.max())
+    prob = _selection_table(plan, hist, names, scene)
+    reg = _regret_table(plan, hist, arm_mu, names, scene)
+    # how much R matters: replay the reference blocks offline under other choices
+    sens = _sensitivity(
+        sim["ref"], names, plan.bandit, plan.confidence, sim["r_used"], plan.n_blocks, plan.seed
+    )
+    rng = sens.assign(scene=scene, used=r_text).loc[:, _RANGE_COLUMNS]
+    cum_title = f"Cumulative selection, one {scene} trial ({plan.bandit}, T={plan.block_steps})"
+    paths[f"cumulative_{scene}"] = _atomic_figure(
+        partial(plot_cumulative_selection, hist, trial=0, policies=names, title=cum_title),
+        out / f"cumulative_selection_{scene}",
+    )[0]
+    reg_title = f"Regret over {plan.trials} {scene} trials (mean ± std)"
+    paths[f"regret_{scene}"] = _atomic_figure(
+        partial(plot_regret, hist, best_mean, title=reg_title, arm_means=dict(arm_mu)),
+        out / f"regret_{scene}",
+    )[0]
+    hist = hist.copy()
+    hist.insert(0, "scene", scene)
+    final = reg.iloc[-1]
+    report = {
+        "scene": scene,
+        "best": best,
+        "best_set": sim["best_set"],
+        "r_text": r_text,
+        "conv": convergence_step(hist, best),
+    }
+    bar.finished(
+        f"{scene}: best arm {best} (mean block return {best_mean:.3f}); regret "
+        f"{final['mean']:.2f} [{final['lo']:.2f}, {final['hi']:.2f}], selection-only "
+        f"{final['selection_mean']:.2f}; R = {r_text}"
+    )
+    return {
+        "ref_df": ref_df,
+        "prob": prob,
+        "regret": reg,
+        "range": rng,
+        "hist": hist,
+        "report": report,
+    }
+
+
+def _write_study(
+    plan: _Plan,
+    scenes_done: list[dict[str, Any]],
+    names: list[str],
+    out: Path,
+    paths: dict[str, Path],
+) -> dict[str, Path]:
+    """The study's CSVs and ``bandit.md`` from every scene's tables; returns ``paths`` with
+    them added."""
+
+    def cat(key: str) -> pd.DataFrame:
+        return pd.concat([s[key] for s in scenes_done], ignore_index=True)
+
+    history, reference, prob = cat("hist"), cat("ref_df"), cat("prob")
+    regret, rng_df = cat("regret"), cat("range")
     paths["history"] = atomic_write_csv(history, out / "bandit_history.csv")
     paths["arm_means"] = atomic_write_csv(reference, out / "bandit_arm_means.csv")
     paths["selection_probability"] = atomic_write_csv(
@@ -580,18 +698,20 @@ def run_bandit_study(
     )
     paths["regret"] = atomic_write_csv(regret, out / "bandit_regret.csv")
     paths["range"] = atomic_write_csv(rng_df, out / "bandit_range.csv")
+    kw = bandit_kwargs(plan.bandit, plan.confidence, None, plan.seed, plan.bandit_params)
     setup = {
-        "bandit": bandit,
-        "confidence": confidence if "confidence" in kw else None,
-        "block_steps": block_steps,
-        "trials": trials,
-        "window": prob_window,
-        "reference_blocks": ref_blocks,
-        "params": {k_: v for k_, v in (bandit_params or {}).items()},
+        "bandit": plan.bandit,
+        "confidence": plan.confidence if "confidence" in kw else None,
+        "block_steps": plan.block_steps,
+        "trials": plan.trials,
+        "window": plan.prob_window,
+        "reference_blocks": plan.ref_blocks,
+        "params": {k_: v for k_, v in (plan.bandit_params or {}).items()},
     }
+    reports = [s["report"] for s in scenes_done]
     paths["report"] = atomic_write_text(
         out / "bandit.md",
-        _report(reference, prob, regret, rng_df, reports, setup, names, steps),
+        _report(reference, prob, regret, rng_df, reports, setup, names, plan.steps),
     )
     return paths
 
@@ -607,6 +727,7 @@ def convergence_step(history: pd.DataFrame, best_policy: str, share: float = 0.9
 
 
 def _report(reference, prob, regret, ranges, reports, setup, names, steps) -> str:
+    """``bandit.md``: the setup, then one section per scene (:func:`_report_scene`)."""
     conf = "n/a (this bandit has none)" if setup["confidence"] is None else setup["confidence"]
     lines = [
         "# Bandit study: online policy selection",
@@ -630,75 +751,101 @@ def _report(reference, prob, regret, ranges, reports, setup, names, steps) -> st
     ]
     order = family_order(names)
     for rep in reports:
-        scene = rep["scene"]
-        ref = reference[reference["scene"] == scene].set_index("policy").reindex(order)
-        ref_t = pd.DataFrame(
-            {
-                "policy": order,
-                "mean block return [95% CI]": [
-                    fmt_ci(m, lo, hi) for m, lo, hi in zip(ref["mean"], ref["lo"], ref["hi"])
-                ],
-                "std": ref["std"].to_numpy(),
-                "blocks": ref["blocks"].to_numpy(),
-                "in best set": ref["in_best_set"].to_numpy(),
-            }
-        )
-        p = prob[prob["scene"] == scene].set_index("policy").reindex(order)
-        p_t = pd.DataFrame({"policy": order})
-        for s in steps:
-            p_t[str(s)] = [
-                fmt_ci(v, lo, hi, ".2f") for v, lo, hi in zip(p[str(s)], p[f"{s}_lo"], p[f"{s}_hi"])
-            ]
-        reg = regret[regret["scene"] == scene]
-        last = reg.iloc[-1]
-        rng = ranges[ranges["scene"] == scene]
-        conv = rep["conv"]
-        tied = [x for x in rep["best_set"] if x != rep["best"]]
-        lines += [
-            f"## {scene}",
-            "",
-            f"R = {rep['r_text']}.",
-            "",
-            "Arm means (each arm alone in the bandit's worlds):",
-            "",
-            markdown_table(ref_t),
-            "",
-            f"Best arm: **{rep['best']}**"
-            + (f" (tied with {', '.join(tied)})" if tied else " (ahead of every other arm)")
-            + ".",
-            "",
-            "Selection probability by control step:",
-            "",
-            markdown_table(p_t),
-            "",
-            f"After {int(last['step'])} steps: regret {fmt_ci(last['mean'], last['lo'], last['hi'], '.2f')}, "
-            f"selection-only regret {fmt_ci(last['selection_mean'], last['selection_lo'], last['selection_hi'], '.2f')}, "
-            f"uniform choice {last['uniform_selection']:.2f}; "
-            + (
-                "the trials never settled with 90% on the best arm."
-                if np.isnan(conv)
-                else f"90% of trials on the best arm from step {int(conv)} on."
-            ),
-            "",
-            "How the choice of R changes the outcome (offline replay of the arms' reference",
-            "blocks, 200 trials; a check that the rule matters, not a result):",
-            "",
-            markdown_table(rng.drop(columns=["scene", "used"])),
-            "",
-            f"![cumulative selection](cumulative_selection_{scene}.png) "
-            f"![regret](regret_{scene}.png)",
-            "",
-        ]
+        lines += _report_scene(rep, reference, prob, regret, ranges, order, steps)
     return "\n".join(lines)
+
+
+def _report_scene(rep, reference, prob, regret, ranges, order, steps) -> list[str]:
+    """The lines of one scene's section of ``bandit.md``."""
+    scene = rep["scene"]
+    ref = reference[reference["scene"] == scene].set_index("policy").reindex(order)
+    ref_t = pd.DataFrame(
+        {
+            "policy": order,
+            "mean block return [95% CI]": [
+                fmt_ci(m, lo, hi) for m, lo, hi in zip(ref["mean"], ref["lo"], ref["hi"])
+            ],
+            "std": ref["std"].to_numpy(),
+            "blocks": ref["blocks"].to_numpy(),
+            "in best set": ref["in_best_set"].to_numpy(),
+        }
+    )
+    p = prob[prob["scene"] == scene].set_index("policy").reindex(order)
+    p_t = pd.DataFrame({"policy": order})
+    for s in steps:
+        p_t[str(s)] = [
+            fmt_ci(v, lo, hi, ".2f") for v, lo, hi in zip(p[str(s)], p[f"{s}_lo"], p[f"{s}_hi"])
+        ]
+    reg = regret[regret["scene"] == scene]
+    last = reg.iloc[-1]
+    rng = ranges[ranges["scene"] == scene]
+    conv = rep["conv"]
+    tied = [x for x in rep["best_set"] if x != rep["best"]]
+    return [
+        f"## {scene}",
+        "",
+        f"R = {rep['r_text']}.",
+        "",
+        "Arm means (each arm alone in the bandit's worlds):",
+        "",
+        markdown_table(ref_t),
+        "",
+        f"Best arm: **{rep['best']}**"
+        + (f" (tied with {', '.join(tied)})" if tied else " (ahead of every other arm)")
+        + ".",
+        "",
+        "Selection probability by control step:",
+        "",
+        markdown_table(p_t),
+        "",
+        f"After {int(last['step'])} steps: regret {fmt_ci(last['mean'], last['lo'], last['hi'], '.2f')}, "
+        f"selection-only regret {fmt_ci(last['selection_mean'], last['selection_lo'], last['selection_hi'], '.2f')}, "
+        f"uniform choice {last['uniform_selection']:.2f}; "
+        + (
+            "the trials never settled with 90% on the best arm."
+            if np.isnan(conv)
+            else f"90% of trials on the best arm from step {int(conv)} on."
+        ),
+        "",
+        "How the choice of R changes the outcome (offline replay of the arms' reference",
+        "blocks, 200 trials; a check that the rule matters, not a result):",
+        "",
+        markdown_table(rng.drop(columns=["scene", "used"])),
+        "",
+        f"![cumulative selection](cumulative_selection_{scene}.png) ![regret](regret_{scene}.png)",
+        "",
+    ]
+
+
+def _check_bandit_name(bandit: str) -> None:
+    from riskloco.bandit import NAMES
+
+    if bandit not in NAMES:
+        raise ValueError(f"--bandit: unknown bandit {bandit!r}; valid: {', '.join(NAMES)}")
+
+
+def _check_counts(**counts: Any) -> None:
+    """Each value an integer >= 1 (its name printed as the flag)."""
+    for name, v in counts.items():
+        if isinstance(v, bool) or not isinstance(v, int) or v < 1:
+            raise ValueError(f"--{name.replace('_', '-')} must be an integer >= 1, got {v!r}")
+
+
+def _check_at_least_a_block(block_steps: int, **steps: int) -> None:
+    """Each of ``steps`` (control steps) at least one block of ``block_steps``."""
+    for name, v in steps.items():
+        if v < block_steps:
+            flag = f"--{name.replace('_', '-')}"
+            raise ValueError(f"{flag} ({v}) must be >= --block-steps ({block_steps})")
 
 
 def run_select(
     checkpoints: Sequence[Any],
     scenario: str = "nominal",
     bandit: str = "eb-ucb",
-    block_steps: int = 10,
-    total_steps: int = 5000,
-    worlds: int = 7,
+    block_steps: int = PAPER_BLOCK_STEPS,
+    total_steps: int = PAPER_BANDIT_STEPS,
+    worlds: int = PAPER_BANDIT_TRIALS,
     variant: str = "fast",
     confidence: float = 0.05,
     reward_range: float | str | None = "auto",
@@ -717,23 +864,14 @@ def run_select(
     writes ``<out>/select_<scenario>.csv`` (the history). Every input is checked before any
     simulation. Returns ``{"history", "reward_range", "path"}``.
     """
-    from riskloco.bandit import NAMES
     from riskloco.bandit.batched import make_batched
     from riskloco.bandit.selector import OnlineSelector
     from riskloco.envs.velocity import VelocityEnv
     from riskloco.studies.evaluate import load_policies, policy_label, policy_seed
 
-    if bandit not in NAMES:
-        raise ValueError(f"unknown bandit {bandit!r}; valid: {', '.join(NAMES)}")
-    for name, v in (
-        ("block_steps", block_steps),
-        ("worlds", worlds),
-        ("calibration_steps", calibration_steps),
-    ):
-        if isinstance(v, bool) or not isinstance(v, int) or v < 1:
-            raise ValueError(f"--{name.replace('_', '-')} must be an integer >= 1, got {v!r}")
-    if total_steps < block_steps:
-        raise ValueError(f"--total-steps ({total_steps}) must be >= --block-steps ({block_steps})")
+    _check_bandit_name(bandit)
+    _check_counts(block_steps=block_steps, worlds=worlds, calibration_steps=calibration_steps)
+    _check_at_least_a_block(block_steps, total_steps=total_steps)
     if scenario not in BANDIT_SCENES:
         check_scenario(scenario)
     r_spec = resolve_reward_range(reward_range)
@@ -772,12 +910,21 @@ def run_select(
     finally:
         env.close()
     path = atomic_write_csv(hist, o / f"select_{scenario}.csv")
+    conf = kw.get("confidence", "n/a (none for this bandit)")
+    print(f"bandit {bandit}, confidence {conf}, R = {r_text}")
+    _print_selection(hist, names, scenario, worlds, path)
+    return {"history": hist, "reward_range": r_used, "path": path}
+
+
+def _print_selection(
+    hist: pd.DataFrame, names: list[str], scenario: str, worlds: int, path: Path
+) -> None:
+    """What ``riskloco select`` prints after the run: each policy's share of the worlds now,
+    its pulls, and which policy the worlds converged to and when."""
     last = hist[hist["block"] == hist["block"].max()]
     share = last["policy"].value_counts(normalize=True)
     top = str(share.index[0])
     conv = convergence_step(hist, top)
-    conf = kw.get("confidence", "n/a (none for this bandit)")
-    print(f"bandit {bandit}, confidence {conf}, R = {r_text}")
     print(
         f"selection after {int(hist['step'].max())} control steps in '{scenario}' "
         f"({worlds} worlds):"
@@ -793,7 +940,6 @@ def run_select(
         else f"from step {int(conv)} on (90% of worlds)"
     )
     print(f"converged to {top}: {when}. History: {path}")
-    return {"history": hist, "reward_range": r_used, "path": path}
 
 
 def run_blocks(sel: Any, n_blocks: int, bar: Any, steps_per_block: int, label: str) -> Any:

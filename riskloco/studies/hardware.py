@@ -28,6 +28,7 @@ import pandas as pd
 import torch
 
 from riskloco.envs.config import VelocityEnvConfig, evaluation_config
+from riskloco.paper import PAPER_TABLE
 from riskloco.rl.checkpoint import feed_rewards, reset_rewards
 from riskloco.studies.common import (
     STORE_DIR,
@@ -526,23 +527,6 @@ def _wide(comparisons: pd.DataFrame, index: list[str]) -> pd.DataFrame:
     wide = wide.reindex(columns=list(PAIRED_QUANTITIES.values())).reset_index()
     wide.columns.name = None
     return wide.rename(columns={"success": "success share"})
-
-
-#: the paper's table "Policy performance across three environments" (a real Go2, 15 trials)
-PAPER_TABLE = pd.DataFrame(
-    [
-        ("flat", "alpha=0.05", "18.0 ± 5.0", "100", "1.05 ± 0.20"),
-        ("flat", "alpha=0.25", "15.0 ± 7.0", "100", "1.31 ± 0.25"),
-        ("flat", "PPO", "12.0 ± 6.0", "100", "1.35 ± 0.30"),
-        ("ramp", "alpha=0.05", "19.0 ± 8.0", "55", "0.95 ± 0.35"),
-        ("ramp", "alpha=0.25", "12.5 ± 6.4", "70", "1.32 ± 0.32"),
-        ("ramp", "PPO", "7.4 ± 6.3", "30", "1.18 ± 0.46"),
-        ("grass", "alpha=0.05", "77.0 ± 9.4", "85", "1.01 ± 0.13"),
-        ("grass", "alpha=0.25", "59.2 ± 28.1", "60", "1.14 ± 0.32"),
-        ("grass", "PPO", "64.2 ± 36.0", "55", "1.09 ± 0.44"),
-    ],
-    columns=["scene", "policy", "paper time/TTL (s)", "paper succ (%)", "paper reward/s"],
-)
 
 
 def hardware_markdown(

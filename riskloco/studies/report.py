@@ -20,6 +20,18 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from riskloco.paper import (
+    NEARLY_TWICE,
+    PAPER_ARMS,
+    PAPER_BANDIT,
+    PAPER_BEST_ARM,
+    PAPER_HARDWARE,
+    ROBUST_SCENARIOS,
+    SCENARIO_WINNERS,
+    SLOWER_BASELINES,
+    SMALL_ALPHA,
+    TWICE_SCENARIOS,
+)
 from riskloco.studies.common import atomic_write_text, markdown_table
 from riskloco.studies.stats import (
     Comparison,
@@ -30,7 +42,6 @@ from riskloco.studies.stats import (
 )
 
 __all__ = [
-    "PAPER_BANDIT",
     "HOLDS",
     "PARTLY",
     "NOT",
@@ -44,25 +55,6 @@ __all__ = [
 ]
 
 HOLDS, PARTLY, NOT, NA = "holds", "partly", "does not hold", "n/a (no data)"
-#: "nearly twice": the ratio must reach this
-NEARLY_TWICE = 1.7
-
-PAPER_BANDIT = pd.DataFrame(
-    [
-        ("flat", "alpha=0.05", 0.10, 0.11, 0.10, 0.00),
-        ("flat", "alpha=0.25", 0.20, 0.19, 0.10, 0.00),
-        ("flat", "PPO", 0.70, 0.70, 0.80, 1.00),
-        ("ramp", "alpha=0.05", 0.07, 0.05, 0.05, 0.00),
-        ("ramp", "alpha=0.25", 0.38, 0.75, 0.77, 1.00),
-        ("ramp", "PPO", 0.54, 0.20, 0.17, 0.00),
-        ("grass", "alpha=0.05", 0.15, 0.10, 0.00, 0.00),
-        ("grass", "alpha=0.25", 0.50, 0.53, 0.75, 0.53),
-        ("grass", "PPO", 0.34, 0.37, 0.25, 0.47),
-    ],
-    columns=["scene", "policy", "1250", "2500", "3750", "5000"],
-)
-#: the arm the paper's bandit settles on per scene
-PAPER_BEST_ARM = {"flat": "PPO", "ramp": "alpha=0.25", "grass": "alpha=0.25"}
 
 
 def combine(verdicts: list[str]) -> str:
@@ -126,22 +118,37 @@ def robustness_claims(
 ) -> pd.DataFrame:
     """The paper's robustness findings checked on the robustness study's episode table
     (``robustness_episodes.csv``), every comparison paired by world."""
-    rows: list[dict] = []
     reps = {}
     groups = {}
     for scen, g in episodes.groupby("scenario", sort=False):
         reps[scen] = replicate(g, ["mean", cvar_col], n_boot=n_boot, seed=seed)
         groups[scen] = g
+    rows = _small_alpha_rows(reps, groups, cvar_col, n_boot, seed)
+    rows += _nearly_twice_rows(reps, cvar_col)
+    winner_rows, bests = _winner_rows(reps)
+    rows += winner_rows
+    rows += _no_single_best_rows(reps, bests)
+    return pd.DataFrame(rows)
 
-    def has(scen: str, *pols: str) -> bool:
-        return scen in reps and all(p in reps[scen].policies for p in pols)
 
-    basis = "paired by world (cluster bootstrap; seed term with several seeds)"
-    small, parts = "alpha=0.05", []
-    for scen in ("brownian", "delay", "rough", "push"):
+#: how every robustness comparison is paired
+_PAIRED = "paired by world (cluster bootstrap; seed term with several seeds)"
+
+
+def _has(reps: dict, scen: str, *pols: str) -> bool:
+    return scen in reps and all(p in reps[scen].policies for p in pols)
+
+
+def _small_alpha_rows(
+    reps: dict, groups: dict, cvar_col: str, n_boot: int, seed: int
+) -> list[dict]:
+    """:data:`riskloco.paper.ROBUST_SCENARIOS`: the smallest alpha ahead of PPO on mean and
+    CVaR, one row per scenario and one for all of them."""
+    small, rows, parts = SMALL_ALPHA, [], []
+    for scen in ROBUST_SCENARIOS:
         claim = f"{scen}: {small} beats PPO on mean and CVaR"
-        if not has(scen, small, "PPO"):
-            rows.append(_row("small alpha more robust than PPO", claim, "no data", NA, basis))
+        if not _has(reps, scen, small, "PPO"):
+            rows.append(_row("small alpha more robust than PPO", claim, "no data", NA, _PAIRED))
             parts.append(NA)
             continue
         cm = reps[scen].compare("mean", small, "PPO")
@@ -155,7 +162,7 @@ def robustness_claims(
                 f"mean {cm.text()} ({_word(cm)}); {cvar_col} {cc.text()} ({_word(cc)})"
                 + _seed_by_seed(groups[scen], ["mean", cvar_col], small, "PPO", n_boot, seed),
                 v,
-                f"{small} - PPO, {basis}",
+                f"{small} - PPO, {_PAIRED}",
             )
         )
     rows.append(
@@ -167,11 +174,17 @@ def robustness_claims(
             "holds only if each scenario holds",
         )
     )
-    twice = []
-    for scen in ("brownian", "delay"):
+    return rows
+
+
+def _nearly_twice_rows(reps: dict, cvar_col: str) -> list[dict]:
+    """:data:`riskloco.paper.TWICE_SCENARIOS`: the smallest alpha's mean and CVaR at least
+    :data:`riskloco.paper.NEARLY_TWICE` times PPO's, per scenario and in either."""
+    small, rows, twice = SMALL_ALPHA, [], []
+    for scen in TWICE_SCENARIOS:
         claim = f"{scen}: {small} has nearly twice PPO's mean and CVaR (ratio >= {NEARLY_TWICE:g})"
-        if not has(scen, small, "PPO"):
-            rows.append(_row("nearly twice", claim, "no data", NA, basis))
+        if not _has(reps, scen, small, "PPO"):
+            rows.append(_row("nearly twice", claim, "no data", NA, _PAIRED))
             twice.append(NA)
             continue
         rm = reps[scen].ratio("mean", small, "PPO", threshold=NEARLY_TWICE)
@@ -201,16 +214,17 @@ def robustness_claims(
             "holds if either scenario holds",
         )
     )
-    bests = {}
-    for scen, who in (
-        ("friction", "alpha=0.25"),
-        ("jitter", "alpha=0.25"),
-        ("gain", "PPO"),
-        ("incline", "PPO"),
-    ):
+    return rows
+
+
+def _winner_rows(reps: dict) -> tuple[list[dict], dict[str, list[str]]]:
+    """:data:`riskloco.paper.SCENARIO_WINNERS`: the named policy best by mean; also returns
+    the best set of each scenario checked."""
+    rows, bests = [], {}
+    for scen, who in SCENARIO_WINNERS:
         claim = f"{scen}: {who} performs best"
-        if not has(scen, who):
-            rows.append(_row("scenario winners", claim, "no data", NA, basis))
+        if not _has(reps, scen, who):
+            rows.append(_row("scenario winners", claim, "no data", NA, _PAIRED))
             continue
         r = reps[scen]
         best = r.best_set("mean")
@@ -235,35 +249,40 @@ def robustness_claims(
                 "does not hold: another policy ahead",
             )
         )
-    # no single best policy: two scenarios whose best sets share no policy
+    return rows, bests
+
+
+def _no_single_best_rows(reps: dict, bests: dict[str, list[str]]) -> list[dict]:
+    """No single best policy: two scenarios (nominal aside) whose best sets share no policy
+    (``bests``: the best sets already found; the other scenarios' are added)."""
     for scen, r in reps.items():
         bests.setdefault(scen, r.best_set("mean"))
     paper_scen = [s for s in bests if s != "nominal"]
-    if len(paper_scen) >= 2:
-        common = set.intersection(*(set(bests[s]) for s in paper_scen))
-        disjoint = [
-            (a, b)
-            for i, a in enumerate(paper_scen)
-            for b in paper_scen[i + 1 :]
-            if not set(bests[a]) & set(bests[b])
-        ]
-        if common:
-            v, eff = NOT, f"{', '.join(sorted(common))} is tied for best in every scenario"
-        elif disjoint:
-            a, b = disjoint[0]
-            v, eff = HOLDS, f"best in {a}: {', '.join(bests[a])}; in {b}: {', '.join(bests[b])}"
-        else:
-            v, eff = PARTLY, "no policy is best everywhere, but every two scenarios share one"
-        rows.append(
-            _row(
-                "no single best policy",
-                "no policy is best in every scenario",
-                eff,
-                v,
-                "best sets by mean (policies tied with the top one), paired by world",
-            )
+    if len(paper_scen) < 2:
+        return []
+    common = set.intersection(*(set(bests[s]) for s in paper_scen))
+    disjoint = [
+        (a, b)
+        for i, a in enumerate(paper_scen)
+        for b in paper_scen[i + 1 :]
+        if not set(bests[a]) & set(bests[b])
+    ]
+    if common:
+        v, eff = NOT, f"{', '.join(sorted(common))} is tied for best in every scenario"
+    elif disjoint:
+        a, b = disjoint[0]
+        v, eff = HOLDS, f"best in {a}: {', '.join(bests[a])}; in {b}: {', '.join(bests[b])}"
+    else:
+        v, eff = PARTLY, "no policy is best everywhere, but every two scenarios share one"
+    return [
+        _row(
+            "no single best policy",
+            "no policy is best in every scenario",
+            eff,
+            v,
+            "best sets by mean (policies tied with the top one), paired by world",
         )
-    return pd.DataFrame(rows)
+    ]
 
 
 # --------------------------------------------------------------------------- training
@@ -326,7 +345,7 @@ def training_claims(curves: pd.DataFrame) -> pd.DataFrame:
         )
     )
     parts = [v_early, v_final]
-    for algo in ("cppo", "capped-ppo", "dppo"):
+    for algo in SLOWER_BASELINES:
         c, t = diff(early, algo, "ppo")
         v = _side(c, -1)
         parts.append(v)
@@ -429,21 +448,6 @@ def bandit_claims(
 
 # --------------------------------------------------------------------------- hardware
 
-#: the paper's hardware findings (section "Hardware Experiments", table
-#: "Policy performance across three environments"), each on its three policies: (scene,
-#: per-trial column, the policy the paper names, higher is better, the claim's words)
-PAPER_HARDWARE = [
-    ("flat", "reward_per_s", "PPO", True, "PPO has the largest reward rate"),
-    ("flat", "completion_s", "PPO", False, "PPO is the fastest"),
-    ("ramp", "success", "alpha=0.25", True, "alpha=0.25 has the highest success rate"),
-    ("ramp", "reward_per_s", "alpha=0.25", True, "alpha=0.25 has the highest reward rate"),
-    ("ramp", "success", "PPO", False, "PPO has the lowest success rate"),
-    ("grass", "success", "alpha=0.05", True, "alpha=0.05 has the best success rate"),
-    ("grass", "ttl_s", "alpha=0.05", True, "alpha=0.05 has the longest time-to-live"),
-    ("grass", "reward_per_s", "PPO", True, "PPO has the highest reward rate"),
-]
-HARDWARE_POLICIES = ("alpha=0.05", "alpha=0.25", "PPO")
-
 
 def hardware_claims(
     trials: pd.DataFrame,
@@ -452,8 +456,9 @@ def hardware_claims(
     n_boot: int = 2000,
     seed: int = 0,
 ) -> pd.DataFrame:
-    """The paper's hardware findings (:data:`PAPER_HARDWARE`) checked on a hardware study's
-    trial table (``hardware_trials_<variant>.csv``), among the paper's three policies.
+    """The paper's hardware findings (:data:`riskloco.paper.PAPER_HARDWARE`) checked on a
+    hardware study's trial table (``hardware_trials_<variant>.csv``), among the paper's three
+    policies (:data:`riskloco.paper.PAPER_ARMS`).
 
     Trial ``i`` of a scene is the same world for every policy, so each comparison is paired
     by trial (a cluster bootstrap over trials, with the seed term where a policy has several
@@ -470,7 +475,7 @@ def hardware_claims(
     finding = f"hardware ({variant})"
     basis = "paired by trial (cluster bootstrap over trials; seed term with several seeds)"
     for scene, col, who, higher, claim in PAPER_HARDWARE:
-        g = trials[(trials["scene"] == scene) & trials["policy"].isin(HARDWARE_POLICIES)]
+        g = trials[(trials["scene"] == scene) & trials["policy"].isin(PAPER_ARMS)]
         pols = set(g["policy"])
         if g.empty or who not in pols or len(pols) < 2:
             rows.append(_row(finding, f"{scene}: {claim}", "no data", NA, basis))

@@ -185,17 +185,17 @@ def test_bad_arguments_fail_before_running(family, tmp_path):
     ck = [family["ppo"]]
     with pytest.raises(ValueError, match="unknown bandit"):
         run_bandit_study(ck, tmp_path, bandit="nope")
-    with pytest.raises(ValueError, match="total_steps"):
+    with pytest.raises(ValueError, match="--total-steps"):
         run_bandit_study(ck, tmp_path, block_steps=10, total_steps=5)
     with pytest.raises(ValueError, match="unknown scenario"):
         run_bandit_study(ck, tmp_path, scenes=("moon",))
-    with pytest.raises(ValueError, match="trials"):
+    with pytest.raises(ValueError, match="--trials"):
         run_bandit_study(ck, tmp_path, trials=0)
     with pytest.raises(ValueError, match="reward-range"):
         run_bandit_study(ck, tmp_path, reward_range="wide")
     with pytest.raises(ValueError, match="confidence"):
         run_bandit_study(ck, tmp_path, confidence=0.0)
-    with pytest.raises(ValueError, match="prob_window"):
+    with pytest.raises(ValueError, match="--prob-window"):
         run_bandit_study(ck, tmp_path, block_steps=10, prob_window=5)
     # the loader names the damaged file (riskloco.rl.checkpoint.CheckpointError, a ValueError)
     with pytest.raises(ValueError, match=r"bad\.pt is corrupt"):
