@@ -322,7 +322,7 @@ def study_bandit(cfg: Annotated[BanditStudy, tyro.conf.arg(name="")]) -> None:
             bandit=cfg.bandit,
             variant=cfg.variant,
             confidence=cfg.confidence,
-            reward_range=reward_range,
+            reward_range=cfg.reward_range,
             prob_window=cfg.prob_window,
         )
     _print_paths(paths)
