@@ -1,6 +1,7 @@
 """Keep a family sweep's records in results/ and summarise its runs.
 
-    python scripts/family_summary.py results/reproduce_local/runs/family results/family
+Usage: python scripts/family_summary.py SWEEP_ROOT OUT
+   e.g. python scripts/family_summary.py results/reproduce_local/runs/family results/family
 
 For every run folder of the sweep (``<name>/checkpoints/last.pt``) it copies ``metrics.csv``,
 ``config.json``, ``DONE`` and ``WARM_START`` to ``OUT/metrics/<name>/`` (the checkpoints stay
@@ -137,7 +138,7 @@ def main(args: list[str]) -> None:
         [
             "# The local family: training records",
             "",
-            f"{len(df)} runs from `{root}` (`riskloco sweep`, scripts/family_local.sh); per-run "
+            f"{len(df)} runs from `{root}` (`riskloco sweep`); per-run "
             "records in `metrics/`. Figures are the last 10% of iterations (training episodes, "
             "nominal env). The walking check is `riskloco bench walk`'s (64 worlds, 20 s, "
             "fast contacts) on the final checkpoint. `warm_start`: the run's first 150 "

@@ -1,9 +1,14 @@
-"""Training curves of the shipped family (8M env steps each, one seed) from the JSON records
-beside the checkpoints: results/family_training_curves.png."""
+"""Training curves of the shipped family (riskloco/policies/, one seed per member) from the
+JSON records beside its checkpoints, mean and CVaR_0.25 of the training episodes' returns.
+
+Usage: python scripts/plot_family_curves.py [OUT]   (default results/family_training_curves;
+writes OUT.png and OUT.svg)
+"""
 
 from __future__ import annotations
 
 import json
+import sys
 
 import matplotlib
 
@@ -15,9 +20,10 @@ from riskloco.policies import DIR, manifest  # noqa: E402
 from riskloco.studies.common import save_figure  # noqa: E402
 
 
-def main() -> None:
+def main(out: str = "results/family_training_curves") -> None:
     fig, axes = plt.subplots(1, 2, figsize=(10, 3.6))
-    for m in manifest():
+    members = manifest()
+    for m in members:
         rec = json.loads((DIR / m["file"].replace(".pt", ".json")).read_text())
         c = pd.DataFrame(rec["curve"]).dropna()
         for ax, col in zip(axes, ("mean_return", "cvar_return")):
@@ -28,12 +34,14 @@ def main() -> None:
         ax.set_xlabel("env steps")
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8)
+    steps = max(int(m["env_steps"]) for m in members)
     fig.suptitle(
-        "Shipped family: training curves, one seed each, 8M steps (smoothed over 10 iterations)"
+        f"Shipped family: training curves, one seed each, {steps / 1e6:.0f}M steps "
+        "(smoothed over 10 iterations)"
     )
     fig.tight_layout()
-    print(save_figure(fig, "results/family_training_curves"))
+    print(save_figure(fig, out))
 
 
 if __name__ == "__main__":
-    main()
+    main(*sys.argv[1:2])

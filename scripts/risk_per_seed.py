@@ -1,7 +1,10 @@
 """Per-run (per-seed) mean, CVaR_0.1 and fall rate of the dose-response study's final policies,
-from the study's episode CSV: ``python scripts/risk_per_seed.py runs/risk_study/risk_episodes.csv
-results/risk_study/risk_per_seed.csv``. The study's own tables pool the seeds with a t term
-across them; this shows whether the seeds agree in direction."""
+from the study's episode CSV (``riskloco study risk`` writes it). The study's own tables pool
+the seeds with a t term across them; this shows whether the seeds agree in direction.
+
+Usage: python scripts/risk_per_seed.py STUDY/risk_episodes.csv OUT.csv
+   e.g. python scripts/risk_per_seed.py runs/risk_study/risk_episodes.csv results/risk_study/risk_per_seed.csv
+"""
 
 from __future__ import annotations
 
@@ -36,4 +39,6 @@ def main(src: str, dst: str) -> None:
 
 
 if __name__ == "__main__":
+    if len(sys.argv) != 3:
+        raise SystemExit(__doc__)
     main(sys.argv[1], sys.argv[2])

@@ -1,6 +1,6 @@
 """Copy trained runs into the package as the shipped policy family (riskloco/policies/).
 
-    python scripts/ship_family.py RUN_DIR:COMMAND [RUN_DIR:COMMAND ...]
+Usage: python scripts/ship_family.py RUN_DIR:COMMAND [RUN_DIR:COMMAND ...]
 
 For each run folder it copies ``checkpoints/last.pt`` to ``riskloco/policies/<label>.pt`` and
 writes ``<label>.json`` beside it (the command that trained it, the resolved config, wall time,

@@ -7,7 +7,8 @@ the training wall time up to that checkpoint is the sum of the iterations' times
 ``metrics.csv`` (batch / steps_per_s). Prints and writes a JSON per run: the first checkpoint
 that walks, its env steps and training minutes.
 
-    python scripts/walk_from_runs.py runs/risk_study/runs/ppo_s0 ... --out results/time_to_walk
+Usage: python scripts/walk_from_runs.py RUN_DIR [RUN_DIR ...] [--out OUT] [--all]
+   e.g. python scripts/walk_from_runs.py runs/risk_study/runs/ppo_s0 --out results/time_to_walk
 """
 
 from __future__ import annotations
