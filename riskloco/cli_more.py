@@ -428,10 +428,11 @@ def reproduce(
     family: str | None = None,
     address: str | None = None,
     workers: Annotated[int, Int(1, 1024)] = 1,
+    only: str | None = None,
 ) -> None:
     """Reproduce the paper end to end and write one report (training comparison, robustness,
-    hardware-like and bandit studies, the paper's numbers beside this project's), with
-    progress lines and an ETA.
+    hardware-like and bandit studies, the dose-response study, the paper's numbers beside
+    this project's), with progress lines and an ETA.
 
     Args:
         scale: 'smoke' (minutes, tiny budgets), 'local' (this machine, hours), 'paper'
@@ -440,6 +441,9 @@ def reproduce(
         family: 'shipped' or a folder of checkpoints to use as the family instead of training it.
         address: Ray cluster address for the training runs (e.g. 'auto').
         workers: parallel training runs on this machine (Ray) when > 1.
+        only: run this one step alone: family, training, robustness, hardware_fast,
+            hardware_accurate, bandit, risk or report (the steps that use the family need
+            it trained, or --family).
     """
     from riskloco.studies.reproduce import run_reproduce
 
@@ -448,7 +452,7 @@ def reproduce(
     folder = out or f"results/reproduce_{scale}"
     check_output_dir(folder)
     with output_lock(folder, label="riskloco reproduce"):
-        run_reproduce(scale, folder, family=family, address=address, workers=workers)
+        run_reproduce(scale, folder, family=family, address=address, workers=workers, only=only)
 
 
 def demo(

@@ -15,8 +15,8 @@ selection-only regret of choosing uniformly at random (``H (mu* - mean_k mu_k)``
 Reward range R (EB-UCB's ``3 R ln(3/d_e) / N`` term, UCB1's scale, ...), the rule: measured
 once per scene from the reference block returns of every arm pooled, ``R = q95 - q05`` (the
 central 90% range). The full ``max - min`` is set by the few low blocks right after a
-reset (a fall or a return to the ramp's start) and was about 7x the per-block spread, which
-makes the bonus swamp every gap (the bandit then explores like round robin). Override with
+reset (a fall or a return to the ramp's start) and measures about 7x the per-block spread,
+which makes the bonus swamp every gap (the bandit then explores like round robin). Override with
 ``reward_range=<number>``, or ``"online"`` for the bandit's own running ``max - min``.
 The report prints R and the confidence used, and an offline replay of the reference block
 returns shows how the choice of R changes the result (the check that the choice matters).

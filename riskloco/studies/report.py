@@ -620,6 +620,18 @@ def write_report(out: Path, scale) -> Path:
         .replace("](cumulative_selection", "](bandit/cumulative_selection")
         .replace("](regret_", "](bandit/regret_"),
     ]
+    risk = out / "risk" / "risk.md"
+    if risk.is_file():  # the dose-response step (not a study of the paper)
+        lines += [
+            "",
+            "## 5. Dose response (this project's study: does the lower tail order with alpha?)",
+            "",
+            risk.read_text()
+            .replace("# Dose response: does the CVaR level shape the policy?", "")
+            .replace("\n### ", "\n#### ")
+            .replace("\n## ", "\n### ")
+            .replace("](risk_tail", "](risk/risk_tail"),
+        ]
     findings = out / "FINDINGS.md"
     if findings.is_file():  # the developers' reading of the data, kept beside the numbers
         lines += ["", findings.read_text()]

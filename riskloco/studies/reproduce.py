@@ -1,19 +1,28 @@
-"""``riskloco reproduce --scale {smoke,local,paper}``: the paper end to end, one report.
+"""``riskloco reproduce --scale {smoke,local,paper} [--only STEP]``: the paper end to end,
+one report.
 
-Steps, each skipped when it finished in an earlier run (so a crashed run resumes where it
-stopped; a training trial is skipped only when its DONE marker matches the config):
+Steps (:data:`STEPS`), each skipped when it finished in an earlier run (so a crashed run
+resumes where it stopped; a training trial is skipped only when its DONE marker matches the
+config):
 
-1. the policy family: CVaR-PPO at each alpha plus PPO, ``seeds`` seeds each (a Ray sweep when
+1. ``family``: CVaR-PPO at each alpha plus PPO, ``seeds`` seeds each (a Ray sweep when
    ``address`` is given or ``workers`` > 1, else in this process), or an existing family
    (``family="shipped"`` or a folder of checkpoints) to skip training;
-2. the training comparison at alpha = 0.25 (PPO, CVaR-PPO, CPPO, capped PPO, DPPO);
-3. the robustness study (nominal + the paper's eight scenarios);
-4. the hardware-like study (flat, ramp, grass), on the fast and the accurate contacts;
-5. the bandit study (EB-UCB over the family, 7 trials per scene);
-6. ``REPORT.md``: every table and figure, with the paper's numbers beside this project's.
+2. ``training``: the training comparison at alpha = 0.25 (PPO, CVaR-PPO, CPPO, capped PPO,
+   DPPO);
+3. ``robustness``: the robustness study (nominal + the paper's eight scenarios);
+4. ``hardware_fast``, ``hardware_accurate``: the hardware-like study (flat, ramp, grass), on
+   the fast and the accurate contacts;
+5. ``bandit``: the bandit study (EB-UCB over the paper's arms, 7 trials per scene);
+6. ``risk``: the dose-response study (``riskloco study risk``: PPO and CVaR-PPO at two
+   alphas on equal budgets, evaluated on the same worlds), in ``risk/``;
+7. ``report``: ``REPORT.md``, every table and figure with the paper's numbers beside this
+   project's.
 
-Progress lines give an ETA over the whole pipeline, counting simulated world-steps (training
-steps weigh :data:`TRAIN_STEP_COST` evaluation steps: they also pay for the update).
+``only`` runs one step alone (a step that uses the family then needs it trained already, or
+given with ``family``). Progress lines give an ETA over the steps run, counting simulated
+world-steps (training steps weigh :data:`TRAIN_STEP_COST` evaluation steps: they also pay for
+the update).
 
 Scales: ``smoke`` runs in a few minutes (what the test exercises, on tiny budgets); ``local``
 fits a 2-core machine in a few hours; ``paper`` is the paper's scale (10 seeds, 2048 envs,
@@ -30,19 +39,49 @@ from typing import Any
 
 from riskloco.envs.scenarios import parse_scenarios
 from riskloco.io import atomic_write_json, check_output_dir, is_temporary
+from riskloco.paper import (
+    PAPER_ALPHAS,
+    PAPER_BANDIT_STEPS,
+    PAPER_BANDIT_TRIALS,
+    PAPER_ENV_STEPS,
+    PAPER_HARDWARE_TRIALS,
+    PAPER_NUM_ENVS,
+    PAPER_SEEDS,
+)
 from riskloco.policies import shipped_family
+from riskloco.progress import Progress
 from riskloco.rl.config import Go2EnvConfig, PolicyConfig, PPOConfig, RunnerConfig, TrainConfig
 from riskloco.studies.bandit_study import paper_arms, run_bandit_study
 from riskloco.studies.configs import TrainingStudy
 from riskloco.studies.evaluate import get_protocol
 from riskloco.studies.hardware import TASKS, run_hardware
-from riskloco.progress import Progress
 from riskloco.studies.report import write_report
+from riskloco.studies.risk import RiskStudy, run_risk_study, run_specs
 from riskloco.studies.robustness import run_robustness
 from riskloco.studies.training import run_training_study
-from riskloco.sweep import make_grid, run_sweep
+from riskloco.sweep import is_finished, make_grid, run_sweep
 
-__all__ = ["Scale", "SCALES", "TRAIN_STEP_COST", "family_checkpoints", "run_reproduce"]
+__all__ = [
+    "Scale",
+    "SCALES",
+    "STEPS",
+    "TRAIN_STEP_COST",
+    "family_checkpoints",
+    "risk_setup",
+    "run_reproduce",
+]
+
+#: the steps of a reproduction, in the order they run (module docstring)
+STEPS = (
+    "family",
+    "training",
+    "robustness",
+    "hardware_fast",
+    "hardware_accurate",
+    "bandit",
+    "risk",
+    "report",
+)
 
 #: a training env step costs about this many evaluation env steps (collection plus update,
 #: measured ratio of the Go2 training and evaluation throughputs on 2 cores; ETA only)
@@ -82,6 +121,16 @@ class Scale:
     """control steps per bandit trial."""
     bandit_reference_steps: int
     """control steps of the per-policy reference runs of the bandit study."""
+    risk_alphas: tuple[float, ...]
+    """CVaR levels of the dose-response study's CVaR-PPO members."""
+    risk_seeds: int
+    """seeds per member of the dose-response study."""
+    risk_steps: int
+    """env steps per run of the dose-response study."""
+    risk_envs: int
+    """parallel worlds per run of the dose-response study."""
+    risk_protocol: str
+    """evaluation protocol of the dose-response study's final policies."""
     scenarios: str = "all"
     """scenarios of the robustness study."""
     tiny_net: bool = False
@@ -104,12 +153,17 @@ SCALES: dict[str, Scale] = {
         bandit_trials=2,
         bandit_steps=100,
         bandit_reference_steps=100,
+        risk_alphas=(0.05,),
+        risk_seeds=1,
+        risk_steps=32 * 24 * 2,
+        risk_envs=32,
+        risk_protocol="smoke",
         scenarios="nominal,push",
         tiny_net=True,
     ),
     "local": Scale(
         name="local",
-        alphas=(0.05, 0.1, 0.25, 0.5, 0.75),
+        alphas=PAPER_ALPHAS,
         seeds=3,
         num_envs=1024,
         family_steps=10_000_000,
@@ -122,22 +176,32 @@ SCALES: dict[str, Scale] = {
         bandit_trials=7,
         bandit_steps=5000,
         bandit_reference_steps=2000,
+        risk_alphas=(0.05, 0.25),
+        risk_seeds=2,
+        risk_steps=8_000_000,
+        risk_envs=1024,
+        risk_protocol="local",
     ),
     "paper": Scale(
         name="paper",
-        alphas=(0.05, 0.1, 0.25, 0.5, 0.75),
-        seeds=10,
-        num_envs=2048,
-        family_steps=61_440_000,
-        study_seeds=10,
-        study_steps=61_440_000,
-        study_envs=2048,
+        alphas=PAPER_ALPHAS,
+        seeds=PAPER_SEEDS,
+        num_envs=PAPER_NUM_ENVS,
+        family_steps=PAPER_ENV_STEPS,
+        study_seeds=PAPER_SEEDS,
+        study_steps=PAPER_ENV_STEPS,
+        study_envs=PAPER_NUM_ENVS,
         protocol="paper",
-        hardware_trials=15,
+        hardware_trials=PAPER_HARDWARE_TRIALS,
         hardware_limit_scale=1.0,
-        bandit_trials=7,
-        bandit_steps=5000,
-        bandit_reference_steps=5000,
+        bandit_trials=PAPER_BANDIT_TRIALS,
+        bandit_steps=PAPER_BANDIT_STEPS,
+        bandit_reference_steps=PAPER_BANDIT_STEPS,
+        risk_alphas=(0.05, 0.25),
+        risk_seeds=PAPER_SEEDS,
+        risk_steps=PAPER_ENV_STEPS,
+        risk_envs=PAPER_NUM_ENVS,
+        risk_protocol="paper",
     ),
 }
 
@@ -180,6 +244,21 @@ def training_setup(sc: Scale, out: Path, workers: int = 1) -> tuple[TrainingStud
     return study, replace(base, risk=replace(base.risk, lagrangian=lag))
 
 
+def risk_setup(sc: Scale, out: Path) -> tuple[RiskStudy, TrainConfig]:
+    """The dose-response study of ``sc`` (``riskloco study risk`` with the scale's budgets,
+    into ``out/risk``) and the TrainConfig its runs start from. At the local scale it is the
+    study of ``results/risk_study`` (``riskloco study risk``'s defaults)."""
+    study = RiskStudy(
+        out=str(out / "risk"),
+        alphas=sc.risk_alphas,
+        seeds=sc.risk_seeds,
+        steps=sc.risk_steps,
+        num_envs=sc.risk_envs,
+        protocol=sc.risk_protocol,
+    )
+    return study, train_config(sc, sc.risk_envs, sc.risk_steps)
+
+
 def _family_folder(spec: str) -> list[str]:
     p = Path(spec)
     if not p.is_dir():
@@ -201,8 +280,11 @@ def family_checkpoints(
     address: str | None,
     workers: int,
     log: Callable[[str], Any] = print,
+    train: bool = True,
 ) -> list[str]:
-    """Train (or find) the family; returns checkpoints in family order."""
+    """Train (or find) the family; returns checkpoints in family order. ``train=False``: the
+    family of ``root/family`` as it is, every run finished (else a ``ValueError`` naming the
+    unfinished runs)."""
     if spec == "shipped":
         return shipped_family()
     if spec:
@@ -210,21 +292,30 @@ def family_checkpoints(
     trials = make_grid(["cvar-ppo", "ppo"], scale.alphas, range(scale.seeds))
     base = train_config(scale, scale.num_envs, scale.family_steps)
     fam = root / "family"
-    run_sweep(
-        base,
-        trials,
-        fam,
-        backend="ray" if (address or workers > 1) else "local",
-        address=address,
-        cpus_per_trial=max(1.0, 2.0 / max(workers, 1)),
-        log=log,
-    )
+    if not train:
+        todo = [t.name for t in trials if not is_finished(fam, t, base)]
+        if todo:
+            raise ValueError(
+                f"the family in {fam} is not trained ({len(todo)} of {len(trials)} runs "
+                f"unfinished: {', '.join(todo)}): run --only family first, or give --family"
+            )
+    else:
+        run_sweep(
+            base,
+            trials,
+            fam,
+            backend="ray" if (address or workers > 1) else "local",
+            address=address,
+            cpus_per_trial=max(1.0, 2.0 / max(workers, 1)),
+            log=log,
+        )
     return [str(fam / t.name / "checkpoints" / "last.pt") for t in trials]
 
 
-def _work(sc: Scale, n_family: int, n_policies: int, n_algos: int) -> dict[str, float]:
+def _work(sc: Scale, n_family: int, n_policies: int, n_algos: int, n_risk: int) -> dict[str, float]:
     """World-steps each step simulates (the ETA's unit)."""
     proto = get_protocol(sc.protocol)
+    risk_proto = get_protocol(sc.risk_protocol)
     hw = sum(t.time_limit_s * sc.hardware_limit_scale / CONTROL_DT for t in TASKS.values())
     return {
         "family": TRAIN_STEP_COST * n_family * sc.family_steps,
@@ -236,6 +327,75 @@ def _work(sc: Scale, n_family: int, n_policies: int, n_algos: int) -> dict[str, 
         "hardware_accurate": n_policies * sc.hardware_trials * hw,
         "bandit": 3.0 * sc.bandit_trials * sc.bandit_steps
         + 3.0 * 64 * sc.bandit_reference_steps * min(n_policies, 3),
+        # training, then the nominal and the perturbed worlds
+        "risk": n_risk
+        * (TRAIN_STEP_COST * sc.risk_steps + 2.0 * risk_proto.num_envs * risk_proto.num_steps),
+        "report": 0.0,
+    }
+
+
+#: the steps that use the policy family
+_USES_FAMILY = ("family", "robustness", "hardware_fast", "hardware_accurate", "bandit")
+
+
+class _Steps:
+    """Runs steps by name, each skipped when ``steps_done.json`` records it (its paths are
+    then returned from there), advancing the progress by the step's work."""
+
+    def __init__(self, done_file: Path, prog: Progress, work: dict[str, float]) -> None:
+        self.done_file = done_file
+        self.state = json.loads(done_file.read_text()) if done_file.exists() else {}
+        self.prog = prog
+        self.work = work
+
+    def run(self, name: str, fn: Callable[[], dict]) -> dict:
+        if self.state.get(name):
+            self.prog.skip(self.work[name], f"skip {name}: done earlier")
+            return self.state[name]
+        print(f"\n== {name} ==", flush=True)
+        res = {k: str(v) for k, v in fn().items()}
+        self.state[name] = res
+        atomic_write_json(self.done_file, self.state)
+        self.prog.done += self.work[name]
+        self.prog.finished(f"{name} done")
+        return res
+
+
+def _study_steps(
+    sc: Scale, o: Path, ckpts: list[str], workers: int
+) -> dict[str, Callable[[], dict]]:
+    """The study steps of :data:`STEPS` (all but ``family`` and ``report``), by name, each a
+    call of one study."""
+    study, study_base = training_setup(sc, o, workers)
+    risk, risk_base = risk_setup(sc, o)
+    tasks = {
+        k: replace(v, time_limit_s=v.time_limit_s * sc.hardware_limit_scale)
+        for k, v in TASKS.items()
+    }
+
+    def hardware(variant: str) -> dict:
+        return run_hardware(
+            ckpts, o / "hardware", trials=sc.hardware_trials, variant=variant, tasks=tasks
+        )
+
+    def bandit() -> dict:
+        return run_bandit_study(
+            paper_arms(ckpts),
+            o / "bandit",
+            trials=sc.bandit_trials,
+            total_steps=sc.bandit_steps,
+            reference_steps=sc.bandit_reference_steps,
+        )
+
+    return {
+        "training": lambda: run_training_study(study, base_cfg=study_base),
+        "robustness": lambda: run_robustness(
+            ckpts, parse_scenarios(sc.scenarios), o / "robustness", protocol=sc.protocol
+        ),
+        "hardware_fast": lambda: hardware("fast"),
+        "hardware_accurate": lambda: hardware("accurate"),
+        "bandit": bandit,
+        "risk": lambda: run_risk_study(risk, base=risk_base),
     }
 
 
@@ -246,8 +406,10 @@ def run_reproduce(
     address: str | None = None,
     workers: int = 1,
     progress: bool = True,
+    only: str | None = None,
 ) -> Path:
-    """Run every step of the reproduction at ``scale_name`` into ``out``; returns the report.
+    """Run every step of the reproduction at ``scale_name`` into ``out`` (or the one step
+    ``only``); returns the report (``REPORT.md``), or ``out`` when ``only`` is another step.
 
     Args:
         scale_name: a key of :data:`SCALES`.
@@ -256,9 +418,12 @@ def run_reproduce(
         address: Ray cluster address for the training runs.
         workers: parallel training runs on this machine (Ray) when > 1.
         progress: print progress lines with an ETA.
+        only: one step of :data:`STEPS` to run alone (None: all of them).
     """
     if scale_name not in SCALES:
         raise ValueError(f"unknown scale {scale_name!r}; valid: {', '.join(SCALES)}")
+    if only is not None and only not in STEPS:
+        raise ValueError(f"--only {only!r}: not a step; valid: {', '.join(STEPS)}")
     if workers < 1:
         raise ValueError(f"--workers must be >= 1, got {workers}")
     o = Path(out)
@@ -266,66 +431,30 @@ def run_reproduce(
     if family not in (None, "shipped"):
         _family_folder(family)
     sc = SCALES[scale_name]
-    runs = o / "runs"
+    wanted = STEPS if only is None else (only,)
     n_family = len(make_grid(["cvar-ppo", "ppo"], sc.alphas, range(sc.seeds)))
-    study, study_base = training_setup(sc, o, workers)
-    n_algos = len(study.algos.split(","))
+    n_algos = len(training_setup(sc, o, workers)[0].algos.split(","))
     n_pol = len(shipped_family()) if family == "shipped" else n_family
-    work = _work(sc, 0 if family else n_family, n_pol, n_algos)
+    n_risk = len(run_specs(sc.risk_alphas, sc.risk_seeds))
+    work = _work(sc, 0 if family else n_family, n_pol, n_algos, n_risk)
+    work = {k: v for k, v in work.items() if k in wanted}
     prog = Progress(sum(work.values()), f"reproduce {sc.name}", enabled=progress)
-    print(f"reproduce --scale {sc.name}: output in {o}")
-    done_file = o / "steps_done.json"
-    state = json.loads(done_file.read_text()) if done_file.exists() else {}
+    print(f"reproduce --scale {sc.name}{f' --only {only}' if only else ''}: output in {o}")
+    steps = _Steps(o / "steps_done.json", prog, work)
 
-    t_fam = prog.elapsed
-    ckpts = family_checkpoints(family, runs, sc, address, workers)
-    prog.done += work["family"]
-    prog.finished(f"family: {len(ckpts)} policies ({prog.elapsed - t_fam:.0f}s)")
-
-    def step(name: str, fn: Callable[[], dict]) -> dict:
-        if state.get(name):
-            prog.skip(work[name], f"skip {name}: done earlier")
-            return state[name]
-        print(f"\n== {name} ==", flush=True)
-        res = {k: str(v) for k, v in fn().items()}
-        state[name] = res
-        atomic_write_json(done_file, state)
-        prog.done += work[name]
-        prog.finished(f"{name} done")
-        return res
-
-    step(
-        "training",
-        lambda: run_training_study(study, base_cfg=study_base),
-    )
-    step(
-        "robustness",
-        lambda: run_robustness(
-            ckpts, parse_scenarios(sc.scenarios), o / "robustness", protocol=sc.protocol
-        ),
-    )
-    tasks = {
-        k: replace(v, time_limit_s=v.time_limit_s * sc.hardware_limit_scale)
-        for k, v in TASKS.items()
-    }
-    for variant in ("fast", "accurate"):
-        step(
-            f"hardware_{variant}",
-            lambda v=variant: run_hardware(
-                ckpts, o / "hardware", trials=sc.hardware_trials, variant=v, tasks=tasks
-            ),
+    ckpts: list[str] = []
+    if any(s in wanted for s in _USES_FAMILY):
+        t_fam = prog.elapsed
+        ckpts = family_checkpoints(
+            family, o / "runs", sc, address, workers, train="family" in wanted
         )
-    arms = paper_arms(ckpts)
-    step(
-        "bandit",
-        lambda: run_bandit_study(
-            arms,
-            o / "bandit",
-            trials=sc.bandit_trials,
-            total_steps=sc.bandit_steps,
-            reference_steps=sc.bandit_reference_steps,
-        ),
-    )
+        prog.done += work.get("family", 0.0)
+        prog.finished(f"family: {len(ckpts)} policies ({prog.elapsed - t_fam:.0f}s)")
+    for name, fn in _study_steps(sc, o, ckpts, workers).items():
+        if name in wanted:
+            steps.run(name, fn)
+    if "report" not in wanted:
+        return o
     path = write_report(o, sc)
     print(f"\nreport: {path}")
     return path
