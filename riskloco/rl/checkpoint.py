@@ -30,6 +30,7 @@ __all__ = [
     "load_checkpoint",
     "validate_checkpoint",
     "check_checkpoint_env",
+    "check_policy_fits",
     "CheckpointError",
     "rng_state",
     "set_rng_state",
@@ -230,6 +231,61 @@ def _check_normalizers(ckpt: dict[str, Any], cfg: TrainConfig, path: str | Path)
             )
 
 
+def check_policy_fits(
+    policy: Any,
+    source: str | Path,
+    env_id: str,
+    num_obs: int,
+    num_actions: int,
+    *,
+    command: str = "this command",
+    kind: str = "checkpoint",
+) -> None:
+    """Refuse a policy made for another env than the one ``command`` runs on: the one check
+    that a policy fits an env, used by evaluate, the studies, deploy and
+    :func:`check_checkpoint_env`.
+
+    Args:
+        policy: an env spec dict (``env_id``, ``num_obs``, ``num_actions``, as a checkpoint
+            stores it), or an object with such a dict as ``env_spec`` (what
+            :func:`load_policy` returns). An object without one (a hand-built policy) is not
+            checked, nor is a key the spec leaves out.
+        source: the file (or label) the policy came from, named in the message.
+        env_id, num_obs, num_actions: the env's id and its observation and action sizes.
+        kind: what ``source`` is, for the message (``checkpoint``, ``ONNX policy``).
+
+    Raises:
+        CheckpointError (a ValueError): naming ``source``, what the policy was made for and
+        what the env needs.
+    """
+    spec = policy if isinstance(policy, dict) else getattr(policy, "env_spec", None)
+    if not isinstance(spec, dict):
+        return  # a hand-built policy object: nothing to check against
+    got = (spec.get("env_id"), spec.get("num_obs"), spec.get("num_actions"))
+    if got[0] is not None and got[0] != env_id:
+        raise CheckpointError(
+            f"{kind} {source} was trained on {got[0]} (obs {got[1]}, actions {got[2]}); "
+            f"{command} needs a {env_id} policy (obs {num_obs}, actions {num_actions})"
+        )
+    if not (_size_fits(got[1], num_obs) and _size_fits(got[2], num_actions)):
+        raise CheckpointError(
+            f"{kind} {source} expects obs {got[1]} and actions {got[2]}; the {env_id} "
+            f"env here has obs {num_obs} and actions {num_actions} (trained on another "
+            "version of the env?)"
+        )
+
+
+def _size_fits(got: Any, want: int) -> bool:
+    """A size from a spec or a tensor shape: absent (None) fits; otherwise it must be the
+    integer ``want`` (a symbolic dimension such as ``"batch"`` does not fit)."""
+    if got is None:
+        return True
+    try:
+        return int(got) == int(want)
+    except (TypeError, ValueError):
+        return False
+
+
 def check_checkpoint_env(
     ckpt: dict[str, Any],
     path: str | Path,
@@ -238,15 +294,8 @@ def check_checkpoint_env(
     num_actions: int,
     command: str,
 ) -> None:
-    """Refuse a checkpoint trained for another env than the one ``command`` runs, naming both
-    (instead of a tensor-shape error later)."""
-    spec = ckpt["env_spec"]
-    got = (spec.get("env_id"), spec.get("num_obs"), spec.get("num_actions"))
-    if got[0] != env_id or got[1] != num_obs or got[2] != num_actions:
-        raise CheckpointError(
-            f"checkpoint {path} was trained on {got[0]} ({got[1]} observations, {got[2]} actions); "
-            f"{command} runs policies on {env_id} ({num_obs} observations, {num_actions} actions)"
-        )
+    """:func:`check_policy_fits` on a loaded checkpoint dict's ``env_spec``."""
+    check_policy_fits(ckpt["env_spec"], path, env_id, num_obs, num_actions, command=command)
 
 
 def obs_extra_of(ckpt: dict[str, Any]) -> int:

@@ -34,8 +34,8 @@ import torch
 
 from riskloco.envs.config import VelocityEnvConfig, evaluation_config
 from riskloco.envs.scenarios import check_scenario
-from riskloco.rl.checkpoint import feed_rewards, reset_rewards
 from riskloco.progress import Progress
+from riskloco.rl.checkpoint import check_policy_fits, feed_rewards, reset_rewards
 from riskloco.studies.stats import SPAWN_SPLIT, t95
 
 __all__ = [
@@ -291,32 +291,6 @@ def load_policy_item(item) -> tuple[Any, str]:
             f"expected a checkpoint path or a policy callable, got {type(item).__name__}"
         )
     return item, str(getattr(item, "name", "") or type(item).__name__)
-
-
-def check_policy_fits(pol: Any, source: str, env_id: str, num_obs: int, num_actions: int) -> None:
-    """Refuse a policy trained for another env: its ``env_spec`` (when it has one) must name
-    ``env_id`` and match the observation and action sizes.
-
-    Raises:
-        ValueError: naming the checkpoint, what it was trained on and what is needed.
-    """
-    spec = getattr(pol, "env_spec", None)
-    if not isinstance(spec, dict):
-        return  # a hand-built policy object: nothing to check against
-    got = (spec.get("env_id"), spec.get("num_obs"), spec.get("num_actions"))
-    if got[0] is not None and got[0] != env_id:
-        raise ValueError(
-            f"checkpoint {source} was trained on {got[0]} (obs {got[1]}, actions {got[2]}); "
-            f"this command needs a {env_id} policy (obs {num_obs}, actions {num_actions})"
-        )
-    if (got[1] is not None and int(got[1]) != num_obs) or (
-        got[2] is not None and int(got[2]) != num_actions
-    ):
-        raise ValueError(
-            f"checkpoint {source} expects obs {got[1]} and actions {got[2]}; the {env_id} "
-            f"env here has obs {num_obs} and actions {num_actions} (trained on another "
-            "version of the env?)"
-        )
 
 
 def load_policies(items: Sequence[Any], *, check_go2: bool = True) -> list[tuple[Any, str]]:
