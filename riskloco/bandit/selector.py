@@ -23,7 +23,13 @@ import pandas as pd
 
 from riskloco.bandit.batched import BatchedBandit, make_batched
 
-__all__ = ["OnlineSelector", "run_selection", "HISTORY_COLUMNS"]
+__all__ = [
+    "BlockSchedule",
+    "check_block_steps",
+    "OnlineSelector",
+    "run_selection",
+    "HISTORY_COLUMNS",
+]
 
 #: columns of the DataFrame returned by the selector (and by offline replay, with ``trial``
 #: in place of ``world``)
@@ -39,6 +45,49 @@ def _to_numpy(x: Any) -> np.ndarray:
 def _policy_name(policy: Any, k: int) -> str:
     name = getattr(policy, "name", None)
     return str(name) if name else f"arm{k}"
+
+
+def check_block_steps(block_steps: Any) -> int:
+    """``block_steps`` (T, control steps per block) as an int; ValueError unless an integer
+    >= 1."""
+    if isinstance(block_steps, bool) or not isinstance(block_steps, Integral) or block_steps < 1:
+        raise ValueError(f"block_steps (T) must be an integer >= 1, got {block_steps!r}")
+    return int(block_steps)
+
+
+class BlockSchedule:
+    """Algorithm 2's block bookkeeping, one control step at a time: :meth:`start` asks the
+    bandit for the block's arms, :meth:`add` sums each step's reward, and the T-th step's
+    :meth:`add` feeds the block's return to the bandit. :class:`OnlineSelector` (M worlds, a
+    ``BatchedBandit``, ``[M]`` arms and rewards) and ``riskloco deploy`` (one robot, a scalar
+    ``Bandit``, an int arm and float rewards) both run their blocks with it.
+
+    Attributes: ``arms`` (the bandit's choice for the block in progress), ``ret`` (the sum of
+    its rewards so far), ``steps`` (its steps so far).
+    """
+
+    def __init__(self, bandit: Any, block_steps: int) -> None:
+        self.bandit = bandit
+        self.block_steps = check_block_steps(block_steps)
+        self.arms: Any = None
+        self.ret: Any = 0.0
+        self.steps = 0
+
+    def start(self) -> Any:
+        """A new block: the bandit's arms for it (its return and step count start at 0)."""
+        self.arms = self.bandit.select()
+        self.ret, self.steps = 0.0, 0
+        return self.arms
+
+    def add(self, reward: Any) -> bool:
+        """One step's reward; True when it completes the block (the bandit was updated with
+        the block's return, ``ret``)."""
+        self.ret = self.ret + reward
+        self.steps += 1
+        if self.steps < self.block_steps:
+            return False
+        self.bandit.update(self.arms, self.ret)
+        return True
 
 
 class OnlineSelector:
@@ -69,12 +118,7 @@ class OnlineSelector:
         seed: int | None = None,
         **bandit_params: Any,
     ) -> None:
-        if (
-            isinstance(block_steps, bool)
-            or not isinstance(block_steps, Integral)
-            or block_steps < 1
-        ):
-            raise ValueError(f"block_steps (T) must be an integer >= 1, got {block_steps!r}")
+        check_block_steps(block_steps)
         self.policies = list(policies)
         if not self.policies:
             raise ValueError("need at least one policy (K >= 1)")
@@ -172,11 +216,11 @@ class OnlineSelector:
             except ImportError:  # pragma: no cover
                 pass
         worlds = np.arange(self.n_worlds)
+        blocks = BlockSchedule(self.bandit, self.block_steps)
         with grad_ctx:
             for _ in iterator:
-                arms = self.bandit.select()
+                arms = blocks.start()
                 groups = self._groups(self._obs, arms)
-                ret = np.zeros(self.n_worlds)
                 ended = np.zeros(self.n_worlds, dtype=np.int64)
                 obs = self._obs
                 for _t in range(self.block_steps):
@@ -184,10 +228,10 @@ class OnlineSelector:
                     obs, _critic, reward, terminated, truncated, _info = self.env.step(actions)
                     for p in self.policies:  # each world's running return (capped PPO)
                         feed_rewards(p, reward, terminated | truncated)
-                    ret += _to_numpy(reward).astype(np.float64).reshape(self.n_worlds)
+                    blocks.add(_to_numpy(reward).astype(np.float64).reshape(self.n_worlds))
                     ended += (_to_numpy(terminated) | _to_numpy(truncated)).reshape(self.n_worlds)
                 self._obs = obs
-                self.bandit.update(arms, ret)
+                ret = blocks.ret
                 self._blocks_done += 1
                 self._records.append(
                     {

@@ -6,9 +6,13 @@ from __future__ import annotations
 import json
 import logging
 import sys
-from typing import Literal
+from typing import TYPE_CHECKING, Literal
 
 import tyro
+
+if TYPE_CHECKING:
+    from riskloco.deploy.runner import DeployConfig
+    from riskloco.deploy.safety import SafetyConfig
 
 __all__ = ["deploy", "sim_bridge", "COMMANDS"]
 
@@ -53,6 +57,8 @@ def deploy(
     dry_run: bool = False,
     keyboard: bool = True,
 ) -> None:
+    # Over 80 lines only for its signature and docstring: they are the command's flags and
+    # its --help text (tyro reads both); the body maps the flags to a DeployConfig.
     """Run a policy on a Unitree Go2 over DDS (or on `riskloco sim-bridge`), behind the
     safety layer. Before anything moves: the first valid rt/lowstate, the motion switcher
     (no built-in controller may own the motors), the velocity source; then the operator's go
@@ -108,33 +114,11 @@ def deploy(
         keyboard: read the operator's keys from this terminal (Enter: go; any other key:
             stop); --no-keyboard: the remote only.
     """
-    from riskloco.deploy.runner import OK_OUTCOMES, DeployConfig, Deployer, load_deploy_policy
-    from riskloco.deploy.safety import SafetyConfig
-
-    if interface is None:
-        raise ValueError(
-            "--interface is required: the network interface wired to the Go2 (e.g. eth0, "
-            "see `ip addr`: the one on 192.168.123.x), or lo for `riskloco sim-bridge`"
-        )
-    paths = list(family) if family else ([policy] if policy is not None else [])
-    if policy is not None and family:
-        raise ValueError("give either POLICY or --family, not both")
-    if not paths:
-        raise ValueError("no policy given: pass POLICY (.pt or .onnx) or --family P1 P2 ...")
-    if len(paths) > 1 and select is None:
-        raise ValueError("--family with several policies needs --select (e.g. eb-ucb)")
-    if not 0 < watchdog_ms <= 500:
-        raise ValueError(f"watchdog_ms must lie in (0, 500], got {watchdog_ms}")
-    import math
-
     from riskloco.deploy.estimator import EstimatorConfig
+    from riskloco.deploy.runner import DeployConfig
 
-    safety = SafetyConfig(
-        ramp_s=ramp_s,
-        watchdog_s=watchdog_ms / 1000.0,
-        max_tilt_rad=math.radians(max_tilt_deg),
-        damping_kd=damping_kd,
-    )
+    paths = _policy_paths(policy, interface, family, select)
+    safety = _safety_config(ramp_s, watchdog_ms, max_tilt_deg, damping_kd)
     cfg = DeployConfig(
         interface=interface,
         domain_id=domain_id,
@@ -156,6 +140,59 @@ def deploy(
         release_sport_mode=release_sport_mode,
         dry_run=dry_run,
     )
+    _run_deploy(cfg, paths, kp, kd, select, block_steps)
+
+
+def _policy_paths(
+    policy: str | None, interface: str | None, family: tuple[str, ...], select: str | None
+) -> list[str]:
+    """The policy files to deploy (POLICY, or the family), after the checks of the flags
+    that name them and the interface; ValueError naming what is wrong."""
+    if interface is None:
+        raise ValueError(
+            "--interface is required: the network interface wired to the Go2 (e.g. eth0, "
+            "see `ip addr`: the one on 192.168.123.x), or lo for `riskloco sim-bridge`"
+        )
+    paths = list(family) if family else ([policy] if policy is not None else [])
+    if policy is not None and family:
+        raise ValueError("give either POLICY or --family, not both")
+    if not paths:
+        raise ValueError("no policy given: pass POLICY (.pt or .onnx) or --family P1 P2 ...")
+    if len(paths) > 1 and select is None:
+        raise ValueError("--family with several policies needs --select (e.g. eb-ucb)")
+    return paths
+
+
+def _safety_config(
+    ramp_s: float, watchdog_ms: float, max_tilt_deg: float, damping_kd: float
+) -> SafetyConfig:
+    """The safety layer's limits from the command line's units (ms, degrees)."""
+    import math
+
+    from riskloco.deploy.safety import SafetyConfig
+
+    if not 0 < watchdog_ms <= 500:
+        raise ValueError(f"watchdog_ms must lie in (0, 500], got {watchdog_ms}")
+    return SafetyConfig(
+        ramp_s=ramp_s,
+        watchdog_s=watchdog_ms / 1000.0,
+        max_tilt_rad=math.radians(max_tilt_deg),
+        damping_kd=damping_kd,
+    )
+
+
+def _run_deploy(
+    cfg: DeployConfig,
+    paths: list[str],
+    kp: float | None,
+    kd: float | None,
+    select: str | None,
+    block_steps: int,
+) -> None:
+    """Load the policies, run the deploy, print its summary (JSON); RuntimeError when it
+    stopped in damping for another reason than :data:`~riskloco.deploy.runner.OK_OUTCOMES`."""
+    from riskloco.deploy.runner import OK_OUTCOMES, Deployer, load_deploy_policy
+
     policies = [load_deploy_policy(p, kp=kp, kd=kd) for p in paths]
     _logging()
     dep = Deployer(cfg, policies, select=select, block_steps=block_steps)

@@ -343,27 +343,7 @@ class VelocityEstimator:
             pb = [R[0][i] * vw[0] + R[1][i] * vw[1] + R[2][i] * vw[2] for i in range(3)]
             used = [False] * 4
             if legs_b is not None:
-                r1 = cfg.leg_noise**2
-                limit = cfg.gate + 3.0 * math.sqrt(self.p + r1)
-                stance = [k for k in range(4) if contact[k]]
-                ok = [
-                    k
-                    for k in stance
-                    if math.dist(legs_b[k], pb) <= limit  # a slipping foot fails this
-                ]
-                self.gated += len(stance) - len(ok)
-                if not ok:  # every stance foot off the prediction: trust the feet
-                    ok = stance
-                m = len(ok)
-                zb = [sum(legs_b[k][i] for k in ok) / m for i in range(3)]
-                gain = self.p / (self.p + r1 / m)
-                innov = [zb[i] - pb[i] for i in range(3)]
-                for i in range(3):  # v_w += K R (z_b - R^T v_w)
-                    vw[i] += gain * (R[i][0] * innov[0] + R[i][1] * innov[1] + R[i][2] * innov[2])
-                    pb[i] += gain * innov[i]
-                self.p = (1.0 - gain) * self.p
-                for k in ok:
-                    used[k] = True
+                self._correct(legs_b, contact, R, vw, pb, used)
             else:
                 self.flight_updates += 1
             self.v_b = pb
@@ -371,6 +351,41 @@ class VelocityEstimator:
             self.used = used
             self.updates += 1
             return np.array(pb)
+
+    def _correct(
+        self,
+        legs_b: Any,
+        contact: list[bool],
+        R: tuple[tuple[float, float, float], ...],
+        vw: list[float],
+        pb: list[float],
+        used: list[bool],
+    ) -> None:
+        """The update with the stance legs' velocities ``legs_b`` (base frame), the lock
+        held: the feet within the gate of the prediction ``pb`` (all stance feet when none
+        is) correct ``vw`` and ``pb`` in place and are marked in ``used``."""
+        cfg = self.cfg
+        r1 = cfg.leg_noise**2
+        limit = cfg.gate + 3.0 * math.sqrt(self.p + r1)
+        stance = [k for k in range(4) if contact[k]]
+        ok = [
+            k
+            for k in stance
+            if math.dist(legs_b[k], pb) <= limit  # a slipping foot fails this
+        ]
+        self.gated += len(stance) - len(ok)
+        if not ok:  # every stance foot off the prediction: trust the feet
+            ok = stance
+        m = len(ok)
+        zb = [sum(legs_b[k][i] for k in ok) / m for i in range(3)]
+        gain = self.p / (self.p + r1 / m)
+        innov = [zb[i] - pb[i] for i in range(3)]
+        for i in range(3):  # v_w += K R (z_b - R^T v_w)
+            vw[i] += gain * (R[i][0] * innov[0] + R[i][1] * innov[1] + R[i][2] * innov[2])
+            pb[i] += gain * innov[i]
+        self.p = (1.0 - gain) * self.p
+        for k in ok:
+            used[k] = True
 
     def update_state(self, state: Any, t: float | None = None) -> np.ndarray:
         """:meth:`update` from a :class:`riskloco.deploy.sdk.Go2State` (time: its arrival

@@ -110,8 +110,6 @@ def simulate(
     from riskloco.deploy.loopback import tracking_metrics
     from riskloco.deploy.robot import MODEL_FROM_SDK, PolicyController, RobotState
     from riskloco.deploy.runner import load_deploy_policy, projected_gravity
-    from riskloco.robots.go2 import INIT_BASE_HEIGHT
-    from riskloco.sim import BatchSim, SceneConfig, SimConfig
 
     torch.set_num_threads(1)
     estimators = dict(variants() if estimators is None else estimators)
@@ -119,15 +117,7 @@ def simulate(
         raise ValueError(f"feed must be 'true' or one of {list(estimators)}, got {feed!r}")
     lp = load_deploy_policy(policy)
     dt = 0.005
-    sim = BatchSim(
-        SimConfig(variant=variant, scene=SceneConfig(kind=scene), dt=dt, decimation=1, nthread=1),
-        num_worlds=1,
-        seed=0,
-    )
-    qpos = sim.default_qpos.clone()[None]
-    qpos[0, 2] = INIT_BASE_HEIGHT if scene == "plane" else float(sim.spawn_height(qpos[:, :2])[0])
-    sim.reset_worlds(torch.tensor([0]), qpos.float(), torch.zeros(1, 18))
-    sim.set_pd_gains(torch.full((1, 12), lp.kp), torch.full((1, 12), lp.kd))
+    sim = _standing_sim(variant, scene, dt, lp.kp, lp.kd)
     frame = sim.frame()
     kin = Go2LegKinematics()
     ests = {k: VelocityEstimator(c, kin) for k, c in estimators.items()}
@@ -145,13 +135,7 @@ def simulate(
     for k in range(steps):
         s = go2_sensors(frame, prev_vw, dt)
         prev_vw = s["v_w"]
-        q, dq, quat, gyro, acc = s["q"], s["dq"], s["quat"], s["gyro"], s["accel"]
-        if noise is not None:
-            q = q + rng.normal(0, noise.q_std, 12)
-            dq = dq + rng.normal(0, noise.dq_std, 12)
-            gyro = gyro + rng.normal(0, noise.gyro_std, 3)
-            acc = acc + bias + rng.normal(0, noise.accel_std, 3)
-            quat = _mat_to_quat(quat_to_matrix(quat) @ tilt)
+        q, dq, quat, gyro, acc = _sensed(s, noise, rng, bias, tilt)
         t = k * dt
         for name, e in ests.items():
             t0 = time.perf_counter()
@@ -179,15 +163,60 @@ def simulate(
     }
     for name in ests:
         err = np.array(est_v[name])[sel] - true_v[sel]
-        out["estimators"][name] = {
-            "rms_xy": float(np.sqrt(np.mean(err[:, :2] ** 2))),
-            "rms_z": float(np.sqrt(np.mean(err[:, 2] ** 2))),
-            "rms": np.sqrt(np.mean(err**2, axis=0)).tolist(),
-            "mean_err": err.mean(axis=0).tolist(),
-            "us_per_update": spent[name] / steps * 1e6,
-            "gated_feet": ests[name].gated,
-        }
+        out["estimators"][name] = _errors(err, spent[name] / steps, ests[name].gated)
     return out
+
+
+def _standing_sim(variant: str, scene: str, dt: float, kp: float, kd: float) -> Any:
+    """One Go2 world (physics step ``dt``, one step per control step) standing in its spawn
+    pose on ``scene``, with the policy's PD gains."""
+    import torch
+
+    from riskloco.robots.go2 import INIT_BASE_HEIGHT
+    from riskloco.sim import BatchSim, SceneConfig, SimConfig
+
+    sim = BatchSim(
+        SimConfig(variant=variant, scene=SceneConfig(kind=scene), dt=dt, decimation=1, nthread=1),
+        num_worlds=1,
+        seed=0,
+    )
+    qpos = sim.default_qpos.clone()[None]
+    qpos[0, 2] = INIT_BASE_HEIGHT if scene == "plane" else float(sim.spawn_height(qpos[:, :2])[0])
+    sim.reset_worlds(torch.tensor([0]), qpos.float(), torch.zeros(1, 18))
+    sim.set_pd_gains(torch.full((1, 12), kp), torch.full((1, 12), kd))
+    return sim
+
+
+def _sensed(
+    s: dict[str, Any],
+    noise: SensorNoise | None,
+    rng: np.random.Generator | None,
+    bias: np.ndarray,
+    tilt: np.ndarray,
+) -> tuple[np.ndarray, ...]:
+    """``(q, dq, quat, gyro, accel)`` of a :func:`riskloco.deploy.bridge.go2_sensors`
+    sample, with ``noise`` (drawn from ``rng`` in that order; none without it)."""
+    q, dq, quat, gyro, acc = s["q"], s["dq"], s["quat"], s["gyro"], s["accel"]
+    if noise is not None:
+        q = q + rng.normal(0, noise.q_std, 12)
+        dq = dq + rng.normal(0, noise.dq_std, 12)
+        gyro = gyro + rng.normal(0, noise.gyro_std, 3)
+        acc = acc + bias + rng.normal(0, noise.accel_std, 3)
+        quat = _mat_to_quat(quat_to_matrix(quat) @ tilt)
+    return q, dq, quat, gyro, acc
+
+
+def _errors(err: np.ndarray, s_per_update: float, gated: int) -> dict[str, Any]:
+    """One estimator's errors ``err[T, 3]`` against the true velocity: RMS in xy, z and per
+    axis, the mean; its time per update (us) and its gated feet."""
+    return {
+        "rms_xy": float(np.sqrt(np.mean(err[:, :2] ** 2))),
+        "rms_z": float(np.sqrt(np.mean(err[:, 2] ** 2))),
+        "rms": np.sqrt(np.mean(err**2, axis=0)).tolist(),
+        "mean_err": err.mean(axis=0).tolist(),
+        "us_per_update": s_per_update * 1e6,
+        "gated_feet": gated,
+    }
 
 
 HARSH = SensorNoise(accel_std=2.0, accel_bias=0.3, dq_std=0.3, tilt_deg=3.0, seed=1)

@@ -248,11 +248,22 @@ def run_loopback(
         dep = json.loads((workdir / "deploy.out").read_text())
     except (OSError, ValueError):
         dep = {}
+    metrics = _loopback_metrics(events, bridge.record, workdir / "deploy.npz", vx)
+    return LoopbackRun(domain_id, proc.returncode, metrics, dep, bridge.summary(), events, workdir)
+
+
+def _loopback_metrics(
+    events: list[dict[str, Any]], bridge_record: Path, deploy_record: Path, vx: float
+) -> dict[str, float]:
+    """The walk's tracking metrics on the bridge's true base velocity from the deploy's
+    ``policy_start`` to its damping, the bridge's counters and, with the deploy's record,
+    :func:`velocity_errors` (empty before the policy started or without the bridge's
+    record)."""
     metrics: dict[str, float] = {}
     starts = [e for e in events if e["event"] == "policy_start"]
     damp = [e for e in events if e["event"] == "damping"]
-    if starts and bridge.record.is_file():
-        rec = np.load(bridge.record)
+    if starts and bridge_record.is_file():
+        rec = np.load(bridge_record)
         t0 = starts[0]["t"]
         t1 = damp[0]["t"] if damp else float("inf")
         sel = (rec["wall"] >= t0) & (rec["wall"] < t1)
@@ -260,9 +271,9 @@ def run_loopback(
         metrics["walk_s"] = float(min(t1, rec["wall"][-1]) - t0)
         metrics["bridge_crc_errors"] = int(rec["crc_errors"])
         metrics["bridge_commands_applied"] = int(rec["commands_applied"])
-        if (workdir / "deploy.npz").is_file():
-            metrics.update(velocity_errors(workdir / "deploy.npz", bridge.record))
-    return LoopbackRun(domain_id, proc.returncode, metrics, dep, bridge.summary(), events, workdir)
+        if deploy_record.is_file():
+            metrics.update(velocity_errors(deploy_record, bridge_record))
+    return metrics
 
 
 def velocity_errors(deploy_record: str | Path, bridge_record: str | Path) -> dict[str, float]:

@@ -56,7 +56,7 @@ import signal
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -66,13 +66,19 @@ from riskloco.deploy.operator import JoystickCommand, Keyboard, RemoteInput
 from riskloco.deploy.robot import OnnxPolicy, PolicyController, RobotState
 from riskloco.deploy.safety import SDK_HOME_POS, EventLog, SafetyConfig, SafetyLayer, tilt_from_quat
 
+if TYPE_CHECKING:
+    from riskloco.bandit.selector import BlockSchedule
+
 __all__ = [
     "DeployConfig",
     "DeployRefused",
     "LoadedPolicy",
     "load_deploy_policy",
+    "go2_policy_sizes",
     "JoystickCommand",
     "HardwareReward",
+    "RobotSignals",
+    "RobotFrame",
     "Deployer",
     "projected_gravity",
     "sport_velocity_body",
@@ -209,12 +215,21 @@ class DeployConfig:
 class LoadedPolicy:
     """A policy with what deploying it needs."""
 
-    policy: Any  # obs[1, 48] float32 -> actions[1, 12]
+    policy: Any  # obs[1, num_obs] float32 -> actions[1, num_actions] (go2_policy_sizes)
     name: str
     kp: float
     kd: float
     action_scale: float
     clip_actions: float
+
+
+def go2_policy_sizes() -> tuple[str, int, int]:
+    """``(env_id, num_obs, num_actions)`` the Go2 env declares
+    (:class:`riskloco.envs.velocity.VelocityEnv`): what a deployed policy must map."""
+    from riskloco.envs import GO2_ENV_ID
+    from riskloco.envs.velocity import VelocityEnv
+
+    return GO2_ENV_ID, int(VelocityEnv.num_obs), int(VelocityEnv.num_actions)
 
 
 def load_deploy_policy(
@@ -225,39 +240,17 @@ def load_deploy_policy(
 ) -> LoadedPolicy:
     """A checkpoint (``.pt``: gains, action scale and clip from its training config) or an
     exported ONNX file (``.onnx``: the training defaults kp 25, kd 0.5, scale 0.25 unless
-    given). Raises ValueError for a missing file, another suffix, or a policy that is not
-    48 observations -> 12 actions."""
+    given). Raises ValueError for a missing file, another suffix, or a policy that does not
+    fit the Go2 env (:func:`riskloco.rl.checkpoint.check_policy_fits` with
+    :func:`go2_policy_sizes`)."""
     p = Path(path)
     if not p.is_file():
         raise ValueError(f"policy file not found: {p}")
     suffix = p.suffix.lower()
     if suffix == ".onnx":
-        pol = OnnxPolicy(p)
-        shape = pol.session.get_inputs()[0].shape
-        out = pol.session.get_outputs()[0].shape
-        if shape[-1] != 48 or out[-1] != 12:
-            raise ValueError(f"{p}: ONNX policy maps {shape} -> {out}; the Go2 needs 48 -> 12")
-        d = {"kp": 25.0, "kd": 0.5, "action_scale": 0.25, "clip_actions": 100.0}
-        name = p.stem
+        pol, d, name = _load_onnx(p)
     elif suffix == ".pt":
-        from riskloco.rl.checkpoint import load_policy
-
-        pol = load_policy(p)
-        spec = pol.env_spec
-        if spec.get("num_obs") != 48 or spec.get("num_actions") != 12:
-            raise ValueError(
-                f"{p}: policy maps {spec.get('num_obs')} -> {spec.get('num_actions')} "
-                "(env {spec.get('env_id')}); the Go2 needs 48 -> 12"
-            )
-        ec = spec.get("env_config") or {}
-        sim = ec.get("sim") or {}
-        d = {
-            "kp": float(sim.get("kp", 25.0)),
-            "kd": float(sim.get("kd", 0.5)),
-            "action_scale": float(ec.get("action_scale", 0.25)),
-            "clip_actions": float(ec.get("clip_actions", 100.0)),
-        }
-        name = pol.name or p.stem
+        pol, d, name = _load_checkpoint(p)
     else:
         raise ValueError(f"policy must be an .onnx or .pt file, got {p.name!r}")
     if kp is not None:
@@ -272,6 +265,36 @@ def load_deploy_policy(
             "0 < kp <= 100, 0 <= kd <= 10, 0 < action_scale <= 1"
         )
     return LoadedPolicy(pol, name, **d)
+
+
+def _load_onnx(p: Path) -> tuple[Any, dict[str, float], str]:
+    """An exported policy, its sizes read from the ONNX graph's input and output shapes."""
+    from riskloco.rl.checkpoint import check_policy_fits
+
+    pol = OnnxPolicy(p)
+    shape = pol.session.get_inputs()[0].shape
+    out = pol.session.get_outputs()[0].shape
+    spec = {"num_obs": shape[-1], "num_actions": out[-1]}
+    check_policy_fits(spec, p, *go2_policy_sizes(), command="deploy", kind="ONNX policy")
+    d = {"kp": 25.0, "kd": 0.5, "action_scale": 0.25, "clip_actions": 100.0}
+    return pol, d, p.stem
+
+
+def _load_checkpoint(p: Path) -> tuple[Any, dict[str, float], str]:
+    """A checkpoint's policy, with the gains, action scale and clip of its training env."""
+    from riskloco.rl.checkpoint import check_policy_fits, load_policy
+
+    pol = load_policy(p)
+    check_policy_fits(pol, p, *go2_policy_sizes(), command="deploy")
+    ec = pol.env_spec.get("env_config") or {}
+    sim = ec.get("sim") or {}
+    d = {
+        "kp": float(sim.get("kp", 25.0)),
+        "kd": float(sim.get("kd", 0.5)),
+        "action_scale": float(ec.get("action_scale", 0.25)),
+        "clip_actions": float(ec.get("clip_actions", 100.0)),
+    }
+    return pol, d, pol.name or p.stem
 
 
 # ------------------------------------------------------------------------------ state
@@ -302,39 +325,109 @@ def sport_velocity_body(msg: Any, frame: str = "world") -> np.ndarray:
     return R.T @ v
 
 
+@dataclass(frozen=True)
+class RobotFrame:
+    """The part of :class:`riskloco.sim.SimFrame` the reward terms read, from the robot's
+    signals (one world: ``[1, ...]`` float64 tensors): ``base_lin_vel_b[1,3]`` (the velocity
+    source), ``base_ang_vel_b[1,3]`` (the IMU gyro), ``projected_gravity_b[1,3]`` (from the
+    IMU quaternion), ``joint_torque_sq[1,12]`` (the motors' ``tau_est`` squared)."""
+
+    base_lin_vel_b: Any
+    base_ang_vel_b: Any
+    projected_gravity_b: Any
+    joint_torque_sq: Any
+
+
+@dataclass(frozen=True)
+class RobotSignals:
+    """One control step of a robot as the env's reward terms
+    (:mod:`riskloco.envs.mdp.rewards`) see an env: the attributes of
+    :class:`riskloco.envs.velocity.VelocityEnv` they read that a Go2 can measure, for one
+    world. ``commands[1,3]``, ``actions[1,12]`` (the policy's last action),
+    ``last_actions[1,12]`` (the one before), ``frame`` (:class:`RobotFrame`). What the robot
+    cannot measure (``joint_acc``, ``feet_first_contact``, ``feet_last_air_time``) is
+    absent, so a term that reads it fails loudly instead of scoring a made-up value."""
+
+    commands: Any
+    actions: Any
+    last_actions: Any
+    frame: RobotFrame
+
+    @classmethod
+    def from_robot(
+        cls,
+        cmd: np.ndarray,
+        v_b: np.ndarray,
+        gyro: np.ndarray,
+        grav: np.ndarray,
+        action: np.ndarray,
+        last_action: np.ndarray,
+        tau_est: np.ndarray,
+    ) -> RobotSignals:
+        """From the deploy loop's numpy signals: the command (vx, vy, yaw rate), the base
+        velocity [3], gyro [3], projected gravity [3], the action and the one before [12],
+        the motors' torque estimate [12]."""
+        import torch
+
+        def row(x: Any) -> Any:
+            return torch.as_tensor(np.asarray(x, np.float64).reshape(1, -1))
+
+        tau = np.asarray(tau_est, np.float64)
+        frame = RobotFrame(row(v_b), row(gyro), row(grav), row(tau**2))
+        return cls(row(cmd), row(action), row(last_action), frame)
+
+
 class HardwareReward:
-    """The training reward's terms that a Go2 can measure, with the training's weights
-    (:class:`riskloco.envs.config.RewardsConfig`), per control step, times ``dt``:
+    """The training reward scored on the robot: the env's own reward terms
+    (:func:`riskloco.envs.mdp.terms.reward_terms` of a
+    :class:`riskloco.envs.config.RewardsConfig`, their functions, weights and parameters) fed
+    :class:`RobotSignals`, per control step, ``sum_k weight_k * term_k * dt``, clipped at
+    >= 0 when the config says so (as in training).
 
-    * ``track_lin_vel_xy``: exp(-||cmd_xy - v_xy||^2 / sigma), v from the velocity source;
-    * ``track_ang_vel_z``: exp(-(cmd_yaw - gyro_z)^2 / sigma);
-    * ``ang_vel_xy_l2``: ||gyro_xy||^2;
-    * ``flat_orientation_l2``: ||projected gravity_xy||^2 (IMU);
-    * ``action_rate_l2``: ||a_t - a_{t-1}||^2;
-    * ``joint_torques_l2``: ||tau_est||^2 (the motors' estimate, at the tick; training uses
-      the mean over the physics substeps of the simulated torque).
+    Every declared term is in one of two explicit lists, and a term in neither refuses the
+    construction (a new env term must be placed):
 
-    Left out, and so the difference from the training reward: ``lin_vel_z_l2`` (the
-    on-board estimate's vertical velocity is not trusted), ``joint_acc_l2`` (50 Hz
-    differences of joint velocity are noise), ``feet_air_time`` (touchdowns would need a
-    calibrated foot-force threshold). The step total is clipped at >= 0 as in training.
+    * :data:`SIGNALS`: scored, and the robot signal behind each;
+    * :data:`LEFT_OUT`: not scored, and why (the difference from the training reward).
     """
 
-    TERMS = (
-        "track_lin_vel_xy",
-        "track_ang_vel_z",
-        "ang_vel_xy_l2",
-        "flat_orientation_l2",
-        "action_rate_l2",
-        "joint_torques_l2",
-    )
+    SIGNALS: dict[str, str] = {
+        "track_lin_vel_xy": "the velocity source's v_b (xy) against the command",
+        "track_ang_vel_z": "the IMU gyro (z) against the command's yaw rate",
+        "ang_vel_xy_l2": "the IMU gyro (xy)",
+        "flat_orientation_l2": "the projected gravity from the IMU quaternion (xy)",
+        "action_rate_l2": "the policy's last two actions",
+        "joint_torques_l2": "the motors' tau_est at the tick (training: the mean over the "
+        "physics substeps of the simulated torque squared)",
+    }
+    """Terms scored on the robot -> the signal they read (in the order they are summed)."""
+
+    LEFT_OUT: dict[str, str] = {
+        "lin_vel_z_l2": "the on-board estimate's vertical velocity is not trusted",
+        "joint_acc_l2": "50 Hz differences of joint velocity are noise",
+        "feet_air_time": "touchdowns would need a calibrated foot-force threshold",
+    }
+    """Terms the robot cannot score -> why."""
+
+    TERMS = tuple(SIGNALS)
 
     def __init__(self, dt: float, rewards: Any = None):
         from riskloco.envs.config import RewardsConfig
+        from riskloco.envs.mdp.terms import reward_terms
 
         self.cfg = rewards or RewardsConfig()
         self.dt = float(dt)
-        self.w = {t: float(getattr(self.cfg, t)) for t in self.TERMS}
+        declared = {t.name: t for t in reward_terms(self.cfg)}
+        unplaced = set(declared) - set(self.SIGNALS) - set(self.LEFT_OUT)
+        unknown = (set(self.SIGNALS) | set(self.LEFT_OUT)) - set(declared)
+        if unplaced or unknown:
+            raise ValueError(
+                f"HardwareReward's term lists do not match {type(self.cfg).__name__}: "
+                f"declared but in neither SIGNALS nor LEFT_OUT: {sorted(unplaced)}; listed but "
+                f"not declared: {sorted(unknown)}"
+            )
+        self.term = {k: declared[k] for k in self.TERMS}
+        self.w = {k: t.weight for k, t in self.term.items()}
 
     def terms(
         self,
@@ -346,18 +439,14 @@ class HardwareReward:
         last_action: np.ndarray,
         tau_est: np.ndarray,
     ) -> dict[str, float]:
-        sig = self.cfg.tracking_sigma
-        return {
-            "track_lin_vel_xy": math.exp(-float(np.sum((cmd[:2] - v_b[:2]) ** 2)) / sig),
-            "track_ang_vel_z": math.exp(-float((cmd[2] - gyro[2]) ** 2) / sig),
-            "ang_vel_xy_l2": float(np.sum(gyro[:2] ** 2)),
-            "flat_orientation_l2": float(np.sum(grav[:2] ** 2)),
-            "action_rate_l2": float(np.sum((action - last_action) ** 2)),
-            "joint_torques_l2": float(np.sum(tau_est**2)),
-        }
+        """Each scored term's unweighted value for one step (the signals as
+        :meth:`RobotSignals.from_robot` takes them)."""
+        env = RobotSignals.from_robot(cmd, v_b, gyro, grav, action, last_action, tau_est)
+        return {k: float(t.func(env, **t.params)[0]) for k, t in self.term.items()}
 
-    def __call__(self, **kw: Any) -> float:
-        t = self.terms(**kw)
+    def __call__(self, **signals: np.ndarray) -> float:
+        """The step's reward: the weighted sum of :meth:`terms` times ``dt``."""
+        t = self.terms(**signals)
         r = sum(self.w[k] * v for k, v in t.items()) * self.dt
         return max(r, 0.0) if self.cfg.clip_negative_total else r
 
@@ -388,6 +477,31 @@ class _Stop(KeyboardInterrupt):
         self.name = name
 
 
+@dataclass
+class _Tick:
+    """One control tick, filled in by the loop's steps in turn: the state's time and arrival
+    and the state (:meth:`Deployer._state_step`), the command, the velocities, the policy's
+    observation, action and joint targets."""
+
+    now: float
+    arrival: float
+    state: Any  # sdk.Go2State
+    command: np.ndarray | None = None
+    v_est: np.ndarray | None = None
+    v_sport: np.ndarray = field(default_factory=lambda: np.full(3, np.nan))
+    target: np.ndarray | None = None
+    action: np.ndarray | None = None
+    obs_row: np.ndarray | None = None
+
+
+_STOP = "stop"
+"""A loop step's answer: damping began (its first command sent); the loop ends."""
+_AGAIN = "again"
+"""A loop step's answer: no new state yet (the watchdog not tripped); wait again."""
+_SKIP = "skip"
+"""A loop step's answer: the safety layer refused the state; the next tick."""
+
+
 class Deployer:
     """Runs :class:`DeployConfig` with one policy, or a family under a bandit."""
 
@@ -411,8 +525,16 @@ class Deployer:
                     f"kp={p0.kp}, kd={p0.kd}, scale={p0.action_scale}; {p.name} has kp={p.kp}, "
                     f"kd={p.kd}, scale={p.action_scale}"
                 )
-        if select is not None and not (isinstance(block_steps, int) and block_steps >= 1):
-            raise ValueError(f"block_steps must be an integer >= 1, got {block_steps!r}")
+        self.bandit = None
+        self.schedule: BlockSchedule | None = None
+        if select is not None:
+            from riskloco import bandit as bandit_mod
+            from riskloco.bandit.selector import BlockSchedule, check_block_steps
+
+            check_block_steps(block_steps)
+            self.bandit = bandit_mod.make(select, len(policies))
+            self.schedule = BlockSchedule(self.bandit, block_steps)
+            self.select_name = select
         self.cfg = cfg
         self.policies = policies
         self.controllers = [
@@ -422,12 +544,7 @@ class Deployer:
         self.safety = SafetyLayer(p0.kp, p0.kd, cfg.safety, self.events)
         self.period = 1.0 / cfg.rate_hz
         self.block_steps = int(block_steps)
-        self.bandit = None
-        if select is not None:
-            from riskloco import bandit as bandit_mod
-
-            self.bandit = bandit_mod.make(select, len(policies))
-            self.select_name = select
+        _, self.num_obs, self.num_actions = go2_policy_sizes()
         self.reward = HardwareReward(self.period)
         self.joystick = JoystickCommand(cfg.joystick_max) if cfg.joystick else None
         self.remote = RemoteInput()
@@ -457,6 +574,9 @@ class Deployer:
         self._last_state: Any = None
         self._next_status = float("-inf")
         self._policy_go_by: str | None = None
+        self._stand_end: float | None = None  # when the stand may end (set as it begins)
+        self._walk_end: float | None = None  # when the policy's run ends (duration_s)
+        self._prev_action = np.zeros(self.num_actions, np.float32)  # the action before
 
     # ------------------------------------------------------------------ DDS
 
@@ -572,6 +692,15 @@ class Deployer:
         stop once anything was sent. Returns a summary. A failed check raises
         :class:`DeployRefused`; after damping an exception is re-raised, and a stop signal
         raises KeyboardInterrupt (the CLI exits 130)."""
+        self._announce()
+        _quiet_runtime()
+        self.events("scheduler", policy=sdk.set_realtime_priority(self.cfg.rt_priority))
+        error = self._run_guarded()
+        return self._finish(error)
+
+    def _announce(self) -> None:
+        """The ``start`` event (the config and the policies), and a warning for ``yes`` on
+        a robot's interface."""
         cfg = self.cfg
         self.events(
             "start",
@@ -589,8 +718,11 @@ class Deployer:
                 message="--yes on a robot's interface: the ramp and the policy start without "
                 "the operator's go; the stops (remote B, any key, Ctrl-C) stay",
             )
-        _quiet_runtime()
-        self.events("scheduler", policy=sdk.set_realtime_priority(cfg.rt_priority))
+
+    def _run_guarded(self) -> BaseException | None:
+        """The run's phases under the stop signals; any way out damps (if anything was sent)
+        and holds the damping. Returns the error that ended the run (None: none)."""
+        cfg = self.cfg
         old: dict[int, Any] = {}
         error: BaseException | None = None
         try:
@@ -634,6 +766,11 @@ class Deployer:
                 signal.signal(sig, handler)
             if self.keyboard is not None:
                 self.keyboard.close()
+        return error
+
+    def _finish(self, error: BaseException | None) -> dict[str, Any]:
+        """The signals ignored during the hold, the summary (``stop`` event), the record,
+        the DDS participant closed; then ``error`` raised, or the summary returned."""
         for name, t in self._late_signals:
             self.events(
                 "signal_ignored", signal=name, mono_at=t,
@@ -1009,153 +1146,218 @@ class Deployer:
             time.sleep(min(left, 0.005))
 
     def _loop(self) -> None:
-        cfg, safety = self.cfg, self.safety
+        """The control loop: every tick runs the pipeline state (:meth:`_state_step`),
+        command (:meth:`_command_step`), then while the safety layer runs: velocity and
+        policy (:meth:`_policy_step`), and safety (:meth:`_safety_step`), until damping or
+        the end of the run."""
         t_next = time.perf_counter()
-        walk_end: float | None = None
-        stand_end: float | None = None
-        ctrl = self.controllers[self.arm]
-        block_ret, block_n = 0.0, 0
-        last_action = np.zeros(12, np.float32)
         while True:
             self._sleep_until(t_next)
-            if safety.state == "damping":
+            if self.safety.state == "damping":
                 return
-            # the first state that arrives after the tick's time
-            _, arrival, seq_now = self.low.latest()
-            if not self.low.wait_newer(seq_now, arrival + cfg.safety.watchdog_s):
-                if safety.check_watchdog(time.perf_counter()):
-                    self._send(safety.command(time.perf_counter()))
-                    return
+            tick = self._state_step()
+            if tick is _STOP:
+                return
+            if tick is _AGAIN:
                 continue
-            msg, arrival, seq = self.low.latest()
-            state = sdk.lowstate_to_state(msg, arrival)
-            self._fed_seq, self._last_state = seq, state
-            now = time.perf_counter()
-            if not safety.observe(now, state):
+            if tick is _SKIP:
                 t_next += self.period
                 continue
-            if safety.state == "damping":  # tilt
-                self._send(safety.command(now))
+            tick.command = self._command_step(tick.now)
+            tick.v_est = self.estimator.velocity_b()
+            if self.safety.state == "running" and not self._policy_step(tick):
                 return
-            if self._check_stop(now):
+            self._safety_step(tick)
+            if self._walk_over(tick.now):
                 return
-            # the command
-            if self.joystick is not None:
-                rs, age, _ = self.remote.sticks(now)
-                command, _ = self.joystick(rs, age)
-            else:
-                command = np.asarray(cfg.command, np.float64)
-            target = None
-            action = None
-            obs_row = None
-            v_est = self.estimator.velocity_b()
-            v_sport = np.full(3, np.nan)
-            if safety.state == "running":
-                if stand_end is None:
-                    stand_end = now + cfg.stand_s
-                    self.events(
-                        "waiting_for_go",
-                        phase="policy",
-                        prompt="standing: press A on the remote or Enter here to start the "
-                        "policy (B or any other key: damping)",
-                        at_least_s=cfg.stand_s,
-                    )
-                    self.remote.take_pressed()
-                    if self.keyboard is not None:
-                        self.keyboard.clear_go()
-                if self.policy_started_at is not None or self._policy_go(now, stand_end):
-                    v_b, v_est, v_sport = self._velocity(now)
-                    if v_b is None:  # damping: the source stopped
-                        self._send(safety.command(now))
-                        return
-                    rs = RobotState(
-                        base_lin_vel_b=v_b,
-                        base_ang_vel_b=state.gyro,
-                        projected_gravity_b=projected_gravity(state.quat),
-                        joint_pos=state.q,
-                        joint_vel=state.dq,
-                    )
-                    if self.policy_started_at is None:
-                        self.policy_started_at = now
-                        walk_end = None if cfg.duration_s is None else now + cfg.duration_s
-                        self.events(
-                            "policy_start",
-                            policy=self.policies[self.arm].name,
-                            velocity_source=self.source,
-                        )
-                        if self.bandit is not None:
-                            self.arm = self._select()
-                            ctrl = self.controllers[self.arm]
-                    elif self.bandit is not None:
-                        block_ret += self.reward(
-                            cmd=command,
-                            v_b=v_b,
-                            gyro=state.gyro,
-                            grav=rs.projected_gravity_b,
-                            action=ctrl.last_action.astype(np.float64),
-                            last_action=last_action.astype(np.float64),
-                            tau_est=state.tau_est,
-                        )
-                        block_n += 1
-                        if block_n >= self.block_steps:
-                            self._end_block(block_ret, block_n)
-                            block_ret, block_n = 0.0, 0
-                            prev = ctrl
-                            self.arm = self._select()
-                            ctrl = self.controllers[self.arm]
-                            ctrl.last_action = prev.last_action.copy()
-                    last_action = ctrl.last_action.copy()
-                    obs_row = ctrl.observation(rs, command)[0]
-                    target = ctrl(rs, command)
-                    action = ctrl.last_action.copy()
-                else:
-                    target = SDK_HOME_POS
-            cmd = safety.command(now, target)
-            if cmd is not None:
-                t_out = self._send(cmd)
-                self.latencies.append(t_out - arrival)
-                self._rows.append(
-                    {
-                        "t": now,
-                        "arrival": arrival,
-                        "sent": t_out,
-                        "state": cmd.state,
-                        "command": command,
-                        "obs": obs_row,
-                        "action": action,
-                        "target": cmd.q,
-                        "arm": self.arm,
-                        "v_est": v_est,
-                        "v_sport": v_sport,
-                        "source": self.source if obs_row is not None else "",
-                        "foot_force": state.foot_force,
-                    }
-                )
-            if walk_end is not None and now >= walk_end:
-                if self.bandit is not None and block_n:
-                    self.events("block_aborted", arm=self.arm, steps=block_n, reason="end of run")
-                safety.damp(now, "end_of_run", duration_s=cfg.duration_s)
-                return
-            t_next += self.period
-            if time.perf_counter() > t_next + self.period:
-                self.events("overrun", behind_s=time.perf_counter() - t_next)
-                t_next = time.perf_counter()
+            t_next = self._next_tick(t_next)
+
+    def _state_step(self) -> _Tick | str:
+        """The first rt/lowstate that arrives after the tick's time, through the safety
+        layer. Returns the tick, or :data:`_STOP` (damping: the watchdog, a tilt, the
+        operator's stop; its first command sent), :data:`_AGAIN` (no new state within the
+        watchdog's time, the watchdog not tripped: wait again) or :data:`_SKIP` (the safety
+        layer refused the state: the next tick)."""
+        safety = self.safety
+        _, arrival, seq_now = self.low.latest()
+        if not self.low.wait_newer(seq_now, arrival + self.cfg.safety.watchdog_s):
+            if safety.check_watchdog(time.perf_counter()):
+                self._send(safety.command(time.perf_counter()))
+                return _STOP
+            return _AGAIN
+        msg, arrival, seq = self.low.latest()
+        state = sdk.lowstate_to_state(msg, arrival)
+        self._fed_seq, self._last_state = seq, state
+        now = time.perf_counter()
+        if not safety.observe(now, state):
+            return _SKIP
+        if safety.state == "damping":  # tilt
+            self._send(safety.command(now))
+            return _STOP
+        if self._check_stop(now):
+            return _STOP
+        return _Tick(now, arrival, state)
+
+    def _command_step(self, now: float) -> np.ndarray:
+        """The velocity command (vx, vy, yaw rate): the remote's sticks with ``joystick``,
+        else ``command``."""
+        if self.joystick is not None:
+            rs, age, _ = self.remote.sticks(now)
+            command, _ = self.joystick(rs, age)
+            return command
+        return np.asarray(self.cfg.command, np.float64)
+
+    def _policy_step(self, tick: _Tick) -> bool:
+        """While the safety layer runs: the home pose until the policy's go, then the
+        velocity step, the bandit's step and the policy's joint targets (into ``tick``).
+        False when the velocity source stopped (damping, its first command sent)."""
+        now = tick.now
+        if self._stand_end is None:
+            self._start_stand(now)
+        if self.policy_started_at is None and not self._policy_go(now, self._stand_end):
+            tick.target = SDK_HOME_POS
+            return True
+        v_b = self._velocity_step(tick)
+        if v_b is None:  # damping: the source stopped
+            self._send(self.safety.command(now))
+            return False
+        st = tick.state
+        rs = RobotState(
+            base_lin_vel_b=v_b,
+            base_ang_vel_b=st.gyro,
+            projected_gravity_b=projected_gravity(st.quat),
+            joint_pos=st.q,
+            joint_vel=st.dq,
+        )
+        if self.policy_started_at is None:
+            self._start_policy(now)
+        elif self.schedule is not None:
+            self._bandit_step(tick, rs)
+        self._act(tick, rs)
+        return True
+
+    def _velocity_step(self, tick: _Tick) -> np.ndarray | None:
+        """The policy's base velocity under ``velocity_source`` (None: damping), the
+        estimator's and the sport mode's into ``tick``."""
+        v_b, tick.v_est, tick.v_sport = self._velocity(tick.now)
+        return v_b
+
+    def _start_stand(self, now: float) -> None:
+        """The stand begins: at least ``stand_s``, and the second go latched from now."""
+        self._stand_end = now + self.cfg.stand_s
+        self.events(
+            "waiting_for_go",
+            phase="policy",
+            prompt="standing: press A on the remote or Enter here to start the "
+            "policy (B or any other key: damping)",
+            at_least_s=self.cfg.stand_s,
+        )
+        self.remote.take_pressed()
+        if self.keyboard is not None:
+            self.keyboard.clear_go()
+
+    def _start_policy(self, now: float) -> None:
+        """The policy's first tick: the run's clock starts, and the bandit's first block."""
+        cfg = self.cfg
+        self.policy_started_at = now
+        self._walk_end = None if cfg.duration_s is None else now + cfg.duration_s
+        self.events(
+            "policy_start",
+            policy=self.policies[self.arm].name,
+            velocity_source=self.source,
+        )
+        if self.schedule is not None:
+            self.arm = self._select()
+
+    def _act(self, tick: _Tick, rs: RobotState) -> None:
+        """The arm's policy on the state: observation, joint targets and action into
+        ``tick``; the action before it kept for the next step's reward."""
+        ctrl = self.controllers[self.arm]
+        self._prev_action = ctrl.last_action.copy()
+        tick.obs_row = ctrl.observation(rs, tick.command)[0]
+        tick.target = ctrl(rs, tick.command)
+        tick.action = ctrl.last_action.copy()
+
+    def _safety_step(self, tick: _Tick) -> None:
+        """The safety layer's command for the tick's target (the ramp, the stand or the
+        policy's), sent and recorded."""
+        cmd = self.safety.command(tick.now, tick.target)
+        if cmd is None:
+            return
+        t_out = self._send(cmd)
+        self.latencies.append(t_out - tick.arrival)
+        self._rows.append(
+            {
+                "t": tick.now,
+                "arrival": tick.arrival,
+                "sent": t_out,
+                "state": cmd.state,
+                "command": tick.command,
+                "obs": tick.obs_row,
+                "action": tick.action,
+                "target": cmd.q,
+                "arm": self.arm,
+                "v_est": tick.v_est,
+                "v_sport": tick.v_sport,
+                "source": self.source if tick.obs_row is not None else "",
+                "foot_force": tick.state.foot_force,
+            }
+        )
+
+    def _walk_over(self, now: float) -> bool:
+        """Damping (``end_of_run``) once the policy ran ``duration_s``; True if so."""
+        if self._walk_end is None or now < self._walk_end:
+            return False
+        if self.schedule is not None and self.schedule.steps:
+            self.events(
+                "block_aborted", arm=self.arm, steps=self.schedule.steps, reason="end of run"
+            )
+        self.safety.damp(now, "end_of_run", duration_s=self.cfg.duration_s)
+        return True
+
+    def _next_tick(self, t_next: float) -> float:
+        """The next tick's time; after an overrun of more than a period, now (logged)."""
+        t_next += self.period
+        if time.perf_counter() > t_next + self.period:
+            self.events("overrun", behind_s=time.perf_counter() - t_next)
+            t_next = time.perf_counter()
+        return t_next
 
     # ------------------------------------------------------------------ bandit
 
+    def _bandit_step(self, tick: _Tick, rs: RobotState) -> None:
+        """The step's :class:`HardwareReward` into the block
+        (:class:`riskloco.bandit.selector.BlockSchedule`); at the block's end the bandit is
+        updated and picks the next arm, which starts from the last action."""
+        ctrl = self.controllers[self.arm]
+        reward = self.reward(
+            cmd=tick.command,
+            v_b=rs.base_lin_vel_b,
+            gyro=tick.state.gyro,
+            grav=rs.projected_gravity_b,
+            action=ctrl.last_action.astype(np.float64),
+            last_action=self._prev_action.astype(np.float64),
+            tau_est=tick.state.tau_est,
+        )
+        if self.schedule.add(reward):
+            self._end_block()
+            self.arm = self._select()
+            self.controllers[self.arm].last_action = ctrl.last_action.copy()
+
     def _select(self) -> int:
-        arm = int(self.bandit.select())
+        """A new block: the bandit's arm for it (logged)."""
+        arm = int(self.schedule.start())
         self.events("block_start", arm=arm, policy=self.policies[arm].name, block=len(self.blocks))
         return arm
 
-    def _end_block(self, ret: float, n: int) -> None:
-        self.bandit.update(self.arm, float(ret))
+    def _end_block(self) -> None:
+        """The block that just ended (the bandit already has its return), recorded."""
         rec = {
             "block": len(self.blocks),
             "arm": self.arm,
             "policy": self.policies[self.arm].name,
-            "return": float(ret),
-            "steps": n,
+            "return": float(self.schedule.ret),
+            "steps": self.schedule.steps,
             "counts": np.asarray(self.bandit.counts).tolist(),
         }
         self.blocks.append(rec)
@@ -1214,7 +1416,7 @@ class Deployer:
         from riskloco.io import atomic_path
 
         rows = self._rows
-        nan12 = np.full(12, np.nan)
+        nan_act = np.full(self.num_actions, np.nan)
 
         def col(k: str, fill: Any) -> np.ndarray:
             return np.array([fill if r[k] is None else r[k] for r in rows]) if rows else np.zeros(0)
@@ -1228,9 +1430,9 @@ class Deployer:
                     sent=col("sent", np.nan),
                     state=np.array([r["state"] for r in rows]),
                     command=col("command", np.zeros(3)),
-                    obs=col("obs", np.full(48, np.nan)),
-                    action=col("action", nan12),
-                    target=col("target", nan12),
+                    obs=col("obs", np.full(self.num_obs, np.nan)),
+                    action=col("action", nan_act),
+                    target=col("target", np.full(12, np.nan)),  # 12 motors
                     arm=col("arm", -1),
                     v_est=col("v_est", np.full(3, np.nan)),
                     v_sport=col("v_sport", np.full(3, np.nan)),

@@ -164,3 +164,165 @@ def test_motor_law_reaches_the_pd_actuator_exactly():
     # motors switched off give no torque, whatever the message says
     tgt, kp_e, kd_e = motor_law_to_pd(q, dq, kp, kd, tau, q_m, on=np.zeros(12, bool))
     np.testing.assert_allclose(kp_e * (tgt - q_m) - kd_e * dq_m, 0.0, atol=1e-12)
+
+
+# ------------------------------------------------------------------ the reward is the env's
+
+
+def _signals(rng: np.random.Generator) -> dict[str, np.ndarray]:
+    return {
+        "cmd": rng.normal(size=3),
+        "v_b": rng.normal(size=3),
+        "gyro": rng.normal(size=3),
+        "grav": rng.normal(size=3),
+        "action": rng.normal(size=12).astype(np.float32).astype(np.float64),
+        "last_action": rng.normal(size=12).astype(np.float32).astype(np.float64),
+        "tau_est": rng.normal(size=12) * 5.0,
+    }
+
+
+def test_hardware_reward_gives_the_hand_computed_formulas():
+    """Identical signals through the env's term functions and through the six formulas
+    written out by hand: the same numbers. torch's reductions and exp round differently
+    from numpy's and math's in the last bits (measured: at most 4e-15 relative), so
+    "the same" is rel 1e-13."""
+    from riskloco.envs.config import RewardsConfig
+
+    cfg, dt = RewardsConfig(), 0.02
+    r = HardwareReward(dt, cfg)
+    sig = cfg.tracking_sigma
+    rng = np.random.default_rng(0)
+    for _ in range(200):
+        s = _signals(rng)
+        by_hand = {
+            "track_lin_vel_xy": math.exp(-float(np.sum((s["cmd"][:2] - s["v_b"][:2]) ** 2)) / sig),
+            "track_ang_vel_z": math.exp(-float((s["cmd"][2] - s["gyro"][2]) ** 2) / sig),
+            "ang_vel_xy_l2": float(np.sum(s["gyro"][:2] ** 2)),
+            "flat_orientation_l2": float(np.sum(s["grav"][:2] ** 2)),
+            "action_rate_l2": float(np.sum((s["action"] - s["last_action"]) ** 2)),
+            "joint_torques_l2": float(np.sum(s["tau_est"] ** 2)),
+        }
+        got = r.terms(**s)
+        assert list(got) == list(by_hand)
+        for k, v in by_hand.items():
+            assert got[k] == pytest.approx(v, rel=1e-13, abs=1e-300), k
+        total = sum(getattr(cfg, k) * v for k, v in by_hand.items()) * dt
+        assert r(**s) == pytest.approx(max(total, 0.0), rel=1e-13, abs=1e-15)
+
+
+def test_hardware_reward_follows_the_env_config_and_term_functions(monkeypatch):
+    """A weight or a parameter changed on RewardsConfig, or the env's term function
+    itself, changes the deploy reward: it is the env's term, not a copy."""
+    from dataclasses import replace
+
+    import riskloco.envs.mdp.rewards as env_rewards
+    from riskloco.envs.config import RewardsConfig
+
+    s = _signals(np.random.default_rng(1))
+    s["cmd"], s["v_b"], s["gyro"][2] = np.array([0.5, 0.0, 0.2]), np.array([0.5, 0.0, 0.0]), 0.2
+    base = RewardsConfig()
+    r0 = HardwareReward(0.02, base)
+    heavier = HardwareReward(0.02, replace(base, track_lin_vel_xy=3.0))
+    assert heavier(**s) == pytest.approx(r0(**s) + 1.5 * 1.0 * 0.02)
+    off = dict(s, v_b=np.zeros(3))  # 0.5 m/s off the command: error 0.25
+    wider = HardwareReward(0.02, replace(base, tracking_sigma=1.0))
+    assert r0.terms(**off)["track_lin_vel_xy"] == pytest.approx(math.exp(-1.0))
+    assert wider.terms(**off)["track_lin_vel_xy"] == pytest.approx(math.exp(-0.25))
+    s2 = dict(s, gyro=np.array([0.3, 0.4, 0.0]))
+    lower = HardwareReward(0.02, replace(base, ang_vel_xy_l2=-1.0))
+    assert lower.terms(**s2)["ang_vel_xy_l2"] == pytest.approx(0.25)
+    assert lower.w["ang_vel_xy_l2"] == -1.0 and r0.w["ang_vel_xy_l2"] == base.ang_vel_xy_l2
+    # a left-out term's weight changes nothing
+    assert HardwareReward(0.02, replace(base, joint_acc_l2=-5.0))(**s) == r0(**s)
+    # the env's function is what deploy calls
+    monkeypatch.setattr(env_rewards, "flat_orientation_l2", lambda env: torch.full((1,), 7.0))
+    assert HardwareReward(0.02, base).terms(**s)["flat_orientation_l2"] == 7.0
+
+
+def test_hardware_reward_places_every_declared_term():
+    from riskloco.deploy.runner import RobotSignals
+    from riskloco.envs.config import REWARD_TERM_NAMES
+    from riskloco.envs.mdp import rewards as env_rewards
+
+    assert set(HardwareReward.SIGNALS) | set(HardwareReward.LEFT_OUT) == set(REWARD_TERM_NAMES)
+    assert not set(HardwareReward.SIGNALS) & set(HardwareReward.LEFT_OUT)
+
+    class Unplaced(HardwareReward):
+        LEFT_OUT = {"joint_acc_l2": "x", "feet_air_time": "x"}
+
+    with pytest.raises(ValueError, match="lin_vel_z_l2"):
+        Unplaced(0.02)
+    # what a robot cannot measure is absent, not zero
+    env = RobotSignals.from_robot(**_signals(np.random.default_rng(2)))
+    for name in ("joint_acc_l2", "feet_air_time"):
+        with pytest.raises(AttributeError):
+            term = getattr(env_rewards, name)
+            term(env) if name == "joint_acc_l2" else term(env, threshold=0.5, min_command=0.1)
+
+
+# ------------------------------------------------------------------ the policy fits the Go2 env
+
+
+def test_deploy_reads_the_go2_env_sizes(tmp_path, monkeypatch):
+    from riskloco.deploy import runner
+    from riskloco.envs import GO2_ENV_ID
+    from riskloco.envs.velocity import VelocityEnv
+    from riskloco.rl.export import export_onnx
+
+    assert runner.go2_policy_sizes() == (GO2_ENV_ID, VelocityEnv.num_obs, VelocityEnv.num_actions)
+    onnx = export_onnx(PPO, tmp_path / "ppo.onnx", verbose=False)
+    monkeypatch.setattr(runner, "go2_policy_sizes", lambda: (GO2_ENV_ID, 47, 12))
+    with pytest.raises(ValueError, match=r"ppo\.pt expects obs 48 and actions 12.*has obs 47"):
+        load_deploy_policy(PPO)
+    with pytest.raises(ValueError, match=r"ONNX policy .*ppo\.onnx expects obs 48 .*obs 47"):
+        load_deploy_policy(onnx)
+    monkeypatch.setattr(runner, "go2_policy_sizes", lambda: ("riskloco/Other-v0", 48, 12))
+    with pytest.raises(ValueError, match="trained on riskloco/Go2Velocity-v0.*Other-v0"):
+        load_deploy_policy(PPO)
+
+
+# ------------------------------------------------------------------ the bandit's blocks
+
+
+def test_deploy_blocks_are_the_selector_s_schedule():
+    """The loop's bandit step on synthetic ticks: every block of T steps sums the
+    HardwareReward of its steps, updates the bandit (BlockSchedule), logs the block, and
+    the next arm starts from the last action."""
+    from riskloco.bandit.selector import BlockSchedule
+    from riskloco.deploy.robot import RobotState
+    from riskloco.deploy.runner import DeployConfig, Deployer, _Tick
+
+    lp = load_deploy_policy(PPO)
+    dep = Deployer(DeployConfig(), [lp, lp], select="eb-ucb", block_steps=3)
+    assert isinstance(dep.schedule, BlockSchedule) and dep.schedule.bandit is dep.bandit
+    dep.events.echo = False
+    dep.arm = dep._select()
+    rng = np.random.default_rng(3)
+    want, rewards = [], []
+    for step in range(7):
+        s = _signals(rng)
+        st = SimpleNamespace(gyro=s["gyro"], tau_est=s["tau_est"], quat=np.array([1.0, 0, 0, 0]))
+        rs = RobotState(s["v_b"], s["gyro"], s["grav"], np.zeros(12), np.zeros(12))
+        tick = _Tick(0.0, 0.0, st, command=s["cmd"])
+        ctrl = dep.controllers[dep.arm]
+        ctrl.last_action = s["action"].astype(np.float32)
+        dep._prev_action = s["last_action"].astype(np.float32)
+        rewards.append(
+            dep.reward(
+                cmd=s["cmd"], v_b=s["v_b"], gyro=s["gyro"], grav=s["grav"],
+                action=ctrl.last_action.astype(np.float64),
+                last_action=dep._prev_action.astype(np.float64), tau_est=s["tau_est"],
+            )
+        )  # fmt: skip
+        arm_before = dep.arm
+        dep._bandit_step(tick, rs)
+        if (step + 1) % 3 == 0:
+            want.append((arm_before, sum(rewards[-3:])))
+            np.testing.assert_array_equal(
+                dep.controllers[dep.arm].last_action, s["action"].astype(np.float32)
+            )
+    assert [(b["arm"], b["steps"]) for b in dep.blocks] == [(a, 3) for a, _ in want]
+    assert [b["return"] for b in dep.blocks] == [r for _, r in want]
+    assert dep.blocks[-1]["counts"] == np.asarray(dep.bandit.counts).tolist()
+    assert sum(dep.bandit.counts) == 2 and dep.schedule.steps == 1
+    assert [e["event"] for e in dep.events.events].count("block_start") == 3
