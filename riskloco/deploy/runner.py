@@ -22,7 +22,7 @@ rate):
   and the sim bridge publish at 500 Hz), so the policy acts on a state no older than the
   time it takes to compute: the *latency* measured (state in to command out) is the time
   from that sample's arrival to the return of the ``rt/lowcmd`` write;
-* the 48-dim observation in the training's joint order
+* the Go2 env's observation (:func:`go2_policy_sizes`) in the training's joint order
   (:class:`riskloco.deploy.robot.PolicyController`; the SDK order FR, FL, RR, RL is mapped
   there and nowhere else). Base linear velocity (``velocity_source``): the estimator (run on
   every ``rt/lowstate`` sample in the DDS reader thread), or ``sport``: the robot's on-board
@@ -46,7 +46,13 @@ A signal after the first is logged (``signal_ignored``) and does not cut the hol
 
 Online selection (``--family ... --select eb-ucb --block-steps T``) runs Algorithm 2 on the
 robot: each block of T control steps runs the arm the bandit picks, and the block's return
-(:class:`HardwareReward`, the training reward's terms that the robot can measure) updates it.
+(:class:`HardwareReward`: the env's own reward terms, fed the robot's signals, those the
+robot can measure) updates it; the blocks are
+:class:`riskloco.bandit.selector.BlockSchedule`'s, as in simulation.
+
+Each control tick is a pipeline of steps, one method each: state (the new ``rt/lowstate``
+through the safety layer), command, velocity and policy (while the safety layer runs),
+safety (the command sent and recorded).
 """
 
 from __future__ import annotations
