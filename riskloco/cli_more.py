@@ -16,7 +16,7 @@ from typing import Annotated, Literal
 
 import tyro
 
-from riskloco.domains import SEED, Each, Int, Real, command, deferred
+from riskloco.domains import SEED, Each, Int, Real, Text, check_value, command, deferred
 from riskloco.envs.scenarios import SCENARIOS, check_scenario, describe
 from riskloco.io import (
     check_input_file,
@@ -113,6 +113,7 @@ def train(argv: list[str], prog: str = "riskloco train") -> None:
     resume = _flag_value(argv, ("--resume", "--runner.resume"))
     default = saved = ckpt = None
     if resume not in (None, "None"):
+        check_value("--runner.resume", Text(), resume)  # '' would read the folder '.'
         ckpt = load_checkpoint(resume)
         default = resume_defaults(resume)
         saved = config_from_dict(ckpt["config"])

@@ -48,6 +48,7 @@ __all__ = [
     "check_tree",
     "check_params",
     "check_value",
+    "check_count",
     "command",
     "deferred",
     "undeferred",
@@ -323,6 +324,17 @@ def _label(prefix: str, name: str, hint: Any) -> str:
     flag = flag_name(prefix, name)
     al = aliases_of(hint)
     return f"{flag} ({', '.join(al)})" if al and prefix.startswith("--") else flag
+
+
+def check_count(label: str, value: Any, minimum: int = 1) -> int:
+    """``value`` as an int when it is an integer (not a bool; numpy integers too) >= ``minimum``;
+    else :class:`DomainError` naming ``label`` (``"n must be an integer >= 1, got 0"``). The
+    one check of a count argument (worlds, trials, seeds, steps) outside a config field."""
+    from numbers import Integral
+
+    if isinstance(value, bool) or not isinstance(value, Integral) or value < minimum:
+        raise DomainError(label, _plain(value), Int(minimum).describe())
+    return int(value)
 
 
 def check_value(label: str, domain: Domain, value: Any) -> None:

@@ -292,9 +292,12 @@ def _cli_text(v: Any) -> list[str]:
 def _num_text(x: Any) -> str:
     if isinstance(x, float) and math.isfinite(x):
         t = repr(x)
-        if "e" in t:  # argparse takes '-1e-05' for an option: write it out
-            t = f"{x:.12f}".rstrip("0")
-            t = t + "0" if t.endswith(".") else t
+        if "e" in t:  # argparse takes '-1e-05' for an option: write it out, exactly (a
+            # rounded text such as '-0.0' for a subnormal would land inside the domain)
+            from decimal import Decimal
+
+            t = format(Decimal(t), "f")
+            t = t if "." in t else t + ".0"
         return t
     return str(x)
 

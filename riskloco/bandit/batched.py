@@ -32,6 +32,8 @@ from typing import Any, ClassVar
 
 import numpy as np
 
+from riskloco.domains import check_count
+
 __all__ = [
     "BATCHED",
     "WARMUP_ORDERS",
@@ -174,14 +176,6 @@ WARMUP_ORDERS: tuple[str, ...] = ("in-order", "random")
 # --------------------------------------------------------------------------------------
 
 
-def _check_count(name: str, value: Any, minimum: int = 1) -> int:
-    if isinstance(value, bool) or not isinstance(value, Integral):
-        raise ValueError(f"{name} must be an integer >= {minimum}, got {value!r}")
-    if value < minimum:
-        raise ValueError(f"{name} must be >= {minimum}, got {value}")
-    return int(value)
-
-
 def _check_open_unit(name: str, value: Any, *, include_one: bool = False) -> float:
     if isinstance(value, bool) or not isinstance(value, Real):
         raise ValueError(f"{name} must be a number, got {value!r}")
@@ -238,8 +232,8 @@ class BatchedBandit:
         warmup: str = "in-order",
         warmup_seed: int | None = None,
     ) -> None:
-        self._k = _check_count("n_arms (K)", n_arms)
-        self._m = _check_count("n_worlds (M)", n_worlds)
+        self._k = check_count("n_arms (K)", n_arms)
+        self._m = check_count("n_worlds (M)", n_worlds)
         self.reward_range = (
             None if reward_range is None else _check_positive("reward_range", reward_range)
         )
@@ -601,7 +595,7 @@ class BatchedSlidingWindowEBUCB(BatchedBandit):
         **common: Any,
     ) -> None:
         super().__init__(n_arms, n_worlds, **common)
-        self.window = _check_count("window", window)
+        self.window = check_count("window", window)
         self.confidence = _check_open_unit("confidence (delta)", confidence)
         m, k, w = self._m, self._k, self.window
         self._buf_arm = np.full((m, w), -1, dtype=np.int64)
@@ -718,7 +712,7 @@ class BatchedCVaRUCB(BatchedBandit):
         self.alpha = _check_open_unit("alpha", alpha, include_one=True)
         self.confidence = _check_open_unit("confidence (delta)", confidence)
         self.bonus_scale = _check_positive("bonus_scale", bonus_scale)
-        self.capacity = _check_count("capacity", capacity)
+        self.capacity = check_count("capacity", capacity)
         self._sorted = np.full((self._m, self._k, self.capacity), np.inf)
         self._prefix = np.full((self._m, self._k, self.capacity + 1), np.inf)
         self._prefix[..., 0] = 0.0

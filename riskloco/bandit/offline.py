@@ -14,13 +14,13 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
-from numbers import Integral
 from typing import Any
 
 import numpy as np
 import pandas as pd
 
 from riskloco.bandit.batched import NAMES, make_batched
+from riskloco.domains import check_count
 
 __all__ = ["OfflineResult", "arm_pools", "replay"]
 
@@ -115,8 +115,7 @@ def replay(
         **bandit_params: the bandit's parameters.
     """
     for label, v in (("n_trials", n_trials), ("n_blocks", n_blocks), ("block_steps", block_steps)):
-        if isinstance(v, bool) or not isinstance(v, Integral) or v < 1:
-            raise ValueError(f"{label} must be an integer >= 1, got {v!r}")
+        check_count(label, v)
     if bandit not in NAMES:
         raise ValueError(f"unknown bandit {bandit!r}; valid names: {', '.join(NAMES)}")
     names, pools = arm_pools(

@@ -9,6 +9,8 @@ from __future__ import annotations
 from collections.abc import Callable
 from typing import Any
 
+from riskloco.domains import check_count
+
 GO2_ENV_ID = "riskloco/Go2Velocity-v0"
 
 _BATCHED: dict[str, Callable[..., Any]] = {}
@@ -76,8 +78,7 @@ def make_batched(env_id: str, num_envs: int, seed: int = 0, **kwargs: Any) -> An
 
 def make_env(env_id: str = GO2_ENV_ID, num_envs: int = 1, seed: int = 0, **kwargs):
     """Make a batched env (see docs/CONTRACTS.md) by id."""
-    if not isinstance(num_envs, int) or num_envs < 1:
-        raise ValueError(f"num_envs must be an integer >= 1, got {num_envs!r}")
+    check_count("num_envs", num_envs)
     if env_id in _BATCHED:
         return _BATCHED[env_id](num_envs=num_envs, seed=seed, **kwargs)
     if env_id.startswith("riskloco/"):

@@ -35,6 +35,7 @@ import numpy as np
 import torch
 from mujoco.batch import Batch
 
+from riskloco.domains import check_count
 from riskloco.robots import go2
 from riskloco.sim.config import SimConfig, check_gains
 from riskloco.sim.scenes import build_scene, ground_height
@@ -150,8 +151,7 @@ class BatchSim:
     def __init__(self, cfg: SimConfig, num_worlds: int, seed: int = 0):
         if not isinstance(cfg, SimConfig):
             raise TypeError(f"cfg must be a SimConfig, got {type(cfg).__name__}")
-        if not (isinstance(num_worlds, int | np.integer) and num_worlds >= 1):
-            raise ValueError(f"num_worlds must be an integer >= 1, got {num_worlds!r}")
+        check_count("num_worlds", num_worlds)
         self.cfg = cfg
         self.seed = int(seed)
         self.num_worlds = int(num_worlds)

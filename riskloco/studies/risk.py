@@ -58,7 +58,7 @@ from typing import Annotated, Any, Literal
 import numpy as np
 import pandas as pd
 
-from riskloco.domains import SEED, Checked, Each, Int, Real, Text
+from riskloco.domains import SEED, Checked, Each, Int, Real, Text, check_count
 from riskloco.progress import Progress
 from riskloco.studies.common import (
     atomic_write_csv,
@@ -292,8 +292,7 @@ def run_specs(
         ValueError: an alpha outside (0, 1), repeated alphas, ``seeds < 1``, an unknown or
         repeated candidate or distribution, a lam_max <= 0.
     """
-    if isinstance(seeds, bool) or not isinstance(seeds, int) or seeds < 1:
-        raise ValueError(f"--seeds must be an integer >= 1, got {seeds!r}")
+    check_count("--seeds", seeds)
     if not alphas:
         raise ValueError("--alphas needs at least one CVaR level in (0, 1)")
     for a in alphas:
@@ -1269,8 +1268,7 @@ def run_risk_study(
     specs = run_specs(
         study.alphas, study.seeds, study.candidates, study.train_dists, study.lam_maxes
     )
-    if isinstance(study.steps, bool) or not isinstance(study.steps, int) or study.steps < 1:
-        raise ValueError(f"--steps must be an integer >= 1, got {study.steps!r}")
+    check_count("--steps", study.steps)
     if study.n_boot < 100:
         raise ValueError(f"--n-boot must be >= 100, got {study.n_boot}")
     proto = get_protocol(protocol or study.protocol)

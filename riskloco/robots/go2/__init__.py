@@ -21,7 +21,7 @@ from typing import Annotated
 import mujoco
 import numpy as np
 
-from riskloco.domains import Checked, Each, Real
+from riskloco.domains import Checked, Each, Real, check_count
 
 __all__ = [
     "JOINT_NAMES",
@@ -217,8 +217,7 @@ def load_spec(
         raise ValueError(f"foot_condim must be one of 1, 3, 4, 6, got {foot_condim}")
     if not (math.isfinite(foot_friction) and foot_friction > 0):
         raise ValueError(f"foot_friction must be > 0, got {foot_friction}")
-    if not (isinstance(fast_iterations, int) and fast_iterations >= 1):
-        raise ValueError(f"fast_iterations must be an integer >= 1, got {fast_iterations!r}")
+    check_count("fast_iterations", fast_iterations)
     motor = MotorConfig() if motor is None else motor
     spec = mujoco.MjSpec.from_file(str(model_path()))
     for j in spec.joints:
