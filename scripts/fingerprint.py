@@ -5,7 +5,7 @@ Usage: python scripts/fingerprint.py OUT_DIR [--keep]
 Run it before and after a change that must not alter behaviour (a refactor), then
 `diff A/fingerprint.txt B/fingerprint.txt`: every line is `sha256  path` of one output file
 (paths relative to OUT_DIR, which no output records). Timing columns of metrics.csv (wall
-time, throughput) and the date in SVG figures are dropped before hashing, since they differ
+time, throughput) and the date in SVG figures are dropped (and SVG ids salted) before hashing, since they differ
 between any two runs; everything else (training metrics, episode tables, summaries, claims,
 figures) must match byte for byte. One thread, CPU, the shipped policies: about 3 minutes on
 a 2-core machine. `--keep` keeps the outputs.
@@ -83,7 +83,10 @@ def main(argv: list[str]) -> int:
         for suffix in (".pt", ".json"):
             src = (ROOT / "riskloco" / "policies" / f).with_suffix(suffix)
             shutil.copyfile(src, (POL / f).with_suffix(suffix))
-    env = {**os.environ, "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
+    mpl = out / ".matplotlib"  # a fixed salt: SVG element ids are random otherwise
+    mpl.mkdir()
+    (mpl / "matplotlibrc").write_text("svg.hashsalt: riskloco-fingerprint\n")
+    env = {**os.environ, "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", "MPLCONFIGDIR": str(mpl)}
     bindir = Path(sys.executable).parent
     for cmd in commands(out):
         exe = [str(bindir / cmd[0]), *cmd[1:]]
@@ -97,7 +100,7 @@ def main(argv: list[str]) -> int:
     for p in sorted(out.rglob("*")):
         if not p.is_file() or p.name in SKIP_NAMES or p.name.endswith(SKIP_SUFFIXES):
             continue
-        if "tfevents" in p.name or p.name == "fingerprint.txt":
+        if "tfevents" in p.name or p.name == "fingerprint.txt" or ".matplotlib" in p.parts:
             continue
         lines.append(f"{_hash_file(p)}  {p.relative_to(out)}")
     (out / "fingerprint.txt").write_text("\n".join(lines) + "\n")
