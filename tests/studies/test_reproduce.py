@@ -143,3 +143,11 @@ def test_the_risk_step_is_the_dose_response_study_of_the_scale(tmp_path):
         assert getattr(study, f) == getattr(default, f), f
     assert study.out == str(tmp_path / "risk")
     assert base.env.num_envs == default.num_envs
+
+
+def test_the_help_names_every_step():
+    import riskloco.cli_more as cm
+
+    only = cm.reproduce.__doc__.split("only:")[1]
+    for s in STEPS:
+        assert s in only, s
