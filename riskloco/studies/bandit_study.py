@@ -47,6 +47,7 @@ import numpy as np
 import pandas as pd
 import torch
 
+from riskloco.domains import check_count
 from riskloco.envs.config import VelocityEnvConfig, evaluation_config
 from riskloco.envs.scenarios import check_scenario
 from riskloco.paper import (
@@ -825,10 +826,10 @@ def _check_bandit_name(bandit: str) -> None:
 
 
 def _check_counts(**counts: Any) -> None:
-    """Each value an integer >= 1 (its name printed as the flag)."""
+    """Each value an integer >= 1 (:func:`riskloco.domains.check_count`, its name printed as
+    the flag)."""
     for name, v in counts.items():
-        if isinstance(v, bool) or not isinstance(v, int) or v < 1:
-            raise ValueError(f"--{name.replace('_', '-')} must be an integer >= 1, got {v!r}")
+        check_count(f"--{name.replace('_', '-')}", v)
 
 
 def _check_at_least_a_block(block_steps: int, **steps: int) -> None:

@@ -37,6 +37,7 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
+from riskloco.domains import check_count
 from riskloco.envs.scenarios import parse_scenarios
 from riskloco.io import atomic_write_json, check_output_dir, is_temporary
 from riskloco.paper import (
@@ -424,8 +425,7 @@ def run_reproduce(
         raise ValueError(f"unknown scale {scale_name!r}; valid: {', '.join(SCALES)}")
     if only is not None and only not in STEPS:
         raise ValueError(f"--only {only!r}: not a step; valid: {', '.join(STEPS)}")
-    if workers < 1:
-        raise ValueError(f"--workers must be >= 1, got {workers}")
+    check_count("--workers", workers)
     o = Path(out)
     check_output_dir(o)
     if family not in (None, "shipped"):
