@@ -121,20 +121,47 @@ def replay(
     names, pools = arm_pools(
         logged, policy_col=policy_col, return_col=return_col, policies=policies
     )
-    k = len(names)
-    sizes = np.array([p.size for p in pools])
-    table = np.zeros((k, sizes.max()))
-    for i, p in enumerate(pools):
-        table[i, : p.size] = p
-    means = np.array([p.mean() for p in pools])
+    sizes, table, means = _pool_table(pools)
     best = float(means.max())
 
     rng = np.random.default_rng(seed)
     params = dict(bandit_params)
     if bandit == "thompson" and "seed" not in params:
         params["seed"] = int(rng.integers(2**63 - 1))
-    b = make_batched(bandit, k, n_trials, **params)
+    b = make_batched(bandit, len(names), n_trials, **params)
+    arms_log, x_log = _pull(b, rng, table, sizes, n_blocks, n_trials)
+    return OfflineResult(
+        history=_history(arms_log, x_log, names, means, best, block_steps),
+        policies=names,
+        arm_means=pd.Series(means, index=names, name="mean_return"),
+        best_mean=best,
+        bandit=bandit,
+        params=params,
+    )
 
+
+def _pool_table(pools: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The pools as arrays: ``(sizes, table, means)``, ``table[k, :sizes[k]]`` arm k's logged
+    returns (zero-padded to the largest pool) and ``means[k]`` their mean."""
+    sizes = np.array([p.size for p in pools])
+    table = np.zeros((len(pools), sizes.max()))
+    for i, p in enumerate(pools):
+        table[i, : p.size] = p
+    means = np.array([p.mean() for p in pools])
+    return sizes, table, means
+
+
+def _pull(
+    b: Any,
+    rng: np.random.Generator,
+    table: np.ndarray,
+    sizes: np.ndarray,
+    n_blocks: int,
+    n_trials: int,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Run the batched bandit ``b`` for ``n_blocks`` pulls, each world's pull of arm k paid
+    one of arm k's logged returns drawn uniformly by ``rng``; returns the arms and the
+    returns, ``(n_blocks, n_trials)`` each."""
     arms_log = np.empty((n_blocks, n_trials), dtype=np.int64)
     x_log = np.empty((n_blocks, n_trials))
     for t in range(n_blocks):
@@ -144,14 +171,27 @@ def replay(
         b.update(arms, x)
         arms_log[t] = arms
         x_log[t] = x
+    return arms_log, x_log
 
-    # long format, trial-major: rows (trial 0 blocks 0..H-1), (trial 1 ...), ...
+
+def _history(
+    arms_log: np.ndarray,
+    x_log: np.ndarray,
+    names: list[str],
+    means: np.ndarray,
+    best: float,
+    block_steps: int,
+) -> pd.DataFrame:
+    """``OfflineResult.history`` from the pulls (``(n_blocks, n_trials)`` arms and returns):
+    long format, trial-major, rows (trial 0 blocks 0..H-1), (trial 1 ...), ..., with the
+    cumulative regret on realised returns and the cumulative pseudo-regret."""
+    n_blocks, n_trials = arms_log.shape
     arms_tm = arms_log.T
     x_tm = x_log.T
     blocks = np.arange(n_blocks)
     regret = (blocks + 1)[None, :] * best - np.cumsum(x_tm, axis=1)
     pseudo = np.cumsum(best - means[arms_tm], axis=1)
-    hist = pd.DataFrame(
+    return pd.DataFrame(
         {
             "trial": np.repeat(np.arange(n_trials), n_blocks),
             "block": np.tile(blocks, n_trials),
@@ -162,12 +202,4 @@ def replay(
             "regret": regret.ravel(),
             "pseudo_regret": pseudo.ravel(),
         }
-    )
-    return OfflineResult(
-        history=hist,
-        policies=names,
-        arm_means=pd.Series(means, index=names, name="mean_return"),
-        best_mean=best,
-        bandit=bandit,
-        params=params,
     )

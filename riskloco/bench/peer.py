@@ -10,9 +10,8 @@ first walks, the training throughput (updates included) and the env stepping alo
 in the same run, then the ratios.
 
 rsl_rl runs its own recipe for the update (``peer_epochs`` x ``peer_minibatches``, default its
-5 x 4, which was also riskloco's before this benchmark existed); riskloco runs its defaults.
-Both print their epochs, minibatches and torch threads in the table, so a reader sees what
-each trainer did.
+5 x 4); riskloco runs its defaults. Both print their epochs, minibatches and torch threads in
+the table, so a reader sees what each trainer did.
 """
 
 from __future__ import annotations
@@ -139,7 +138,6 @@ def train_rsl_rl(
 
     from riskloco.rl.config import Go2EnvConfig, TrainConfig
     from riskloco.rl.runner import make_train_env, seed_everything
-    from riskloco.studies.walk import walk_metrics
 
     threads = threads if threads > 0 else max(1, os.cpu_count() or 1)
     torch.set_num_threads(threads)
@@ -149,12 +147,39 @@ def train_rsl_rl(
     venv = _RslEnv(env, seed)
     runner = OnPolicyRunner(venv, _rsl_cfg(cfg, epochs, minibatches), log_dir=None, device="cpu")
     iters = max(1, eval_every // (cfg.ppo.num_steps * num_envs))
-    actor = runner.alg.actor
     print(
         f"time to walk: rsl_rl {version('rsl-rl-lib')} PPO ({epochs} epochs x {minibatches} "
         f"minibatches, {threads} torch threads), N={num_envs}, check every {iters} iterations",
         flush=True,
     )
+    run = _rsl_until_walks(
+        runner,
+        venv,
+        iters,
+        iters * cfg.ppo.num_steps * num_envs,
+        max_minutes,
+        check_worlds,
+        check_seconds,
+    )
+    return _rsl_result(version("rsl-rl-lib"), epochs, minibatches, threads, venv, run)
+
+
+def _rsl_until_walks(
+    runner: Any,
+    venv: _RslEnv,
+    iters: int,
+    steps_per_check: int,
+    max_minutes: float,
+    check_worlds: int,
+    check_seconds: float,
+) -> dict[str, Any]:
+    """Train rsl_rl's ``runner`` ``iters`` iterations at a time and check its deterministic
+    actor against the walking criterion, until it walks or ``max_minutes`` pass; prints one
+    line per check. Returns ``t_train``, ``t_eval`` (seconds), ``steps`` (env steps),
+    ``history`` (one row per check) and ``walked`` (the first row that walked, or None)."""
+    from riskloco.studies.walk import walk_metrics
+
+    actor = runner.alg.actor
 
     def policy(obs: torch.Tensor) -> torch.Tensor:
         with torch.inference_mode():
@@ -168,7 +193,7 @@ def train_rsl_rl(
         t0 = time.perf_counter()
         runner.learn(iters)
         t_train += time.perf_counter() - t0
-        steps += iters * cfg.ppo.num_steps * num_envs
+        steps += steps_per_check
         actor.eval()
         t0 = time.perf_counter()
         m = walk_metrics(policy, num_worlds=check_worlds, seconds=check_seconds)
@@ -187,8 +212,27 @@ def train_rsl_rl(
             walked = row
             break
     return {
+        "t_train": t_train,
+        "t_eval": t_eval,
+        "steps": steps,
+        "history": history,
+        "walked": walked,
+    }
+
+
+def _rsl_result(
+    rsl_version: str,
+    epochs: int,
+    minibatches: int,
+    threads: int,
+    venv: _RslEnv,
+    run: dict[str, Any],
+) -> dict[str, Any]:
+    """The figures of one rsl_rl run, keyed like :func:`riskloco.bench.walk.time_to_walk`'s."""
+    t_train, steps, walked = run["t_train"], run["steps"], run["walked"]
+    return {
         "trainer": "rsl_rl",
-        "version": version("rsl-rl-lib"),
+        "version": rsl_version,
         "epochs": epochs,
         "minibatches": minibatches,
         "torch_threads": threads,
@@ -198,8 +242,8 @@ def train_rsl_rl(
         "train_steps_per_s": steps / max(t_train, 1e-9),
         "physics_steps_per_s": steps / max(venv.step_seconds, 1e-9),
         "physics_fraction": venv.step_seconds / max(t_train, 1e-9),
-        "minutes_with_checks": (t_train + t_eval) / 60,
-        "history": history,
+        "minutes_with_checks": (t_train + run["t_eval"]) / 60,
+        "history": run["history"],
     }
 
 

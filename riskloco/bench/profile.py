@@ -1,9 +1,9 @@
 """Where a training iteration's time goes: ``riskloco bench profile``.
 
 Trains PPO on the Go2 env (flat ground) for a few iterations under each of two trainer
-settings, "before" (5 epochs, the update on 1 torch thread: riskloco's trainer until this
-benchmark existed, and rsl_rl's recipe) and "after" (the current defaults), alternating
-blocks of iterations so a busy machine hurts both alike, and prints seconds per iteration:
+settings, "before" (5 epochs, the update on 1 torch thread: rsl_rl's recipe) and "after"
+(riskloco's defaults), alternating blocks of iterations so a busy machine hurts both alike,
+and prints seconds per iteration:
 
 * rollout: MuJoCo's physics (inside ``mujoco.batch``), the env's torch side around it
   (observations, noise, rewards, randomisation, commands, resets), policy inference
@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import replace
+from typing import Any
 
 import torch
 
@@ -72,40 +73,15 @@ def bench_profile(
         seed: training seed.
     """
     from riskloco.doctor import versions_line
-    from riskloco.rl.config import Go2EnvConfig, RunnerConfig, TrainConfig
-    from riskloco.rl.logger import TrainLogger
-    from riskloco.rl.runner import Runner, make_train_env, threads_label
+    from riskloco.rl.runner import threads_label
 
     if iterations < 1 or block < 1 or num_envs < 1:
         raise ValueError(
             f"--iterations, --block and --num-envs must be >= 1, got {iterations}, {block}, {num_envs}"
         )
-    after = TrainConfig(
-        algo=algo,
-        seed=seed,
-        env=Go2EnvConfig(num_envs=num_envs),
-        runner=RunnerConfig(progress=False, tensorboard=False),
-    )
-    before = replace(
-        after,
-        ppo=replace(after.ppo, num_epochs=before_epochs),
-        runner=replace(after.runner, update_threads=before_update_threads),
-    )
-    settings = {"before": before, "after": after}
-    runners = {k: Runner(make_train_env(c), c, None) for k, c in settings.items()}
-    log = TrainLogger(None, False, False, 0, 10**9)
-    for r in runners.values():
-        r.iterate(log)  # warm-up: first resets, allocator, thread pools
-    sums: dict[str, dict[str, float]] = {k: {} for k in settings}
-    done = dict.fromkeys(settings, 0)
-    t0 = time.perf_counter()
-    while min(done.values()) < iterations:
-        for k, r in runners.items():
-            for _ in range(min(block, iterations - done[k])):
-                for part, v in _split(r.iterate(log)).items():
-                    sums[k][part] = sums[k].get(part, 0.0) + v
-                done[k] += 1
-    mean = {k: {p: v / iterations for p, v in s.items()} for k, s in sums.items()}
+    settings = _profile_settings(num_envs, algo, before_epochs, before_update_threads, seed)
+    before, after = settings["before"], settings["after"]
+    mean, t0 = _time_settings(settings, iterations, block)
     steps = after.ppo.num_steps * num_envs
     print(
         f"training profile, {algo}, N = {num_envs}, T = {after.ppo.num_steps}, "
@@ -121,12 +97,74 @@ def bench_profile(
     print("|---|---|---|---|")
     for group, label, key in ROWS:
         print(f"| {group} | {label} | {mean['before'][key]:.3f} s | {mean['after'][key]:.3f} s |")
+    _add_totals(mean, steps)
+    _print_totals(mean)
+    torch.set_num_threads(1)
+    return mean
+
+
+def _profile_settings(
+    num_envs: int, algo: str, before_epochs: int, before_update_threads: int, seed: int
+) -> dict[str, Any]:
+    """The two TrainConfigs, ``{"before": ..., "after": ...}``: "after" the defaults for
+    ``algo`` on ``num_envs`` worlds (no progress bar, no TensorBoard), "before" the same with
+    ``before_epochs`` epochs and the update on ``before_update_threads`` threads."""
+    from riskloco.rl.config import Go2EnvConfig, RunnerConfig, TrainConfig
+
+    after = TrainConfig(
+        algo=algo,
+        seed=seed,
+        env=Go2EnvConfig(num_envs=num_envs),
+        runner=RunnerConfig(progress=False, tensorboard=False),
+    )
+    before = replace(
+        after,
+        ppo=replace(after.ppo, num_epochs=before_epochs),
+        runner=replace(after.runner, update_threads=before_update_threads),
+    )
+    return {"before": before, "after": after}
+
+
+def _time_settings(
+    settings: dict[str, Any], iterations: int, block: int
+) -> tuple[dict[str, dict[str, float]], float]:
+    """Run one warm-up iteration per setting, then ``iterations`` timed ones each in
+    alternating blocks of ``block``; returns the mean seconds per part and setting
+    (:func:`_split`) and the ``time.perf_counter()`` at which the timed iterations began."""
+    from riskloco.rl.logger import TrainLogger
+    from riskloco.rl.runner import Runner, make_train_env
+
+    runners = {k: Runner(make_train_env(c), c, None) for k, c in settings.items()}
+    log = TrainLogger(None, False, False, 0, 10**9)
+    for r in runners.values():
+        r.iterate(log)  # warm-up: first resets, allocator, thread pools
+    sums: dict[str, dict[str, float]] = {k: {} for k in settings}
+    done = dict.fromkeys(settings, 0)
+    t0 = time.perf_counter()
+    while min(done.values()) < iterations:
+        for k, r in runners.items():
+            for _ in range(min(block, iterations - done[k])):
+                for part, v in _split(r.iterate(log)).items():
+                    sums[k][part] = sums[k].get(part, 0.0) + v
+                done[k] += 1
+    mean = {k: {p: v / iterations for p, v in s.items()} for k, s in sums.items()}
+    return mean, t0
+
+
+def _add_totals(mean: dict[str, dict[str, float]], steps: int) -> None:
+    """Add to each setting's means its rollout and update seconds (sums of their ROWS), its
+    training throughput and the env stepping's alone, for ``steps`` env steps an iteration."""
     for k in ("before", "after"):
         m = mean[k]
         m["rollout"] = sum(m[key] for g, _, key in ROWS if g == "rollout")
         m["update"] = sum(m[key] for g, _, key in ROWS if g == "update")
         m["steps_per_s"] = steps / m["total"]
         m["env_alone_steps_per_s"] = steps / (m["mujoco"] + m["env_torch"])
+
+
+def _print_totals(mean: dict[str, dict[str, float]]) -> None:
+    """Print the table's iteration row, each setting's rollout + update split and throughput,
+    and the after / before throughput ratio."""
     print(
         f"| **iteration** | | {mean['before']['total']:.3f} s ({mean['before']['steps_per_s']:,.0f} env steps/s) "
         f"| {mean['after']['total']:.3f} s ({mean['after']['steps_per_s']:,.0f} env steps/s) |"
@@ -141,5 +179,3 @@ def bench_profile(
     print(
         f"after / before throughput: {mean['after']['steps_per_s'] / mean['before']['steps_per_s']:.2f}x"
     )
-    torch.set_num_threads(1)
-    return mean

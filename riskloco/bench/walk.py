@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Sequence
-from dataclasses import replace
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -103,8 +103,40 @@ def time_to_walk(
     (also written to ``out/<run>/time_to_walk.json``). ``cfg`` replaces the default
     TrainConfig (its algo, alpha, seed, env count and run folder are set here)."""
     name = Trial(algo, alpha, seed).name
+    cfg = _walk_config(algo, alpha, num_envs, seed, out, name, cfg)
+    run_dir = Path(out) / name
+    env = make_train_env(cfg)
+    runner = Runner(env, cfg, run_dir)
+    iters_per_eval = max(1, eval_every // cfg.batch_size)
+    start = time.perf_counter()
+    print(
+        f"time to walk: {name}, N={num_envs}, {cfg.ppo.num_epochs} epochs x "
+        f"{cfg.ppo.num_minibatches} minibatches, update on {threads_label(cfg.runner)} torch "
+        f"threads, budget {max_minutes:.0f} min, check every {iters_per_eval} iterations"
+    )
+    run = _train_until_walks(
+        runner, iters_per_eval, start, max_minutes, check_worlds, check_seconds
+    )
+    result = _walk_result(algo, alpha, num_envs, cfg, runner, run)
+    atomic_write_json(run_dir / "time_to_walk.json", result)
+    _print_walk_summary(name, max_minutes, runner.env_steps, run, result)
+    return result
+
+
+def _walk_config(
+    algo: str,
+    alpha: float,
+    num_envs: int,
+    seed: int,
+    out: str,
+    name: str,
+    cfg: TrainConfig | None,
+) -> TrainConfig:
+    """The run's TrainConfig: ``cfg`` (or the defaults, saving no periodic checkpoints) with
+    ``algo``, ``seed``, ``alpha`` and ``num_envs`` set, no step limit and the run folder
+    ``out/name`` without a progress bar."""
     base = cfg or TrainConfig()
-    cfg = replace(
+    return replace(
         base,
         algo=algo,
         seed=seed,
@@ -115,61 +147,81 @@ def time_to_walk(
         if cfg
         else RunnerConfig(log_dir=out, run_name=name, progress=False, save_interval=10**9),
     )
-    run_dir = Path(out) / name
-    env = make_train_env(cfg)
-    runner = Runner(env, cfg, run_dir)
-    iters_per_eval = max(1, eval_every // cfg.batch_size)
-    t_train = t_eval = 0.0
-    phys = 0.0
-    history = []
-    walked = None
-    start = time.perf_counter()
-    print(
-        f"time to walk: {name}, N={num_envs}, {cfg.ppo.num_epochs} epochs x "
-        f"{cfg.ppo.num_minibatches} minibatches, update on {threads_label(cfg.runner)} torch "
-        f"threads, budget {max_minutes:.0f} min, check every {iters_per_eval} iterations"
-    )
+
+
+@dataclass
+class _WalkRun:
+    """What :func:`_train_until_walks` measured: seconds of training, of walking checks and
+    of env stepping inside training, one row per check, and the first row that walked."""
+
+    t_train: float = 0.0
+    t_eval: float = 0.0
+    phys: float = 0.0
+    history: list[dict[str, Any]] = field(default_factory=list)
+    walked: dict[str, Any] | None = None
+
+
+def _train_until_walks(
+    runner: Runner,
+    iters_per_eval: int,
+    start: float,
+    max_minutes: float,
+    check_worlds: int,
+    check_seconds: float,
+) -> _WalkRun:
+    """Train ``iters_per_eval`` iterations at a time, save, and check the saved policy
+    against the walking criterion, until it walks or ``max_minutes`` have passed since
+    ``start``; prints one line per check."""
+    run = _WalkRun()
     while (time.perf_counter() - start) / 60 < max_minutes:
         t0 = time.perf_counter()
         runner.learn(num_iterations=iters_per_eval)
-        t_train += time.perf_counter() - t0
-        phys += sum(h.get("perf/physics_s", 0.0) for h in runner.history[-iters_per_eval:])
+        run.t_train += time.perf_counter() - t0
+        run.phys += sum(h.get("perf/physics_s", 0.0) for h in runner.history[-iters_per_eval:])
         ckpt = runner.save()
         t0 = time.perf_counter()
         m = walk_metrics(load_policy(ckpt), num_worlds=check_worlds, seconds=check_seconds)
-        t_eval += time.perf_counter() - t0
+        run.t_eval += time.perf_counter() - t0
         row = {
             "iteration": runner.iteration,
             "env_steps": runner.env_steps,
-            "train_minutes": t_train / 60,
+            "train_minutes": run.t_train / 60,
             "tracking_error": m.tracking_error,
             "survival": m.survival,
             "eval_return": m.mean_return,
             "walks": m.walks,
             "curriculum": runner.history[-1].get("env/curriculum/level", float("nan")),
         }
-        history.append(row)
+        run.history.append(row)
         print(
-            f"  {runner.env_steps / 1e6:6.1f}M steps, {t_train / 60:5.1f} min: {m.describe()}",
+            f"  {runner.env_steps / 1e6:6.1f}M steps, {run.t_train / 60:5.1f} min: {m.describe()}",
             flush=True,
         )
         if m.walks:
-            walked = row
+            run.walked = row
             break
+    return run
+
+
+def _walk_result(
+    algo: str, alpha: float, num_envs: int, cfg: TrainConfig, runner: Runner, run: _WalkRun
+) -> dict[str, Any]:
+    """The figures of one time-to-walk run (the record ``time_to_walk.json`` holds)."""
     steps = runner.env_steps
-    result = {
+    t_train, walked = run.t_train, run.walked
+    return {
         "algo": algo,
         "alpha": policy_alpha(algo, alpha),
         "num_envs": num_envs,
         "walked": walked is not None,
         "minutes_to_walk": walked["train_minutes"] if walked else None,
-        "minutes_with_checks": (t_train + t_eval) / 60,
+        "minutes_with_checks": (t_train + run.t_eval) / 60,
         "env_steps_to_walk": walked["env_steps"] if walked else None,
         "train_steps_per_s": steps / max(t_train, 1e-9),
-        "physics_steps_per_s": steps / max(phys, 1e-9),
-        "physics_fraction": phys / max(t_train, 1e-9),
+        "physics_steps_per_s": steps / max(run.phys, 1e-9),
+        "physics_fraction": run.phys / max(t_train, 1e-9),
         "checkpoint": str(runner.last_checkpoint),
-        "history": history,
+        "history": run.history,
         "torch_threads": torch.get_num_threads(),
         "update_threads": threads_label(cfg.runner),
         "update_threads_mean": sum(h.get("perf/update_threads", 0) for h in runner.history)
@@ -178,11 +230,18 @@ def time_to_walk(
         "minibatches": cfg.ppo.num_minibatches,
         "versions": versions(),
     }
-    atomic_write_json(run_dir / "time_to_walk.json", result)
+
+
+def _print_walk_summary(
+    name: str, max_minutes: float, steps: int, run: _WalkRun, result: dict[str, Any]
+) -> None:
+    """Print when the run walked (or that it did not) and its training and physics
+    throughput."""
+    walked = run.walked
     if walked:
         print(
             f"{name} walks after {walked['train_minutes']:.1f} min of training "
-            f"({(t_train + t_eval) / 60:.1f} min with checks), {walked['env_steps'] / 1e6:.1f}M env steps"
+            f"({(run.t_train + run.t_eval) / 60:.1f} min with checks), {walked['env_steps'] / 1e6:.1f}M env steps"
         )
     else:
         print(f"{name} did not walk within {max_minutes:.0f} min ({steps / 1e6:.1f}M env steps)")
@@ -190,4 +249,3 @@ def time_to_walk(
         f"training throughput {result['train_steps_per_s']:,.0f} env steps/s (updates included); "
         f"env stepping alone {result['physics_steps_per_s']:,.0f} env steps/s ({result['physics_fraction']:.0%} of the time)"
     )
-    return result

@@ -403,7 +403,36 @@ def _run_sweep(
     progress,
     share_warmup,
 ) -> dict[str, dict]:
+    """The body of :func:`run_sweep` once the arguments are checked and the folder locked:
+    skip the finished trials, plan the shared warm-up, train the rest on ``backend`` and
+    write ``sweep.json``."""
     prog = Progress(sum(c.total_steps for c in cfgs.values()), "sweep", enabled=progress)
+    status, todo = _skip_finished(cfgs, trials, root, prog, log)
+    marker = {
+        t.name: (str(root / f".fail_once_{t.name}") if t.name in fail_once else None) for t in todo
+    }
+    warm: dict[str, str | None] = {t.name: None for t in todo}
+    if share_warmup:
+        _plan_warmup(cfgs, trials, todo, warm, log)
+    finish = _finisher(cfgs, root, status, prog, progress, log)
+    if todo and backend == "local":
+        _run_local(todo, cfgs, root, marker, warm, max_retries, finish, log)
+    elif todo:
+        # with a shared warm-up the PPO trials run first, then the rest (which start from them)
+        first = [t for t in todo if t.algo == "ppo"] if any(warm.values()) else todo
+        rest = [t for t in todo if t not in first]
+        for part in (first, rest):
+            if part:
+                _run_ray(
+                    part, cfgs, marker, warm, address, cpus_per_trial, max_retries, finish, log
+                )
+    atomic_write_json(root / "sweep.json", status)
+    return status
+
+
+def _skip_finished(cfgs, trials, root, prog, log) -> tuple[dict[str, dict], list[Trial]]:
+    """``(status, todo)``: the trials whose DONE marker matches their config, recorded as
+    skipped (counted as done in ``prog``, each logged), and the others in their order."""
     status: dict[str, dict] = {}
     todo: list[Trial] = []
     for t in trials:
@@ -413,19 +442,27 @@ def _run_sweep(
             log(f"skip {t.name}: finished earlier (DONE marker, same config)")
         else:
             todo.append(t)
-    marker = {
-        t.name: (str(root / f".fail_once_{t.name}") if t.name in fail_once else None) for t in todo
-    }
-    warm: dict[str, str | None] = {t.name: None for t in todo}
-    if share_warmup:
-        ppo_cfg = {t.seed: cfgs[t.name] for t in trials if t.algo == "ppo"}
-        for t in todo:
-            src = warmup_source(cfgs[t.name], ppo_cfg.get(t.seed))
-            warm[t.name] = None if src is None else str(src)
-        todo.sort(key=lambda t: t.algo != "ppo")  # stable: the PPO trials first
-        n = sum(v is not None for v in warm.values())
-        if n:
-            log(f"shared warm-up: {n} CVaR-PPO trial(s) start from their seed's PPO trial")
+    return status, todo
+
+
+def _plan_warmup(cfgs, trials, todo, warm, log) -> None:
+    """Fill ``warm`` (trial name -> the PPO checkpoint it starts from, :func:`warmup_source`,
+    or None) for the trials in ``todo``, sort ``todo`` so the PPO trials come first (stable)
+    and log how many trials start from a PPO trial."""
+    ppo_cfg = {t.seed: cfgs[t.name] for t in trials if t.algo == "ppo"}
+    for t in todo:
+        src = warmup_source(cfgs[t.name], ppo_cfg.get(t.seed))
+        warm[t.name] = None if src is None else str(src)
+    todo.sort(key=lambda t: t.algo != "ppo")  # stable: the PPO trials first
+    n = sum(v is not None for v in warm.values())
+    if n:
+        log(f"shared warm-up: {n} CVaR-PPO trial(s) start from their seed's PPO trial")
+
+
+def _finisher(cfgs, root, status, prog, progress, log) -> Callable[..., None]:
+    """``finish(trial, result, error, tries)``, which records a trial's end in ``status``
+    (finished, or failed with its error), counts its steps in ``prog`` and reports it.
+    A trial that raised but whose DONE marker matches is recorded as finished."""
 
     def finish(t: Trial, res: dict | None, err: BaseException | None, tries: int) -> None:
         if err is not None and _marker_ok(root / t.name, cfgs[t.name]):
@@ -453,38 +490,33 @@ def _run_sweep(
             msg = f"FAILED {t.name}: {status[t.name]['error']}"
             prog.finished(msg) if progress else log(msg)
 
-    if todo and backend == "local":
-        for t in todo:
-            log(f"training {t.name} ({cfgs[t.name].total_steps:,} env steps)")
-            for attempt in range(1, max_retries + 2):
-                try:
-                    res = run_trial(cfgs[t.name], marker[t.name], warm[t.name])
-                    if warm[t.name] and not res["warm_start"]:
-                        log(f"{t.name}: no PPO checkpoint at {warm[t.name]}; trained in full")
-                except (KeyboardInterrupt, SystemExit):
-                    raise
-                except Exception as e:  # noqa: BLE001 - reported, retried, the others go on
-                    if _marker_ok(root / t.name, cfgs[t.name]) or isinstance(e, RunFolderLocked):
-                        finish(t, None, e, attempt)  # done elsewhere, or another writer has it
-                        break
-                    if attempt <= max_retries:
-                        log(f"retry {t.name} after: {_plain_error(e)}")
-                        continue
-                    finish(t, None, e, attempt)
-                else:
-                    finish(t, res, None, attempt)
-                break
-    elif todo:
-        # with a shared warm-up the PPO trials run first, then the rest (which start from them)
-        first = [t for t in todo if t.algo == "ppo"] if any(warm.values()) else todo
-        rest = [t for t in todo if t not in first]
-        for part in (first, rest):
-            if part:
-                _run_ray(
-                    part, cfgs, marker, warm, address, cpus_per_trial, max_retries, finish, log
-                )
-    atomic_write_json(root / "sweep.json", status)
-    return status
+    return finish
+
+
+def _run_local(todo, cfgs, root, marker, warm, max_retries, finish, log) -> None:
+    """Train the trials of ``todo`` one after another in this process, each tried up to
+    ``max_retries + 1`` times; every trial ends in ``finish``. A trial whose DONE marker
+    matches after a failed try, or whose folder another training holds, is not retried."""
+    for t in todo:
+        log(f"training {t.name} ({cfgs[t.name].total_steps:,} env steps)")
+        for attempt in range(1, max_retries + 2):
+            try:
+                res = run_trial(cfgs[t.name], marker[t.name], warm[t.name])
+                if warm[t.name] and not res["warm_start"]:
+                    log(f"{t.name}: no PPO checkpoint at {warm[t.name]}; trained in full")
+            except (KeyboardInterrupt, SystemExit):
+                raise
+            except Exception as e:  # noqa: BLE001 - reported, retried, the others go on
+                if _marker_ok(root / t.name, cfgs[t.name]) or isinstance(e, RunFolderLocked):
+                    finish(t, None, e, attempt)  # done elsewhere, or another writer has it
+                    break
+                if attempt <= max_retries:
+                    log(f"retry {t.name} after: {_plain_error(e)}")
+                    continue
+                finish(t, None, e, attempt)
+            else:
+                finish(t, res, None, attempt)
+            break
 
 
 def _run_ray(todo, cfgs, marker, warm, address, cpus_per_trial, max_retries, finish, log) -> None:
