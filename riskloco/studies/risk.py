@@ -485,7 +485,6 @@ def train_runs(
         ValueError: a run folder for another member; with ``train=False``, runs not finished.
     """
     from riskloco.rl.config import config_hash
-    from riskloco.sweep import run_trial, warmup_source
 
     def expect(s: RunSpec) -> str | None:
         return config_hash(_train_config(base, s, runs_dir, steps, False)) if strict else None
@@ -508,27 +507,9 @@ def train_runs(
     rows = []
     bar = Progress(len(todo) or 1, "risk study: training", enabled=progress and bool(todo))
     for spec, state, env_steps in found:
-        run_dir = runs_dir / spec.name
         if state != "finished":
-            bar.finished(
-                f"{'resuming' if state == 'partial' else 'training'} {spec.name} "
-                f"({env_steps:,} -> {steps:,} env steps)"
-            )
-            if state == "partial":  # continued with its own config (run_trial resumes it)
-                cfg = _resume_config(run_dir, steps, progress)
-                warm = None
-            else:
-                cfg = _train_config(base, spec, runs_dir, steps, progress)
-                src = warmup_source(cfg, ppo_cfg.get((spec.seed, spec.dist)))
-                warm = None if src is None else str(src)
-            res = run_trial(cfg, warm_from=warm)  # writes the sweep's DONE marker
-            _, env_steps = run_state(run_dir, spec, steps)
-            how = (
-                f" (warm-up from {Path(res['warm_start']).parent.parent.name})"
-                if warm and res["warm_start"]
-                else ""
-            )
-            bar.advance(1, f"{spec.name} done{how}")
+            env_steps = _train_one(spec, state, env_steps, runs_dir, steps, base, progress,
+                                   ppo_cfg.get((spec.seed, spec.dist)), bar)  # fmt: skip
         rows.append(
             {
                 "run": spec.name,
@@ -546,6 +527,44 @@ def train_runs(
     if not (df["family"] != "").any():  # the default grid: the table of before the screen
         df = df.drop(columns=["family", "train_dist"])
     return df
+
+
+def _train_one(
+    spec: RunSpec,
+    state: str,
+    env_steps: int,
+    runs_dir: Path,
+    steps: int,
+    base: Any,
+    progress: bool,
+    ppo_cfg: Any | None,
+    bar: Progress,
+) -> int:
+    """Train a missing run (from the shared warm-up of its seed's PPO run ``ppo_cfg`` where
+    there is one) or resume a partial one; returns its env steps at the end."""
+    from riskloco.sweep import run_trial, warmup_source
+
+    run_dir = runs_dir / spec.name
+    bar.finished(
+        f"{'resuming' if state == 'partial' else 'training'} {spec.name} "
+        f"({env_steps:,} -> {steps:,} env steps)"
+    )
+    if state == "partial":  # continued with its own config (run_trial resumes it)
+        cfg = _resume_config(run_dir, steps, progress)
+        warm = None
+    else:
+        cfg = _train_config(base, spec, runs_dir, steps, progress)
+        src = warmup_source(cfg, ppo_cfg)
+        warm = None if src is None else str(src)
+    res = run_trial(cfg, warm_from=warm)  # writes the sweep's DONE marker
+    _, env_steps = run_state(run_dir, spec, steps)
+    how = (
+        f" (warm-up from {Path(res['warm_start']).parent.parent.name})"
+        if warm and res["warm_start"]
+        else ""
+    )
+    bar.advance(1, f"{spec.name} done{how}")
+    return env_steps
 
 
 # ------------------------------------------------------------------------- evaluation
@@ -803,43 +822,9 @@ def screen_scores(
     Args: eps: :func:`evaluate_runs`' episodes; specs; n_boot; spawn_steps; seed.
     Returns: (scores: one row per member, best first; worlds: one row per member and world).
     """
-    ppo = {s.dist: s.label for s in specs if s.algo == "ppo"}
     spec_of = {sp.label: sp for sp in specs}
-    pairs: list[tuple[str, str]] = []
-    for sp in specs:
-        if sp.algo == "ppo":
-            ref = ppo.get("nominal") if sp.dist != "nominal" else None
-        else:
-            ref = ppo.get(sp.dist)
-        if ref is not None and (sp.label, ref) not in pairs:
-            pairs.append((sp.label, ref))
-    worlds = [
-        (c, p)
-        for c, p in eps[["condition", "part"]].drop_duplicates().itertuples(index=False)
-        if c != "nominal"
-    ]
-    per_world, reps_diff = [], {pair: [] for pair in pairs}
-    for cond, part in worlds:
-        g = eps[(eps["condition"] == cond) & (eps["part"] == part)]
-        reps = replicate(g.drop(columns=["condition"]), (SCREEN_METRIC,), n_boot=n_boot, seed=seed)
-        for a, b in pairs:
-            if a not in reps.policies or b not in reps.policies:
-                continue
-            c = reps.compare(SCREEN_METRIC, a, b)
-            r = reps.reps[SCREEN_METRIC]
-            reps_diff[(a, b)].append(r[:, reps.policies.index(a)] - r[:, reps.policies.index(b)])
-            per_world.append(
-                {
-                    "member": a,
-                    "reference": b,
-                    "condition": cond,
-                    "world": part,
-                    "difference": c.estimate,
-                    "lo": c.lo,
-                    "hi": c.hi,
-                }
-            )
-    pw = pd.DataFrame(per_world)
+    pairs = _screen_pairs(specs)
+    pw, reps_diff = _screen_world_differences(eps, pairs, n_boot, seed)
     nom = eps[eps["condition"] == "nominal"]
     mean = nom.groupby("policy")["return"].mean()
     spawn = (
@@ -855,7 +840,6 @@ def screen_scores(
             lo, hi = np.nanpercentile(avg, [2.5, 97.5])
         else:
             lo = hi = float("nan")
-        score = float(d["difference"].mean()) if len(d) else float("nan")
         m_a, m_b = float(mean.get(a, np.nan)), float(mean.get(b, np.nan))
         s_a, s_b = float(spawn.get(a, np.nan)), float(spawn.get(b, np.nan))
         nominal_ok = bool(m_a >= m_b - SCREEN_NOMINAL_SHARE * abs(m_b))
@@ -866,7 +850,7 @@ def screen_scores(
                 "family": spec_of[a].family if a in spec_of else "",
                 "alpha": spec_of[a].alpha if a in spec_of else float("nan"),
                 "reference": b,
-                "score": score,
+                "score": float(d["difference"].mean()) if len(d) else float("nan"),
                 "lo": float(lo),
                 "hi": float(hi),
                 "worlds": int(len(d)),
@@ -885,6 +869,49 @@ def screen_scores(
             ["eligible", "score"], ascending=[False, False], kind="stable"
         ).reset_index(drop=True)
     return scores, pw
+
+
+def _screen_pairs(specs: Sequence[RunSpec]) -> list[tuple[str, str]]:
+    """(member, reference) pairs: each member against the PPO of its training distribution,
+    and PPO on another distribution against PPO on the nominal one."""
+    ppo = {s.dist: s.label for s in specs if s.algo == "ppo"}
+    pairs: list[tuple[str, str]] = []
+    for sp in specs:
+        if sp.algo == "ppo":
+            ref = ppo.get("nominal") if sp.dist != "nominal" else None
+        else:
+            ref = ppo.get(sp.dist)
+        if ref is not None and (sp.label, ref) not in pairs:
+            pairs.append((sp.label, ref))
+    return pairs
+
+
+def _screen_world_differences(
+    eps: pd.DataFrame, pairs: list[tuple[str, str]], n_boot: int, seed: int
+) -> tuple[pd.DataFrame, dict[tuple[str, str], list[np.ndarray]]]:
+    """Per world (every part of every condition but 'nominal'), each pair's paired
+    difference of :data:`SCREEN_METRIC` (one row per pair and world) and its bootstrap
+    replicates ``{pair: [[n_boot] per world]}``."""
+    worlds = [
+        (c, p)
+        for c, p in eps[["condition", "part"]].drop_duplicates().itertuples(index=False)
+        if c != "nominal"
+    ]
+    per_world, reps_diff = [], {pair: [] for pair in pairs}
+    for cond, part in worlds:
+        g = eps[(eps["condition"] == cond) & (eps["part"] == part)]
+        reps = replicate(g.drop(columns=["condition"]), (SCREEN_METRIC,), n_boot=n_boot, seed=seed)
+        for a, b in pairs:
+            if a not in reps.policies or b not in reps.policies:
+                continue
+            c = reps.compare(SCREEN_METRIC, a, b)
+            r = reps.reps[SCREEN_METRIC]
+            reps_diff[(a, b)].append(r[:, reps.policies.index(a)] - r[:, reps.policies.index(b)])
+            per_world.append(
+                {"member": a, "reference": b, "condition": cond, "world": part,
+                 "difference": c.estimate, "lo": c.lo, "hi": c.hi}
+            )  # fmt: skip
+    return pd.DataFrame(per_world), reps_diff
 
 
 def screen_decision(scores: pd.DataFrame) -> tuple[str | None, str]:
@@ -1125,9 +1152,24 @@ def _report(
     env_id: str,
     screen: list[str] | None = None,
 ) -> str:
+    """The study's Markdown report, section by section."""
     members = family_order(summary["member"])
+    lines = _report_header(study, runs, proto, env_id, members)
+    lines += _finding_section(order, finals)
+    lines += screen or []
+    lines += _final_policies_section(summary, members)
+    lines += _comparisons_section(comps)
+    lines += _dtilde_section(curves, finals, dcomp, notes)
+    lines += ["![lower tail against alpha](risk_tail.png)", ""]
+    return "\n".join(lines)
+
+
+def _report_header(
+    study: RiskStudy, runs: pd.DataFrame, proto: EvalProtocol, env_id: str, members: list[str]
+) -> list[str]:
+    """Title, what was trained and evaluated, the interval rule and the runs table."""
     spread = runs["env_steps"].max() - runs["env_steps"].min()
-    lines = [
+    return [
         "# Dose response: does the CVaR level shape the policy?",
         "",
         f"Members: {', '.join(members)}; {study.seeds} seed(s) each; budget {study.steps:,} env "
@@ -1152,6 +1194,12 @@ def _report(
         "",
         markdown_table(runs),
         "",
+    ]
+
+
+def _finding_section(order: pd.DataFrame, finals: pd.DataFrame) -> list[str]:
+    """Whether the lower tail orders with alpha; where it does not, the mechanism's logs."""
+    lines = [
         "## Finding: does the lower tail order with alpha?",
         "",
         "CVaR_0.1 of the episode return; smaller alpha should be at least as good. Verdicts:",
@@ -1175,8 +1223,12 @@ def _report(
             markdown_table(mech) if len(mech) else "_(metrics.csv has no risk-mechanism columns)_",
             "",
         ]
-    lines += screen or []
-    lines += ["## Final policies", ""]
+    return lines
+
+
+def _final_policies_section(summary: pd.DataFrame, members: list[str]) -> list[str]:
+    """Each condition's table of the final policies' metrics with their intervals."""
+    lines = ["## Final policies", ""]
     for cond, g in summary.groupby("condition", sort=False):
         g = g.set_index("member").reindex(members).reset_index()
         t = pd.DataFrame(
@@ -1190,7 +1242,12 @@ def _report(
             }
         )
         lines += [f"### {cond} ({int(g['worlds'].iloc[0])} worlds)", "", markdown_table(t), ""]
-    lines += ["## Paired differences between members", ""]
+    return lines
+
+
+def _comparisons_section(comps: pd.DataFrame) -> list[str]:
+    """Every pair of members, each metric, with its paired interval and verdict."""
+    lines = ["## Paired differences between members", ""]
     if len(comps):
         c = comps.assign(
             difference=[
@@ -1210,40 +1267,39 @@ def _report(
             markdown_table(c),
             "",
         ]
-    lines += ["## CVaR of D~ over training", ""]
+    return lines
+
+
+def _dtilde_section(
+    curves: pd.DataFrame, finals: pd.DataFrame, dcomp: pd.DataFrame, notes: list[str]
+) -> list[str]:
+    """CVaR of D~ at the end of training, each member against PPO."""
+    lines = ["## CVaR of D~ over training", ""]
     if curves.empty:
-        lines += ["_(absent: " + ("; ".join(notes) or "no metrics") + ")_", ""]
-    else:
-        tab = finals.loc[
-            :,
-            [
-                c
-                for c in ("run", "member", "dtilde_cvar_0.05", "dtilde_cvar_0.25")
-                if c in finals.columns
-            ],
-        ]
-        lines += [
-            "At the end of training (mean over the last 10% of iterations):",
-            "",
-            markdown_table(tab),
-            "",
-        ]
-        if len(dcomp):
-            d = dcomp.assign(
-                difference=[
-                    fmt_ci(x, lo, hi)
-                    for x, lo, hi in zip(dcomp["difference"], dcomp["lo"], dcomp["hi"])
-                ]
-            ).loc[:, ["level", "member", "vs", "difference"]]
-            lines += ["Member minus PPO (Welch over seeds):", "", markdown_table(d), ""]
-        if notes:
-            lines += ["Notes: " + "; ".join(notes) + ".", ""]
-        lines += [
-            "Curves: `risk_dtilde_curves.csv` (mean and t interval over seeds per env step).",
-            "",
-        ]
-    lines += ["![lower tail against alpha](risk_tail.png)", ""]
-    return "\n".join(lines)
+        return lines + ["_(absent: " + ("; ".join(notes) or "no metrics") + ")_", ""]
+    want = ("run", "member", "dtilde_cvar_0.05", "dtilde_cvar_0.25")
+    tab = finals.loc[:, [c for c in want if c in finals.columns]]
+    lines += [
+        "At the end of training (mean over the last 10% of iterations):",
+        "",
+        markdown_table(tab),
+        "",
+    ]
+    if len(dcomp):
+        d = dcomp.assign(
+            difference=[
+                fmt_ci(x, lo, hi)
+                for x, lo, hi in zip(dcomp["difference"], dcomp["lo"], dcomp["hi"])
+            ]
+        ).loc[:, ["level", "member", "vs", "difference"]]
+        lines += ["Member minus PPO (Welch over seeds):", "", markdown_table(d), ""]
+    if notes:
+        lines += ["Notes: " + "; ".join(notes) + ".", ""]
+    lines += [
+        "Curves: `risk_dtilde_curves.csv` (mean and t interval over seeds per env step).",
+        "",
+    ]
+    return lines
 
 
 def run_risk_study(
@@ -1299,6 +1355,33 @@ def run_risk_study(
         scenes=study.screen,
     )
     paths["episodes"] = atomic_write_csv(eps, out / "risk_episodes.csv")
+    written, order = _summarise_and_write(study, specs, runs, runs_dir, eps, proto, base, out)
+    paths.update(written)
+    if progress:
+        for r in order.to_dict("records"):
+            fam = f" [{r['family']}]" if r.get("family") else ""
+            print(
+                f"[risk study]{fam} {r['condition']}: the lower tail {r['verdict']} with alpha "
+                f"({r['adjacent differences']})"
+            )
+        print(f"[risk study] report: {paths['report']}")
+    return paths
+
+
+def _summarise_and_write(
+    study: RiskStudy,
+    specs: Sequence[RunSpec],
+    runs: pd.DataFrame,
+    runs_dir: Path,
+    eps: pd.DataFrame,
+    proto: EvalProtocol,
+    base: Any,
+    out: Path,
+) -> tuple[dict[str, Path], pd.DataFrame]:
+    """Everything :func:`run_risk_study` writes after the evaluation: the summary, the
+    comparisons, the order, the screen, the D~ curves, the figure and the report; returns
+    the paths and the order table."""
+    paths: dict[str, Path] = {}
     summary, comps = summarize_conditions(eps, study.n_boot, spawn_steps=study.spawn_steps)
     order = family_tail_order(comps, specs)
     screen = None
@@ -1314,8 +1397,7 @@ def run_risk_study(
     dcomp = _dtilde_comparisons(finals)
     paths["dtilde_curves"] = atomic_write_csv(curves, out / "risk_dtilde_curves.csv")
     paths["dtilde_final"] = atomic_write_csv(finals, out / "risk_dtilde_final.csv")
-    fig = plot_tail(summary, finals, out / "risk_tail")
-    paths["figure"] = fig[0]
+    paths["figure"] = plot_tail(summary, finals, out / "risk_tail")[0]
     env_id = str(getattr(base.env, "id", "?"))
     paths["report"] = atomic_write_text(
         out / "risk.md",
@@ -1323,12 +1405,4 @@ def run_risk_study(
             study, runs, proto, summary, comps, order, curves, finals, dcomp, notes, env_id, screen
         ),
     )
-    if progress:
-        for r in order.to_dict("records"):
-            fam = f" [{r['family']}]" if r.get("family") else ""
-            print(
-                f"[risk study]{fam} {r['condition']}: the lower tail {r['verdict']} with alpha "
-                f"({r['adjacent differences']})"
-            )
-        print(f"[risk study] report: {paths['report']}")
-    return paths
+    return paths, order

@@ -425,6 +425,42 @@ def replicate(
         ValueError: several scenarios in ``episodes``, NaN returns, unknown metric, a
             spawn-split share without a ``length`` column.
     """
+    _check_episodes(episodes, metrics)
+    paired = world_col in episodes.columns
+    ep = episodes.reset_index(drop=True)
+    clusters = ep[world_col].to_numpy() if paired else np.arange(len(ep))
+    ids, cl_index = np.unique(clusters, return_inverse=True)
+    from riskloco.studies.common import family_order
+
+    policies = [p for p in family_order(ep["policy"].astype(str))]
+    groups = _seed_groups(ep, cl_index, policies)
+    seeds = {p: len(groups[p]) for p in policies}
+    rng_of = {**{m: (0.0, 1.0) for m in SHARES}, **(bounds or {})}
+    for m, (lo_b, hi_b) in rng_of.items():
+        if not lo_b < hi_b:
+            raise ValueError(
+                f"bounds for {m!r} must be (min, max) with min < max; got {lo_b, hi_b}"
+            )
+    out = Replicates(
+        policies, seeds, len(ids), paired=paired,
+        bounds={m: rng_of[m] for m in metrics if m in rng_of},
+    )  # fmt: skip
+    rng = np.random.default_rng(seed)
+    per_seed_point = {m: {p: [] for p in policies} for m in metrics}
+    for p in policies:
+        for r, fell, _c, ln in groups[p]:
+            for m in metrics:
+                per_seed_point[m][p].append(metric_value(r, fell, m, ln, spawn_steps))
+    for m in metrics:
+        out.point[m] = np.array([np.mean(per_seed_point[m][p]) for p in policies])
+    _bootstrap_worlds(out, groups, metrics, n_boot, chunk, rng, spawn_steps)
+    if seed_term:  # after the world draws: the same rng stream as one pass
+        _add_seed_term(out, per_seed_point, metrics, n_boot, rng)
+    return out
+
+
+def _check_episodes(episodes: pd.DataFrame, metrics: Sequence[str]) -> None:
+    """:func:`replicate`'s input checks (its Raises)."""
     if "scenario" in episodes.columns and episodes["scenario"].nunique() > 1:
         raise ValueError(
             "replicate() takes one scenario's episodes; got "
@@ -447,20 +483,18 @@ def replicate(
             + ", ".join(map(str, pd.unique(episodes.loc[nan, "policy"])))
             + "); statistics would drop them silently"
         )
-    paired = world_col in episodes.columns
-    ep = episodes.reset_index(drop=True)
-    if paired:
-        clusters = ep[world_col].to_numpy()
-    else:
-        clusters = np.arange(len(ep))
-    ids, cl_index = np.unique(clusters, return_inverse=True)
-    n_cl = len(ids)
-    from riskloco.studies.common import family_order
 
-    policies = [p for p in family_order(ep["policy"].astype(str))]
-    groups: dict[str, list[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray | None]]] = {
-        p: [] for p in policies
-    }
+
+#: one policy's episodes of one seed, sorted by return: returns [n], fell [n] (0/1), the
+#: episodes' cluster (world) index [n], lengths [n] (None without a length column)
+_Group = tuple[np.ndarray, np.ndarray, np.ndarray, "np.ndarray | None"]
+
+
+def _seed_groups(
+    ep: pd.DataFrame, cl_index: np.ndarray, policies: Sequence[str]
+) -> dict[str, list[_Group]]:
+    """Each policy's episodes split by seed (seeds in ascending order), sorted by return."""
+    groups: dict[str, list[_Group]] = {p: [] for p in policies}
     has_len = "length" in ep.columns
     for (pol, _s), g in ep.groupby([ep["policy"].astype(str), "seed"], sort=True):
         r = g["return"].to_numpy(dtype=np.float64)
@@ -473,59 +507,70 @@ def replicate(
                 g["length"].to_numpy()[order] if has_len else None,
             )
         )
-    seeds = {p: len(groups[p]) for p in policies}
-    rng_of = {**{m: (0.0, 1.0) for m in SHARES}, **(bounds or {})}
-    for m, (lo_b, hi_b) in rng_of.items():
-        if not lo_b < hi_b:
-            raise ValueError(
-                f"bounds for {m!r} must be (min, max) with min < max; got {lo_b, hi_b}"
-            )
-    out = Replicates(
-        policies, seeds, n_cl, paired=paired, bounds={m: rng_of[m] for m in metrics if m in rng_of}
-    )
-    rng = np.random.default_rng(seed)
-    per_seed_point = {m: {p: [] for p in policies} for m in metrics}
-    for p in policies:
-        for r, fell, _c, ln in groups[p]:
-            for m in metrics:
-                per_seed_point[m][p].append(metric_value(r, fell, m, ln, spawn_steps))
+    return groups
+
+
+def _bootstrap_worlds(
+    out: Replicates,
+    groups: dict[str, list[_Group]],
+    metrics: Sequence[str],
+    n_boot: int,
+    chunk: int,
+    rng: np.random.Generator,
+    spawn_steps: int,
+) -> None:
+    """Fill ``out.reps[m]`` ``[n_boot, P]``: per replicate, one draw of worlds for every
+    policy and seed, each policy's metric averaged over its seeds; and ``out.undefined``."""
+    policies, seeds = out.policies, out.seeds
     for m in metrics:
-        out.point[m] = np.array([np.mean(per_seed_point[m][p]) for p in policies])
         out.reps[m] = np.empty((n_boot, len(policies)))
     done = 0
     while done < n_boot:
         b = min(chunk, n_boot - done)
-        w = cluster_weights(n_cl, b, rng)  # one draw of worlds for every policy and seed
+        w = cluster_weights(out.worlds, b, rng)  # one draw of worlds for every policy and seed
         for j, p in enumerate(policies):
             acc = {m: np.zeros(b) for m in metrics}
             for r, fell, c, ln in groups[p]:
                 we = w[:, c]  # [b, n] weight of each episode = its world's multiplicity
                 tot = we.sum(axis=1)
                 for m in metrics:
-                    a = _metric_alpha(m)
-                    with np.errstate(invalid="ignore", divide="ignore"):
-                        if a is None:
-                            num, den = ratio_parts(m, r, fell, ln, spawn_steps)
-                            d = we @ den
-                            v = np.where(d > 0, (we @ num) / d, np.nan)
-                        else:
-                            v = weighted_cvar(r, we, a)
-                    acc[m] += np.where(tot > 0, v, np.nan)
+                    acc[m] += np.where(tot > 0, _weighted(m, r, fell, ln, we, spawn_steps), np.nan)
             for m in metrics:
                 out.reps[m][done : done + b, j] = acc[m] / seeds[p]
         done += b
     for m in metrics:
         out.undefined[m] = np.isnan(out.reps[m]).sum(axis=0)
-    if seed_term:
-        for j, p in enumerate(policies):
-            k = seeds[p]
-            if k < 2:
-                continue
-            t = rng.standard_t(k - 1, size=n_boot)
-            for m in metrics:
-                s = float(np.std(per_seed_point[m][p], ddof=1))
-                out.reps[m][:, j] += s / math.sqrt(k) * t
-    return out
+
+
+def _weighted(
+    m: str, r: np.ndarray, fell: np.ndarray, ln: np.ndarray | None, we: np.ndarray, spawn: int
+) -> np.ndarray:
+    """``[b]``: metric ``m`` of one seed's episodes under the weights ``we`` ``[b, n]``."""
+    a = _metric_alpha(m)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        if a is None:
+            num, den = ratio_parts(m, r, fell, ln, spawn)
+            d = we @ den
+            return np.where(d > 0, (we @ num) / d, np.nan)
+        return weighted_cvar(r, we, a)
+
+
+def _add_seed_term(
+    out: Replicates,
+    per_seed_point: dict[str, dict[str, list[float]]],
+    metrics: Sequence[str],
+    n_boot: int,
+    rng: np.random.Generator,
+) -> None:
+    """Add ``s / sqrt(k) * T_{k-1}`` to each policy with ``k >= 2`` seeds (module docstring)."""
+    for j, p in enumerate(out.policies):
+        k = out.seeds[p]
+        if k < 2:
+            continue
+        t = rng.standard_t(k - 1, size=n_boot)
+        for m in metrics:
+            s = float(np.std(per_seed_point[m][p], ddof=1))
+            out.reps[m][:, j] += s / math.sqrt(k) * t
 
 
 def verdict(c: Comparison, better: str = "higher") -> str:
