@@ -226,8 +226,6 @@ def report_markdown(
 ) -> str:
     """The robustness report: tables of mean, CVaR and fall rate with intervals; with the
     episodes, the best set per scenario and each policy's paired difference from PPO."""
-    from riskloco.studies.stats import paired_markdown, paired_table
-
     cv = f"cvar_{cvar_alpha:g}"
     pols = family_order(summary["policy"])
     seeds = summary.groupby("policy")["seeds"].max().reindex(pols)
@@ -250,6 +248,15 @@ def report_markdown(
         markdown_table(_pm_table(summary, "fall_rate", pols, ".2f")),
         "",
     ]
+    lines += _spawn_section(summary, pols)
+    lines += _best_and_paired_section(summary, episodes, cv, cvar_alpha)
+    lines += ["![robustness](robustness.png)", ""]
+    return "\n".join(lines)
+
+
+def _spawn_section(summary: pd.DataFrame, pols: list[str]) -> list[str]:
+    """The falls split by the time since the spawn (when the summary has them)."""
+    lines: list[str] = []
     if "spawn_fall_rate" in summary.columns:
         lines += [
             f"## Falls by time since the spawn (first {SPAWN_STEPS} control steps, and after)",
@@ -268,6 +275,17 @@ def report_markdown(
             markdown_table(_pm_table(summary, "walk_fall_rate", pols, ".3f")),
             "",
         ]
+    return lines
+
+
+def _best_and_paired_section(
+    summary: pd.DataFrame, episodes: pd.DataFrame | None, cv: str, cvar_alpha: float
+) -> list[str]:
+    """The best set per scenario and, with PPO among several policies, each policy's paired
+    difference from PPO (point estimates only without the episodes)."""
+    from riskloco.studies.stats import paired_markdown, paired_table
+
+    lines: list[str] = []
     if episodes is not None and len(episodes):
         bm = best_sets(episodes, "mean").rename(
             columns={"best": "best by mean", "tied": "tied with it (mean)"}
@@ -305,5 +323,4 @@ def report_markdown(
         )
         both = bm.merge(bc, on="scenario", how="outer")
         lines += [markdown_table(both), ""]
-    lines += ["![robustness](robustness.png)", ""]
-    return "\n".join(lines)
+    return lines
