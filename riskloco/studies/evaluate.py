@@ -475,19 +475,49 @@ def run_evaluate(
     Returns ``{"episodes": DataFrame, "summary": DataFrame, "paths": {kind: Path}}``.
     Raises ``ValueError`` (naming the value) for bad input, before any simulation.
     """
-    import json
-    from pathlib import Path
-
-    from riskloco.envs.scenarios import parse_scenarios
     from riskloco.io import output_lock
+    from riskloco.studies.common import check_out_dir, markdown_table
+
+    alphas, names = _evaluate_inputs(cvar_alpha, scenarios)
+    proto = get_protocol(protocol)
+    o = check_out_dir(out)
+    loaded = _warn_duplicates(load_policies(checkpoints))
+    # one writer per output folder: a second evaluate into --out is refused, not raced
+    with output_lock(o, "--out", label="riskloco evaluate"):
+        total = len(loaded) * len(names) * proto.num_envs * proto.num_steps
+        bar = Progress(total, "evaluate", enabled=progress)
+        if progress:
+            print(
+                f"evaluating {len(loaded)} checkpoint(s) in {len(names)} scenario(s); "
+                f"{proto.describe()}",
+                flush=True,
+            )
+        frames: list[pd.DataFrame] = []
+        paths: dict[str, Any] = {}
+        for i, (pol, source) in enumerate(loaded):
+            part = _reused_part(i, pol, source, o, proto, names, variant, seed, bar, reuse)
+            if part is None:
+                part = evaluate_policy(pol, source, names, proto, variant, seed, bar)
+                _store_part(i, pol, source, o, proto, names, variant, seed, part)
+            frames.append(part)
+            paths.update(_write_evaluation(frames, o, alphas, proto, variant, seed, len(loaded)))
+        eps = pd.concat(frames, ignore_index=True)
+        summ = pd.read_csv(paths["summary"])
+        if progress:
+            print(markdown_table(summ))
+            print(
+                f"wrote {o}/episodes.csv, summary.csv, summary.md "
+                f"(per-policy parts in {o / 'parts'})"
+            )
+        return {"episodes": eps, "summary": summ, "paths": paths}
+
+
+def _evaluate_inputs(
+    cvar_alpha: Sequence[float], scenarios: str | Sequence[str]
+) -> tuple[list[float], list[str]]:
+    """The CVaR levels and the scenario names of :func:`run_evaluate`, checked."""
+    from riskloco.envs.scenarios import parse_scenarios
     from riskloco.rl.risk import check_alpha
-    from riskloco.studies.common import (
-        atomic_write_csv,
-        atomic_write_text,
-        check_out_dir,
-        markdown_table,
-    )
-    from riskloco.studies.stats import paired_markdown, paired_table
 
     alphas = list(cvar_alpha)
     if not alphas:
@@ -502,92 +532,103 @@ def run_evaluate(
         raise ValueError("no scenario given")
     for scen in names:
         check_scenario(scen)
-    proto = get_protocol(protocol)
-    o = check_out_dir(out)
-    loaded = _warn_duplicates(load_policies(checkpoints))
-    # one writer per output folder: a second evaluate into --out is refused, not raced
-    with output_lock(o, "--out", label="riskloco evaluate"):
-        total = len(loaded) * len(names) * proto.num_envs * proto.num_steps
-        bar = Progress(total, "evaluate", enabled=progress)
-        if progress:
-            print(
-                f"evaluating {len(loaded)} checkpoint(s) in {len(names)} scenario(s); "
-                f"{proto.describe()}",
-                flush=True,
-            )
-        parts_dir = o / "parts"
-        frames: list[pd.DataFrame] = []
-        paths: dict[str, Path] = {}
+    return alphas, names
 
-        def write_all() -> None:
-            eps = pd.concat(frames, ignore_index=True)
-            summ = summarize(eps, alphas)
-            paths["episodes"] = atomic_write_csv(eps, o / "episodes.csv")
-            paths["summary"] = atomic_write_csv(summ, o / "summary.csv")
-            text = [
-                "# Evaluation",
-                "",
-                proto.describe() + f"; contact variant `{variant}`; eval seed {seed}.",
-                "",
-                f"{eps['checkpoint'].nunique()} of {len(loaded)} checkpoint(s) evaluated.",
-                "Intervals (`_ci`, half widths): 95%, Student t over seeds with >= 2 seeds, else",
-                "a cluster bootstrap over worlds.",
-                "",
-                markdown_table(summ),
-                "",
-            ]
-            if "PPO" in set(eps["policy"]) and eps["policy"].nunique() > 1:
-                cv = [f"cvar_{a:g}" for a in alphas]
-                table = paired_table(
-                    eps, "PPO", ["mean", *cv, "fall_rate", *SPAWN_SPLIT], n_boot=1000
-                )
-                text += [
-                    "## Paired differences against PPO",
-                    "",
-                    "Each policy minus PPO on the same worlds (worlds resampled jointly; a seed",
-                    "term where a policy has several seeds); 95% intervals; `tie` when the",
-                    "interval contains 0.",
-                    "",
-                    paired_markdown(table, "PPO"),
-                    "",
-                ]
-            paths["report"] = atomic_write_text(o / "summary.md", "\n".join(text))
 
-        for i, (pol, source) in enumerate(loaded):
-            label, pseed = policy_label(pol), policy_seed(pol)
-            slug = "".join(
-                c if c.isalnum() or c in "._-" else "_" for c in f"{i:03d}_{label}_s{pseed}"
-            )
-            part_csv, part_key = parts_dir / f"{slug}.csv", parts_dir / f"{slug}.json"
-            key = _part_key(pol, source, proto, names, variant, seed)
-            if reuse and part_csv.is_file() and part_key.is_file():
-                try:
-                    same = json.loads(part_key.read_text()) == key
-                except (OSError, ValueError):
-                    same = False
-                if same:
-                    part = pd.read_csv(part_csv)
-                    part["checkpoint"] = part["checkpoint"].astype(str)
-                    frames.append(part.loc[:, list(EPISODE_COLUMNS)])
-                    bar.skip(
-                        len(names) * proto.num_envs * proto.num_steps,
-                        f"{label} seed {pseed}: reused {part_csv}",
-                    )
-                    write_all()
-                    continue
-            part = evaluate_policy(pol, source, names, proto, variant, seed, bar)
-            atomic_write_csv(part, part_csv)
-            atomic_write_text(part_key, json.dumps(key, indent=2))
-            frames.append(part)
-            write_all()
-        eps = pd.concat(frames, ignore_index=True)
-        summ = pd.read_csv(paths["summary"])
-        if progress:
-            print(markdown_table(summ))
-            print(
-                f"wrote {o}/episodes.csv, summary.csv, summary.md (per-policy parts in {parts_dir})"
-            )
-        return {"episodes": eps, "summary": summ, "paths": paths}
+def _part_paths(i: int, pol: Any, out: Any) -> tuple[Any, Any]:
+    """``(<out>/parts/<NNN>_<label>_s<seed>.csv, ... .json)`` of the i-th policy."""
+    label, pseed = policy_label(pol), policy_seed(pol)
+    slug = "".join(c if c.isalnum() or c in "._-" else "_" for c in f"{i:03d}_{label}_s{pseed}")
+    parts_dir = out / "parts"
+    return parts_dir / f"{slug}.csv", parts_dir / f"{slug}.json"
+
+
+def _reused_part(
+    i: int, pol, source, out, proto: EvalProtocol, names, variant, seed, bar: Progress, reuse
+) -> pd.DataFrame | None:
+    """The i-th policy's stored episodes when ``reuse`` and its part matches what it depends
+    on (counted on ``bar`` as skipped work); None otherwise."""
+    import json
+
+    part_csv, part_key = _part_paths(i, pol, out)
+    if not (reuse and part_csv.is_file() and part_key.is_file()):
+        return None
+    try:
+        same = json.loads(part_key.read_text()) == _part_key(
+            pol, source, proto, names, variant, seed
+        )
+    except (OSError, ValueError):
+        same = False
+    if not same:
+        return None
+    part = pd.read_csv(part_csv)
+    part["checkpoint"] = part["checkpoint"].astype(str)
+    bar.skip(
+        len(names) * proto.num_envs * proto.num_steps,
+        f"{policy_label(pol)} seed {policy_seed(pol)}: reused {part_csv}",
+    )
+    return part.loc[:, list(EPISODE_COLUMNS)]
+
+
+def _store_part(i: int, pol, source, out, proto, names, variant, seed, part) -> None:
+    """Write the i-th policy's episodes and what they depend on (atomically)."""
+    import json
+
+    from riskloco.studies.common import atomic_write_csv, atomic_write_text
+
+    part_csv, part_key = _part_paths(i, pol, out)
+    key = _part_key(pol, source, proto, names, variant, seed)
+    atomic_write_csv(part, part_csv)
+    atomic_write_text(part_key, json.dumps(key, indent=2))
+
+
+def _write_evaluation(
+    frames: list[pd.DataFrame],
+    out,
+    alphas: list[float],
+    proto: EvalProtocol,
+    variant: str,
+    seed: int,
+    n_loaded: int,
+) -> dict[str, Any]:
+    """``episodes.csv``, ``summary.csv`` and ``summary.md`` of the policies finished so
+    far (paired differences against PPO when PPO is among several)."""
+    from riskloco.studies.common import atomic_write_csv, atomic_write_text, markdown_table
+    from riskloco.studies.stats import paired_markdown, paired_table
+
+    eps = pd.concat(frames, ignore_index=True)
+    summ = summarize(eps, alphas)
+    paths = {
+        "episodes": atomic_write_csv(eps, out / "episodes.csv"),
+        "summary": atomic_write_csv(summ, out / "summary.csv"),
+    }
+    text = [
+        "# Evaluation",
+        "",
+        proto.describe() + f"; contact variant `{variant}`; eval seed {seed}.",
+        "",
+        f"{eps['checkpoint'].nunique()} of {n_loaded} checkpoint(s) evaluated.",
+        "Intervals (`_ci`, half widths): 95%, Student t over seeds with >= 2 seeds, else",
+        "a cluster bootstrap over worlds.",
+        "",
+        markdown_table(summ),
+        "",
+    ]
+    if "PPO" in set(eps["policy"]) and eps["policy"].nunique() > 1:
+        cv = [f"cvar_{a:g}" for a in alphas]
+        table = paired_table(eps, "PPO", ["mean", *cv, "fall_rate", *SPAWN_SPLIT], n_boot=1000)
+        text += [
+            "## Paired differences against PPO",
+            "",
+            "Each policy minus PPO on the same worlds (worlds resampled jointly; a seed",
+            "term where a policy has several seeds); 95% intervals; `tie` when the",
+            "interval contains 0.",
+            "",
+            paired_markdown(table, "PPO"),
+            "",
+        ]
+    paths["report"] = atomic_write_text(out / "summary.md", "\n".join(text))
+    return paths
 
 
 def _as_progress(progress: bool | Progress, total: float, label: str = "evaluate") -> Progress:
@@ -642,8 +683,8 @@ def summarize(
         ValueError: an episode return is NaN (named by policy and scenario; it is not
             dropped silently).
     """
-    from riskloco.rl.risk import check_alpha, cvar
-    from riskloco.studies.stats import metric_value, replicate
+    from riskloco.rl.risk import check_alpha
+    from riskloco.studies.stats import replicate
 
     alphas = [check_alpha(a) for a in alphas]
     split = list(SPAWN_SPLIT) if "length" in episodes.columns else []
@@ -656,25 +697,7 @@ def summarize(
             + ", ".join(f"{p} in {s}: {n}" for (p, s), n in bad.items())
         )
     eps = episodes
-    rows = []
-    for (pol, seed, scen), g in eps.groupby(["policy", "seed", "scenario"], sort=False):
-        r = torch.tensor(g["return"].to_numpy(dtype=np.float64))
-        row = {
-            "policy": pol,
-            "seed": seed,
-            "scenario": scen,
-            "episodes": len(g),
-            "mean": float(r.mean()),
-            "fall_rate": float(g["terminated"].astype(float).mean()),
-        }
-        for a in alphas:
-            row[f"cvar_{a:g}"] = float(cvar(r, a))
-        for m in split:
-            row[m] = metric_value(
-                g["return"].to_numpy(), g["terminated"].to_numpy(), m, g["length"].to_numpy()
-            )
-        rows.append(row)
-    per_seed = pd.DataFrame(rows)
+    per_seed = _per_seed_metrics(eps, alphas, split)
     out = []
     for (pol, scen), g in per_seed.groupby(["policy", "scenario"], sort=False):
         row = {
@@ -706,3 +729,30 @@ def summarize(
     for m in metrics:
         cols += [m, f"{m}_ci"]
     return pd.DataFrame(out, columns=cols)
+
+
+def _per_seed_metrics(eps: pd.DataFrame, alphas: Sequence[float], split: list[str]) -> pd.DataFrame:
+    """One row per (policy, seed, scenario): episodes, mean, fall rate, CVaR_a per a and the
+    spawn-split shares in ``split``."""
+    from riskloco.rl.risk import cvar
+    from riskloco.studies.stats import metric_value
+
+    rows = []
+    for (pol, seed, scen), g in eps.groupby(["policy", "seed", "scenario"], sort=False):
+        r = torch.tensor(g["return"].to_numpy(dtype=np.float64))
+        row = {
+            "policy": pol,
+            "seed": seed,
+            "scenario": scen,
+            "episodes": len(g),
+            "mean": float(r.mean()),
+            "fall_rate": float(g["terminated"].astype(float).mean()),
+        }
+        for a in alphas:
+            row[f"cvar_{a:g}"] = float(cvar(r, a))
+        for m in split:
+            row[m] = metric_value(
+                g["return"].to_numpy(), g["terminated"].to_numpy(), m, g["length"].to_numpy()
+            )
+        rows.append(row)
+    return pd.DataFrame(rows)

@@ -27,6 +27,7 @@ import numpy as np
 import pandas as pd
 import torch
 
+from riskloco.domains import check_count
 from riskloco.envs.config import VelocityEnvConfig, evaluation_config
 from riskloco.paper import PAPER_TABLE
 from riskloco.rl.checkpoint import feed_rewards, reset_rewards
@@ -186,80 +187,111 @@ def run_task(
     """
     from riskloco.envs.velocity import VelocityEnv
 
-    if isinstance(trials, bool) or not isinstance(trials, int) or trials < 1:
-        raise ValueError(f"trials must be an integer >= 1, got {trials!r}")
+    check_count("trials", trials)
     env = VelocityEnv(task_env_config(task, trials, variant, seed))
     obs, _, _ = env.reset()
     reset_rewards(policy)
-    n = env.num_envs
-    dt = env.control_dt
-    ramp_end = _ramp_end(env) if task.scene == "ramp" else float("nan")
-    phase = torch.zeros(n, dtype=torch.long)  # flat: 0 out, 1 back
-    alive = torch.ones(n, dtype=torch.bool)  # not fallen
-    done = torch.zeros(n, dtype=torch.bool)  # course completed
-    t_end = torch.full((n,), float("nan"), dtype=torch.float64)
-    reward = torch.full((n,), float("nan"), dtype=torch.float64)
-    frame = env.frame
-    start_x = frame.base_pos_w[:, 0].clone()
-    prev_x = start_x.clone()
-    distance = torch.zeros(n, dtype=torch.float64)
-    steps = max(1, int(math.floor(task.time_limit_s / dt + 1e-9)))
+    st = _Trials.start(env, task)
+    steps = max(1, int(math.floor(task.time_limit_s / env.control_dt + 1e-9)))
     for k in range(steps):
-        cmd = _commands(task, frame, phase, k * dt)
+        cmd = _commands(task, st.frame, st.phase, k * env.control_dt)
         env.set_commands(cmd, obs)
         obs, _, rew, term, trunc, info = env.step(policy(obs))
         feed_rewards(policy, rew, term | trunc)
-        t_now = (k + 1) * dt
-        live = alive & ~done
+        st.update(env, task, (k + 1) * env.control_dt, term, trunc, info)
+        if not bool((st.alive & ~st.done).any()):
+            break
+    running = st.alive & ~st.done  # reached the time limit on its feet
+    st.reward = torch.where(running, env.episode_return.double(), st.reward)
+    env.close()
+    return _trial_frame(st, task, steps * env.control_dt)
+
+
+@dataclass
+class _Trials:
+    """The state of :func:`run_task`'s trials, ``[n]`` each: the flat course's phase (0 out,
+    1 back), on its feet, course completed, when it ended, its reward, the path walked."""
+
+    frame: Any
+    ramp_end: float
+    phase: torch.Tensor
+    alive: torch.Tensor
+    done: torch.Tensor
+    t_end: torch.Tensor
+    reward: torch.Tensor
+    start_x: torch.Tensor
+    prev_x: torch.Tensor
+    distance: torch.Tensor
+
+    @classmethod
+    def start(cls, env, task: HardwareTask) -> _Trials:
+        n, frame = env.num_envs, env.frame
+        start_x = frame.base_pos_w[:, 0].clone()
+        return cls(
+            frame=frame,
+            ramp_end=_ramp_end(env) if task.scene == "ramp" else float("nan"),
+            phase=torch.zeros(n, dtype=torch.long),
+            alive=torch.ones(n, dtype=torch.bool),
+            done=torch.zeros(n, dtype=torch.bool),
+            t_end=torch.full((n,), float("nan"), dtype=torch.float64),
+            reward=torch.full((n,), float("nan"), dtype=torch.float64),
+            start_x=start_x,
+            prev_x=start_x.clone(),
+            distance=torch.zeros(n, dtype=torch.float64),
+        )
+
+    def update(self, env, task: HardwareTask, t_now: float, term, trunc, info) -> None:
+        """After one control step: falls, the path walked, completed courses."""
+        live = self.alive & ~self.done
         fell = live & term
         if bool(fell.any()):
-            reward = torch.where(fell, ended_returns(info, term | trunc), reward)
-        alive &= ~fell
-        t_end = torch.where(fell, t_now, t_end)
+            self.reward = torch.where(fell, ended_returns(info, term | trunc), self.reward)
+        self.alive &= ~fell
+        self.t_end = torch.where(fell, t_now, self.t_end)
         # worlds that fell were reset inside step: their frame is a new episode's, ignored
-        frame = env.frame
+        self.frame = env.frame
         going = live & ~fell
-        x = frame.base_pos_w[:, 0]
-        distance += torch.where(going, (x - prev_x).abs().double(), 0.0)
-        prev_x = x.clone()
+        x = self.frame.base_pos_w[:, 0]
+        self.distance += torch.where(going, (x - self.prev_x).abs().double(), 0.0)
+        self.prev_x = x.clone()
         if task.scene == "flat":
-            rel = x - start_x
-            phase = torch.where(going & (phase == 0) & (rel >= task.course_m), 1, phase)
-            finished = going & (phase == 1) & (rel <= 0.0)
+            rel = x - self.start_x
+            self.phase = torch.where(
+                going & (self.phase == 0) & (rel >= task.course_m), 1, self.phase
+            )
+            finished = going & (self.phase == 1) & (rel <= 0.0)
         elif task.scene == "ramp":
-            finished = going & (x >= ramp_end)
+            finished = going & (x >= self.ramp_end)
         else:
-            finished = torch.zeros(n, dtype=torch.bool)
+            finished = torch.zeros_like(going)
         if bool(finished.any()):
-            reward = torch.where(finished, env.episode_return.double(), reward)
-        t_end = torch.where(finished, t_now, t_end)
-        done |= finished
-        if not bool((alive & ~done).any()):
-            break
-    running = alive & ~done  # reached the time limit on its feet
-    reward = torch.where(running, env.episode_return.double(), reward)
-    env.close()
-    horizon = steps * dt
+            self.reward = torch.where(finished, env.episode_return.double(), self.reward)
+        self.t_end = torch.where(finished, t_now, self.t_end)
+        self.done |= finished
+
+
+def _trial_frame(st: _Trials, task: HardwareTask, horizon: float) -> pd.DataFrame:
+    """:func:`run_task`'s rows from the trials' final state."""
     if task.scene in ("flat", "ramp"):
-        success = alive & done
+        success = st.alive & st.done
     else:  # on its feet *while tracking*: it must have walked half the commanded path
         need = task.min_track_fraction * task.speed * horizon
-        success = alive & (distance >= need)
-    t_end = torch.where(torch.isnan(t_end), horizon, t_end)
-    completion = torch.where(success & done, t_end, float("nan"))
+        success = st.alive & (st.distance >= need)
+    t_end = torch.where(torch.isnan(st.t_end), horizon, st.t_end)
+    completion = torch.where(success & st.done, t_end, float("nan"))
     return pd.DataFrame(
         {
-            "trial": np.arange(n),
+            "trial": np.arange(len(t_end)),
             "scene": task.scene,
             "success": success.numpy(),
-            "fell": (~alive).numpy(),
+            "fell": (~st.alive).numpy(),
             "time_s": t_end.numpy(),
             "completion_s": completion.numpy(),
             "ttl_s": t_end.numpy(),
-            "reward_per_s": (reward / t_end).numpy(),
-            "distance_m": distance.numpy(),
-            "spawn_fall": (~alive & (t_end <= SPAWN_S)).numpy(),
-            "walk_fall": (~alive & (t_end > SPAWN_S)).numpy(),
+            "reward_per_s": (st.reward / t_end).numpy(),
+            "distance_m": st.distance.numpy(),
+            "spawn_fall": (~st.alive & (t_end <= SPAWN_S)).numpy(),
+            "walk_fall": (~st.alive & (t_end > SPAWN_S)).numpy(),
         }
     ).loc[:, list(TRIAL_COLUMNS)]
 
@@ -306,12 +338,11 @@ def run_hardware(
     :class:`HardwareTask` objects. ``checkpoints``: files or policy objects. Returns the
     paths by kind: ``trials``, ``table``, ``report``.
     """
+    from riskloco.progress import Progress
     from riskloco.studies.common import check_out_dir
     from riskloco.studies.evaluate import load_policies
-    from riskloco.progress import Progress
 
-    if isinstance(trials, bool) or not isinstance(trials, int) or trials < 1:
-        raise ValueError(f"trials must be an integer >= 1, got {trials!r}")
+    check_count("trials", trials)
     todo = _resolve_tasks(scenes, tasks)
     out = check_out_dir(out_dir)
     loaded = load_policies(checkpoints)  # every checkpoint checked before any simulation
@@ -575,6 +606,15 @@ def hardware_markdown(
         "simulated ones.",
         "",
     ]
+    lines += _tasks_section(tasks)
+    lines += [markdown_table(merged), ""]
+    lines += _hardware_comparisons_section(comparisons)
+    return "\n".join(lines)
+
+
+def _tasks_section(tasks: Sequence[HardwareTask] | None) -> list[str]:
+    """One line per task: speed, time limit, course."""
+    lines: list[str] = []
     if tasks:
         lines += ["Tasks:", ""]
         for task in tasks:
@@ -587,7 +627,12 @@ def hardware_markdown(
                 f"- `{task.scene}`: {task.speed:g} m/s, time limit {task.time_limit_s:g} s{extra}"
             )
         lines.append("")
-    lines += [markdown_table(merged), ""]
+    return lines
+
+
+def _hardware_comparisons_section(comparisons: pd.DataFrame | None) -> list[str]:
+    """The paired differences against PPO, pooled and per training seed."""
+    lines: list[str] = []
     if comparisons is not None and not comparisons.empty:
         pooled = comparisons["seed"].astype(str) == "all"
         lines += [
@@ -612,4 +657,4 @@ def hardware_markdown(
                 markdown_table(_wide(comparisons[~pooled], ["scene", "policy", "seed"])),
                 "",
             ]
-    return "\n".join(lines)
+    return lines
