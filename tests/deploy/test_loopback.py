@@ -220,9 +220,10 @@ def test_watchdog_damps_when_the_bridge_stops(tmp_path, ppo_onnx, wire):
     assert damp, "no damping command after the last state"
     delay = damp[0] - last_state
     print(f"watchdog: first damping command {delay * 1e3:.1f} ms after the last state")
-    # seen from this process (its clock reads the same messages a few ms apart from the
-    # deploy's): not before the watchdog time, and within watchdog + 50 ms
-    assert WATCHDOG_S - 0.01 <= delay <= WATCHDOG_S + 0.05, f"damping after {delay:.4f} s"
+    # seen from this process, whose reader may take the last state late on a loaded machine
+    # (a clean-clone run measured 39.96 ms against 50): the deploy's own clock below is the
+    # exact check; this one says the damping came after a wait, and within watchdog + 50 ms
+    assert WATCHDOG_S / 2 <= delay <= WATCHDOG_S + 0.05, f"damping after {delay:.4f} s"
     events = [json.loads(x) for x in (tmp_path / "events.jsonl").read_text().splitlines()]
     wd = next(e for e in events if e["event"] == "watchdog")
     assert WATCHDOG_S <= wd["state_age_s"] <= WATCHDOG_S + 0.05  # on the deploy's own clock
@@ -250,6 +251,7 @@ def test_nothing_is_sent_without_a_state(tmp_path, ppo_onnx, wire):
 
 def test_an_exception_in_the_loop_ends_in_damping(tmp_path, shared_bridge, wire):
     from riskloco.deploy.runner import DeployConfig, Deployer, LoadedPolicy
+    from riskloco.deploy.safety import SafetyConfig
 
     calls = {"n": 0}
 
@@ -269,6 +271,9 @@ def test_an_exception_in_the_loop_ends_in_damping(tmp_path, shared_bridge, wire)
         yes=True,
         keyboard=False,
         log=str(tmp_path / "events.jsonl"),
+        # this test is about the exception: a watchdog that a loaded machine can trip during
+        # the ramp (a state 65 ms old was seen) would end the run before the policy fails
+        safety=SafetyConfig(watchdog_s=0.5),
     )
     dep = Deployer(cfg, [LoadedPolicy(broken, "broken", 25.0, 0.5, 0.25, 100.0)])
     with pytest.raises(FloatingPointError, match="blew up"):
