@@ -82,7 +82,9 @@ def main(argv: list[str]) -> int:
     for f in NAMES:
         for suffix in (".pt", ".json"):
             src = (ROOT / "riskloco" / "policies" / f).with_suffix(suffix)
-            shutil.copyfile(src, (POL / f).with_suffix(suffix))
+            dst = (POL / f).with_suffix(suffix)
+            shutil.copyfile(src, dst)
+            os.utime(dst, ns=(10**18, 10**18))  # a fixed mtime: evaluate's part keys record it
     mpl = out / ".matplotlib"  # a fixed salt: SVG element ids are random otherwise
     mpl.mkdir()
     (mpl / "matplotlibrc").write_text("svg.hashsalt: riskloco-fingerprint\n")
