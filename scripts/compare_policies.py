@@ -18,7 +18,7 @@ from pathlib import Path
 import pandas as pd
 
 from riskloco.io import atomic_write_text
-from riskloco.studies.stats import paired_markdown, paired_table
+from riskloco.studies.core.stats import paired_markdown, paired_table
 
 SPAWN_STEPS = 50  # 1 s at the 50 Hz control rate
 

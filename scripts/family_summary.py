@@ -23,9 +23,9 @@ import pandas as pd
 
 from riskloco.io import atomic_write_csv, atomic_write_text
 from riskloco.rl.checkpoint import load_checkpoint, load_policy
-from riskloco.studies.common import family_order, markdown_table
-from riskloco.studies.evaluate import policy_label
-from riskloco.studies.walk import walk_metrics
+from riskloco.studies.core.common import family_order, markdown_table
+from riskloco.studies.core.evaluate import policy_label
+from riskloco.studies.core.walk import walk_metrics
 
 RECORDS = ("metrics.csv", "config.json", "DONE", "WARM_START")
 

@@ -17,7 +17,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import pandas as pd  # noqa: E402
 
 from riskloco.policies import DIR, manifest  # noqa: E402
-from riskloco.studies.common import save_figure  # noqa: E402
+from riskloco.studies.core.common import save_figure  # noqa: E402
 
 
 def main(out: str = "results/family_training_curves") -> None:

@@ -19,9 +19,9 @@ import pandas as pd
 from riskloco.doctor import versions
 from riskloco.policies import DIR
 from riskloco.rl.checkpoint import load_checkpoint, load_policy
-from riskloco.studies.common import atomic_write_text, family_order
-from riskloco.studies.evaluate import policy_label
-from riskloco.studies.walk import walk_metrics
+from riskloco.studies.core.common import atomic_write_text, family_order
+from riskloco.studies.core.evaluate import policy_label
+from riskloco.studies.core.walk import walk_metrics
 
 
 def main(args: list[str]) -> None:

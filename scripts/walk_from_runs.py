@@ -1,7 +1,7 @@
 """Time to walk read off finished training runs (post hoc), for runs trained from scratch.
 
 For each run folder, every saved checkpoint (``ckpt_XXXXXX.pt``, every ``save_interval``
-iterations) is checked with the walking criterion of ``riskloco.studies.walk`` (the one
+iterations) is checked with the walking criterion of ``riskloco.studies.core.walk`` (the one
 ``riskloco bench walk`` uses: 64 x 20 s episodes, full command range, deterministic actions);
 the training wall time up to that checkpoint is the sum of the iterations' times in
 ``metrics.csv`` (batch / steps_per_s). Prints and writes a JSON per run: the first checkpoint
@@ -20,7 +20,7 @@ from pathlib import Path
 
 from riskloco.io import atomic_write_json
 from riskloco.rl.checkpoint import load_policy
-from riskloco.studies.walk import walk_metrics
+from riskloco.studies.core.walk import walk_metrics
 
 
 def iteration_minutes(metrics: Path) -> dict[int, float]:

@@ -82,8 +82,13 @@ TRAIN_FIELDS = train_fields()
 
 
 def _study_configs() -> dict[str, type]:
-    from riskloco.studies.configs import BanditStudy, HardwareStudy, RobustnessStudy, TrainingStudy
-    from riskloco.studies.risk import RiskStudy
+    from riskloco.studies.core.configs import (
+        BanditStudy,
+        HardwareStudy,
+        RobustnessStudy,
+        TrainingStudy,
+    )
+    from riskloco.studies.dose_response import RiskStudy
 
     return {
         "training": TrainingStudy,
@@ -111,7 +116,7 @@ COMMAND_ARGS = {
 
 def command_params() -> list[tuple[list[str], str, D.Domain | None, Any]]:
     """(argv prefix, flag, domain, hint) of every parameter of the commands and studies."""
-    import riskloco.cli_more as cm
+    import riskloco.commands as cm
 
     out = []
     for name, pos in COMMAND_ARGS.items():

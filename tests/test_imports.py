@@ -144,9 +144,18 @@ LAYERS: list[tuple[str, ...]] = [
     ("bandit", "play"),  # online selection; a video of a policy
     ("sweep",),  # grids of trainings
     ("deploy",),  # the robot
-    ("studies",),  # the paper's studies, reports and the pipeline
+    ("studies",),  # the paper's studies, reports and the pipeline (floors of their own below)
     ("bench",),  # benchmarks
-    ("cli", "cli_more"),  # the command line
+    ("cli", "commands"),  # the command line
+]
+
+#: the floors inside ``riskloco.studies``, bottom first, as :data:`LAYERS`: the machinery
+#: never imports a study, a study never imports the pipeline. Each name is a module or
+#: subpackage of riskloco.studies.
+STUDY_LAYERS: list[tuple[str, ...]] = [
+    ("core",),  # configs, evaluation, statistics, effects, the walking check, writers
+    ("training", "robustness", "hardware", "bandit_study", "dose_response", "registry"),
+    ("pipeline",),  # reproduce, the report, the demo
 ]
 
 
@@ -160,9 +169,41 @@ def _floor(mod: str) -> int | None:
     raise AssertionError(f"{mod}: riskloco.{parts[1]} is on no floor of LAYERS; add it")
 
 
+def _study_floor(mod: str) -> int | None:
+    parts = mod.split(".")
+    if parts[:2] != ["riskloco", "studies"] or len(parts) == 2:
+        return None  # outside riskloco.studies, or its (empty) package module
+    for i, names in enumerate(STUDY_LAYERS):
+        if parts[2] in names:
+            return i
+    raise AssertionError(f"{mod}: riskloco.studies.{parts[2]} is on no floor of STUDY_LAYERS")
+
+
 def test_layer_checker_flags_an_upward_import():
     assert _floor("riskloco.sweep") < _floor("riskloco.studies.progress_like")
     assert _floor("riskloco") is None
+    core, study = (
+        _study_floor("riskloco.studies.core.stats"),
+        _study_floor("riskloco.studies.training"),
+    )
+    assert core < study < _study_floor("riskloco.studies.pipeline.report")
+    assert _study_floor("riskloco.rl.runner") is None
+
+
+def test_no_import_runs_up_the_study_floors():
+    bad = []
+    for m, p in MODULES.items():
+        fm = _study_floor(m)
+        if fm is None:
+            continue
+        for target, _, line in _imports(m, p):
+            ft = _study_floor(target)
+            if ft is not None and ft > fm:
+                bad.append(
+                    f"{p.relative_to(ROOT)}:{line} ({STUDY_LAYERS[fm][0]} floor) imports "
+                    f"{target} ({STUDY_LAYERS[ft][0]} floor, above it)"
+                )
+    assert not bad, "imports that run up the floors of riskloco.studies:\n" + "\n".join(bad)
 
 
 def test_no_import_runs_up_the_floors():

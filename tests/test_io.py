@@ -124,7 +124,7 @@ from riskloco.rl.config import PolicyConfig, PPOConfig, RunnerConfig, TinyEnvCon
 from riskloco.rl.export import export_onnx
 from riskloco.rl.runner import Runner
 from riskloco.sim.render import write_video
-from riskloco.studies.common import save_figure
+from riskloco.studies.core.common import save_figure
 
 torch.set_num_threads(1)
 cfg = TrainConfig(

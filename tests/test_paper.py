@@ -10,7 +10,7 @@ from pathlib import Path
 import riskloco.bandit.analysis as analysis
 import riskloco.studies.bandit_study as bandit_study
 import riskloco.studies.hardware as hardware
-import riskloco.studies.report as report
+import riskloco.studies.pipeline.report as report
 from riskloco import paper
 
 PKG = Path(paper.__file__).resolve().parent

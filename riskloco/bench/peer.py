@@ -4,7 +4,7 @@ Trains, back to back and from scratch, riskloco's PPO (``riskloco bench walk``'s
 rsl_rl's PPO (``rsl-rl-lib``, the extra ``riskloco[peers]``) on riskloco's Go2 env with the same
 task settings (N worlds, T = 24 steps per rollout, [128]^3 ELU actor and critic, observation
 normalisation, gamma, GAE lambda, clip, entropy, learning rate and its adaptive schedule), and
-checks both with the same walking criterion (:mod:`riskloco.studies.walk`) every
+checks both with the same walking criterion (:mod:`riskloco.studies.core.walk`) every
 ``eval_every`` env steps. Prints, per trainer, the wall time and env steps until the policy
 first walks, the training throughput (updates included) and the env stepping alone measured
 in the same run, then the ratios.
@@ -177,7 +177,7 @@ def _rsl_until_walks(
     actor against the walking criterion, until it walks or ``max_minutes`` pass; prints one
     line per check. Returns ``t_train``, ``t_eval`` (seconds), ``steps`` (env steps),
     ``history`` (one row per check) and ``walked`` (the first row that walked, or None)."""
-    from riskloco.studies.walk import walk_metrics
+    from riskloco.studies.core.walk import walk_metrics
 
     actor = runner.alg.actor
 

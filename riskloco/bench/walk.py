@@ -1,7 +1,7 @@
 """Time to walk: ``riskloco bench walk`` (or ``python benchmarks/time_to_walk.py``).
 
 Trains from scratch on flat ground and, every ``eval_every`` env steps, checks the
-deterministic policy against the walking criterion of :mod:`riskloco.studies.walk` (mean xy
+deterministic policy against the walking criterion of :mod:`riskloco.studies.core.walk` (mean xy
 tracking error <= 0.25 m/s over commands up to 1 m/s, >= 95% of 20 s episodes without a
 fall). Prints the wall time (training only, and with the checks) and env steps until the
 policy first walks, the training throughput (env steps/s, updates included) and the raw
@@ -29,7 +29,7 @@ from riskloco.rl.config import (
     policy_alpha,
 )
 from riskloco.rl.runner import Runner, make_train_env, threads_label
-from riskloco.studies.walk import walk_metrics
+from riskloco.studies.core.walk import walk_metrics
 from riskloco.sweep import Trial
 
 __all__ = ["time_to_walk", "bench_walk"]

@@ -18,9 +18,9 @@ from riskloco.rl.config import (
     TrainConfig,
 )
 from riskloco.rl.export import export_onnx
-from riskloco.rl.ppo import NonFiniteError
 from riskloco.rl.risk import LagrangianConfig, cvar, var
 from riskloco.rl.runner import Runner, make_train_env, train
+from riskloco.rl.storage import NonFiniteError
 
 __all__ = [
     "ALGORITHMS",

@@ -52,8 +52,8 @@ from riskloco.rl.checkpoint import (
 )
 from riskloco.rl.config import TrainConfig, config_to_dict
 from riskloco.rl.logger import METRICS_COLUMNS, METRICS_CVAR_ALPHA, TrainLogger
-from riskloco.rl.ppo import NonFiniteError
 from riskloco.rl.runs import claim, write_branch
+from riskloco.rl.storage import NonFiniteError
 
 __all__ = [
     "Runner",

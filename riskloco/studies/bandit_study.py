@@ -6,7 +6,7 @@ policies every ``block_steps`` control steps from block returns alone (Algorithm
 Reference (the regret's ``E[X_k*]``): every arm is first run *alone* in the bandit's own
 worlds (the same env config and seed, the same number of worlds), so the arms' mean block
 returns are measured where the bandit plays; the best arm is the one with the highest mean,
-and the arms tied with it (paired by world, :mod:`riskloco.studies.stats`) are listed.
+and the arms tied with it (paired by world, :mod:`riskloco.studies.core.stats`) are listed.
 Reported beside the paper's regret ``R(H) = H E[X_k*] - sum X`` (realised returns) is the
 selection-only regret ``sum_e (mu* - mu_{k_e})`` (the sum of the gaps of the arms chosen,
 which does not carry the block-to-block noise of the realised returns), and the
@@ -59,7 +59,7 @@ from riskloco.paper import (
 )
 from riskloco.progress import Progress
 from riskloco.rl.checkpoint import feed_rewards, reset_rewards
-from riskloco.studies.common import (
+from riskloco.studies.core.common import (
     atomic_write_csv,
     atomic_write_text,
     check_out_dir,
@@ -67,7 +67,7 @@ from riskloco.studies.common import (
     markdown_table,
     unique_labels,
 )
-from riskloco.studies.stats import fmt_ci, replicate, t_interval
+from riskloco.studies.core.stats import fmt_ci, replicate, t_interval
 
 __all__ = [
     "BANDIT_SCENES",
@@ -91,7 +91,7 @@ def paper_arms(checkpoints: Sequence[str]) -> list[str]:
     PPO (the first checkpoint of each, e.g. seed 0 in family order) when at least two of them
     are there; else every checkpoint."""
     from riskloco.rl.checkpoint import load_policy
-    from riskloco.studies.evaluate import policy_label
+    from riskloco.studies.core.evaluate import policy_label
 
     picked: dict[str, str] = {}
     for c in checkpoints:
@@ -479,7 +479,7 @@ def run_bandit_study(
     Every input is checked before the first simulation (:func:`check_study_inputs`).
     Returns the paths by kind.
     """
-    from riskloco.studies.evaluate import load_policies, policy_label, policy_seed
+    from riskloco.studies.core.evaluate import load_policies, policy_label, policy_seed
 
     plan = check_study_inputs(
         scenes, trials, block_steps, total_steps, bandit, variant, seed, bandit_params,
@@ -868,7 +868,7 @@ def run_select(
     from riskloco.bandit.batched import make_batched
     from riskloco.bandit.selector import OnlineSelector
     from riskloco.envs.velocity import VelocityEnv
-    from riskloco.studies.evaluate import load_policies, policy_label, policy_seed
+    from riskloco.studies.core.evaluate import load_policies, policy_label, policy_seed
 
     _check_bandit_name(bandit)
     _check_counts(block_steps=block_steps, worlds=worlds, calibration_steps=calibration_steps)

@@ -31,7 +31,7 @@ from riskloco.domains import check_count
 from riskloco.envs.config import VelocityEnvConfig, evaluation_config
 from riskloco.paper import PAPER_TABLE
 from riskloco.rl.checkpoint import feed_rewards, reset_rewards
-from riskloco.studies.common import (
+from riskloco.studies.core.common import (
     STORE_DIR,
     atomic_write_csv,
     atomic_write_text,
@@ -39,7 +39,7 @@ from riskloco.studies.common import (
     markdown_table,
     store_key,
 )
-from riskloco.studies.evaluate import ended_returns, policy_label, policy_seed
+from riskloco.studies.core.evaluate import ended_returns, policy_label, policy_seed
 
 __all__ = [
     "HardwareTask",
@@ -339,8 +339,8 @@ def run_hardware(
     paths by kind: ``trials``, ``table``, ``report``.
     """
     from riskloco.progress import Progress
-    from riskloco.studies.common import check_out_dir
-    from riskloco.studies.evaluate import load_policies
+    from riskloco.studies.core.common import check_out_dir
+    from riskloco.studies.core.evaluate import load_policies
 
     check_count("trials", trials)
     todo = _resolve_tasks(scenes, tasks)
@@ -498,7 +498,7 @@ def hardware_comparisons(
     """Each policy minus ``baseline`` per scene on success (a share), time-to-live and
     reward/s, paired by trial (trial ``i`` is the same world for every policy: trials are
     resampled jointly) with the seed term where a policy has several seeds (see
-    :mod:`riskloco.studies.stats`). Completion times are not compared pairwise: they exist
+    :mod:`riskloco.studies.core.stats`). Completion times are not compared pairwise: they exist
     only for each policy's own successes. Intervals lie within what the quantity can take
     (a share difference within [-1, 1]; a time-to-live difference within +- the scene's
     time limit from ``limits``, ``{scene: seconds}``).
@@ -509,7 +509,7 @@ def hardware_comparisons(
     ``s`` of the baseline on the same trials): with two seeds the pooled interval's seed
     term has one degree of freedom, and these rows are what show whether the seeds agree in
     direction. Empty without the baseline."""
-    from riskloco.studies.stats import replicate, seed_comparisons, verdict
+    from riskloco.studies.core.stats import replicate, seed_comparisons, verdict
 
     cols = ["seed", "scene", "policy", "quantity", "difference", "lo", "hi", "verdict"]
     if baseline not in set(trials_df["policy"]):
@@ -544,7 +544,7 @@ def hardware_comparisons(
 
 def _wide(comparisons: pd.DataFrame, index: list[str]) -> pd.DataFrame:
     """Comparison rows as one table row per ``index``, one column per quantity."""
-    from riskloco.studies.stats import fmt_ci
+    from riskloco.studies.core.stats import fmt_ci
 
     cells = [
         f"{fmt_ci(d, lo, hi, '.2f')} {v}"

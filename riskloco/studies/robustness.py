@@ -15,7 +15,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from riskloco.studies.common import (
+from riskloco.studies.core.common import (
     STORE_DIR,
     atomic_write_csv,
     atomic_write_text,
@@ -24,14 +24,14 @@ from riskloco.studies.common import (
     save_figure,
     store_key,
 )
-from riskloco.studies.evaluate import (
+from riskloco.studies.core.evaluate import (
     EPISODE_COLUMNS,
     EvalProtocol,
     evaluate,
     get_protocol,
     summarize,
 )
-from riskloco.studies.stats import SHARES, SPAWN_SPLIT, SPAWN_STEPS
+from riskloco.studies.core.stats import SHARES, SPAWN_SPLIT, SPAWN_STEPS
 
 __all__ = [
     "run_robustness",
@@ -67,7 +67,7 @@ def run_robustness(
     everything again, e.g. to time it).
     """
     from riskloco.rl.risk import check_alpha
-    from riskloco.studies.common import check_out_dir
+    from riskloco.studies.core.common import check_out_dir
 
     out = check_out_dir(out_dir)  # before any simulation
     try:
@@ -207,7 +207,7 @@ def best_sets(episodes: pd.DataFrame, metric: str, n_boot: int = 2000) -> pd.Dat
     """Per scenario, the policies the data cannot tell apart from the best one on
     ``metric`` (paired by world): columns scenario, best (the top point estimate), tied
     (the others in the set, comma-separated)."""
-    from riskloco.studies.stats import replicate
+    from riskloco.studies.core.stats import replicate
 
     rows = []
     for scen, g in episodes.groupby("scenario", sort=False):
@@ -283,7 +283,7 @@ def _best_and_paired_section(
 ) -> list[str]:
     """The best set per scenario and, with PPO among several policies, each policy's paired
     difference from PPO (point estimates only without the episodes)."""
-    from riskloco.studies.stats import paired_markdown, paired_table
+    from riskloco.studies.core.stats import paired_markdown, paired_table
 
     lines: list[str] = []
     if episodes is not None and len(episodes):

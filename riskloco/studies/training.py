@@ -20,7 +20,12 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 
-from riskloco.studies.common import atomic_write_csv, atomic_write_text, markdown_table, save_figure  # noqa: E402
+from riskloco.studies.core.common import (  # noqa: E402
+    atomic_write_csv,
+    atomic_write_text,
+    markdown_table,
+    save_figure,
+)
 
 ALGO_LABELS = {
     "ppo": "PPO",
@@ -48,7 +53,7 @@ def base_config(num_envs: int, steps: int):
 
 
 def run_training_study(study, base_cfg=None) -> dict[str, Path]:
-    """``study``: a :class:`riskloco.studies.configs.TrainingStudy`; ``base_cfg`` overrides the
+    """``study``: a :class:`riskloco.studies.core.configs.TrainingStudy`; ``base_cfg`` overrides the
     TrainConfig every run starts from (its algo, alpha, seed and run folder are set per run)."""
     from riskloco.rl.config import ALGORITHMS
     from riskloco.sweep import run_sweep
@@ -170,7 +175,7 @@ def final_table(curves: pd.DataFrame, last_frac: float = 0.1) -> pd.DataFrame:
     (training runs share no worlds, so there is nothing to pair; n/a with fewer than two
     seeds on either side), the final CVaR, the mean over training and the step-to-step
     change."""
-    from riskloco.studies.stats import fmt_ci, welch_interval
+    from riskloco.studies.core.stats import fmt_ci, welch_interval
 
     finals: dict[str, list[float]] = {}
     for algo, g in curves.groupby("algo", sort=False):

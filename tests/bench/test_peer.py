@@ -13,7 +13,7 @@ def test_rsl_rl_trains_on_the_go2_env_and_is_checked_like_ours():
     from riskloco.bench.peer import _rsl_cfg, _RslEnv
     from riskloco.rl.config import Go2EnvConfig, TrainConfig
     from riskloco.rl.runner import make_train_env
-    from riskloco.studies.walk import walk_metrics
+    from riskloco.studies.core.walk import walk_metrics
 
     cfg = TrainConfig(algo="ppo", env=Go2EnvConfig(num_envs=8))
     venv = _RslEnv(make_train_env(cfg), seed=0)

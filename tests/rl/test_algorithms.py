@@ -408,7 +408,7 @@ def test_capped_policy_fed_rewards_sees_the_remaining_budget(tmp_path):
     of worlds it uses those worlds' R; the evaluation loop feeds it."""
     from riskloco.rl.checkpoint import load_policy
     from riskloco.rl.runner import train
-    from riskloco.studies.evaluate import rollout_returns
+    from riskloco.studies.core.evaluate import rollout_returns
 
     cfg = small_cfg(
         "capped-ppo",

@@ -53,6 +53,6 @@ def test_other_sizes_are_refused_naming_what_was_found_and_needed(obs, act):
 
 
 def test_evaluate_uses_the_same_check():
-    from riskloco.studies import evaluate
+    from riskloco.studies.core import evaluate
 
     assert evaluate.check_policy_fits is check_policy_fits

@@ -20,7 +20,6 @@ from riskloco.rl.algorithms.cvar_ppo import (
     shortfall_signal,
 )
 from riskloco.rl.networks import gaussian_log_prob
-from riskloco.rl.ppo import segment_returns
 from riskloco.rl.risk import (
     LagrangianConfig,
     LagrangianState,
@@ -29,6 +28,7 @@ from riskloco.rl.risk import (
     lagrangian_step,
 )
 from riskloco.rl.runner import Runner
+from riskloco.rl.storage import segment_returns
 
 from .conftest import params_vector, small_cfg, tiny_env
 

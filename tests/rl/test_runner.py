@@ -8,8 +8,8 @@ import torch
 from riskloco.rl.algorithms import REGISTRY
 from riskloco.rl.checkpoint import FORMAT, load_checkpoint, load_policy
 from riskloco.rl.config import TrainConfig, config_from_dict, config_to_dict
-from riskloco.rl.ppo import NonFiniteError
 from riskloco.rl.runner import Runner, train
+from riskloco.rl.storage import NonFiniteError
 
 from .conftest import params_vector, small_cfg, tiny_env
 
@@ -505,7 +505,7 @@ def test_time_out_bootstraps_with_the_critic_at_the_final_state():
     """Drive the algorithm's four calls by hand: at a time-out the stored final value is the
     critic at info['final_critic_obs'] (the state the episode ended in), not at the next obs
     (the new episode's first state), and GAE uses it."""
-    from riskloco.rl.ppo import compute_gae
+    from riskloco.rl.storage import compute_gae
 
     # no obs normalisation: its statistics move during collection, the critic must not
     cfg = small_cfg("ppo", num_envs=4, num_steps=8, ppo={"normalize_obs": False})

@@ -5,7 +5,7 @@ from __future__ import annotations
 import pandas as pd
 import pytest
 
-from riskloco.studies.evaluate import EPISODE_COLUMNS, EvalProtocol
+from riskloco.studies.core.evaluate import EPISODE_COLUMNS, EvalProtocol
 from riskloco.studies.robustness import best_per_scenario, run_robustness
 
 TINY = EvalProtocol("tiny", num_envs=4, num_steps=30, episode_steps=15)

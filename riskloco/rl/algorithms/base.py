@@ -41,7 +41,8 @@ from riskloco.rl.losses import (
     ppo_loss,
 )
 from riskloco.rl.networks import ActorCritic, RunningNorm
-from riskloco.rl.ppo import (
+from riskloco.rl.risk import check_alpha, cvar, monitor_logs, var
+from riskloco.rl.storage import (
     NonFiniteError,
     Rollout,
     RolloutStorage,
@@ -50,7 +51,6 @@ from riskloco.rl.ppo import (
     segment_returns,
     spread_from_segment_start,
 )
-from riskloco.rl.risk import check_alpha, cvar, monitor_logs, var
 
 if TYPE_CHECKING:  # pragma: no cover
     from riskloco.rl.config import TrainConfig

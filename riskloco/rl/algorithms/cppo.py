@@ -32,8 +32,8 @@ from torch import Tensor
 
 from riskloco.rl.algorithms.base import Processed
 from riskloco.rl.algorithms.cvar_ppo import CVaRPPO
-from riskloco.rl.ppo import Rollout, spread_from_segment_end
 from riskloco.rl.risk import init_from_batch
+from riskloco.rl.storage import Rollout, spread_from_segment_end
 
 __all__ = ["CPPO", "episode_return_estimates"]
 

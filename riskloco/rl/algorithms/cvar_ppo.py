@@ -42,7 +42,6 @@ from torch import Tensor
 from riskloco.rl.algorithms.base import PPO, Processed
 from riskloco.rl.config import GO2_WARMUP_ITERS, warmup_iters
 from riskloco.rl.losses import LagrangianTerm, fold_penalty, folded_grad_ratio
-from riskloco.rl.ppo import Rollout, segment_returns, spread_from_segment_start
 from riskloco.rl.risk import (
     LagrangianState,
     check_alpha,
@@ -51,6 +50,7 @@ from riskloco.rl.risk import (
     lagrangian_step,
     var,
 )
+from riskloco.rl.storage import Rollout, segment_returns, spread_from_segment_start
 
 __all__ = [
     "ESTIMATORS",
@@ -83,7 +83,7 @@ def piece_advantages(
     """The advantage of every episode piece of a rollout, and of every step's remainder.
 
     Pieces are cut at t = 0 and after every done step (as for D~). With G_t the discounted
-    return-to-go inside the piece (:func:`riskloco.rl.ppo.segment_returns`: bootstrapped with
+    return-to-go inside the piece (:func:`riskloco.rl.storage.segment_returns`: bootstrapped with
     V_old at a time-out or at the segment's end, 0 at a termination) and V_t = V_old(s_t):
 
         step_t  = G_t - V_t                        what the rest of the piece did beyond the

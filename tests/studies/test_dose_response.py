@@ -12,8 +12,8 @@ import pandas as pd
 import pytest
 
 from riskloco.rl.config import PolicyConfig, PPOConfig, RunnerConfig, TinyEnvConfig, TrainConfig
-from riskloco.studies.evaluate import EvalProtocol
-from riskloco.studies.risk import (
+from riskloco.studies.core.evaluate import EvalProtocol
+from riskloco.studies.dose_response import (
     METRICS,
     RiskStudy,
     RunSpec,
@@ -212,7 +212,7 @@ def test_bad_input_and_wrong_folders(tmp_path):
 def test_go2_conditions_are_nominal_and_the_eight_perturbations():
     from riskloco.envs.scenarios import PAPER_SCENARIOS
     from riskloco.rl.config import Go2EnvConfig
-    from riskloco.studies.risk import eval_conditions
+    from riskloco.studies.dose_response import eval_conditions
 
     conds = eval_conditions(Go2EnvConfig(num_envs=4), EvalProtocol("t", 16, 20, 10), "fast", 3)
     assert [p for p, *_ in conds["nominal"]] == ["nominal"] and conds["nominal"][0][2] == 16
@@ -231,7 +231,7 @@ def test_missing_cvar_runs_share_their_seeds_ppo_warmup(tmp_path):
     runs start from it (the sweep's shared warm-up) and are marked with the config hash."""
     from riskloco.rl.config import RiskConfig
     from riskloco.rl.risk import LagrangianConfig
-    from riskloco.studies.risk import run_specs, train_runs
+    from riskloco.studies.dose_response import run_specs, train_runs
 
     b = base_cfg()
     b = replace(

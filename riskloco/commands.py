@@ -38,8 +38,8 @@ from riskloco.rl.config import (
 )
 from riskloco.rl.risk import ALPHA
 from riskloco.rl.runs import check_run_folder
-from riskloco.studies.configs import BanditStudy, HardwareStudy, RobustnessStudy, TrainingStudy
-from riskloco.studies.risk import RiskStudy
+from riskloco.studies.core.configs import BanditStudy, HardwareStudy, RobustnessStudy, TrainingStudy
+from riskloco.studies.dose_response import RiskStudy
 
 __all__ = [
     "train",
@@ -188,7 +188,7 @@ def evaluate(
         out: output folder (episodes.csv, summary.csv, summary.md, per-policy parts).
         seed: seed of the evaluation worlds (the same for every policy).
     """
-    from riskloco.studies.evaluate import run_evaluate
+    from riskloco.studies.core.evaluate import run_evaluate
 
     # checks every input, then holds --out's lock while it writes (a second evaluate into the
     # same folder is refused)
@@ -332,7 +332,7 @@ def study_bandit(cfg: Annotated[BanditStudy, tyro.conf.arg(name="")]) -> None:
 def study_risk(cfg: Annotated[RiskStudy, tyro.conf.arg(name="")]) -> None:
     """The dose-response study (issue #11): PPO and CVaR-PPO at several alphas on equal
     budgets and the same worlds; does the lower tail order with alpha?"""
-    from riskloco.studies.risk import run_risk_study, run_specs
+    from riskloco.studies.dose_response import run_risk_study, run_specs
 
     run_specs(cfg.alphas, cfg.seeds)  # repeated alphas: before the folder is locked
     check_output_dir(cfg.out)
@@ -343,11 +343,11 @@ def study_risk(cfg: Annotated[RiskStudy, tyro.conf.arg(name="")]) -> None:
 
 #: ``riskloco study NAME``: name -> "module:function" (one line per study)
 STUDIES: dict[str, str] = {
-    "training": "riskloco.cli_more:study_training",
-    "robustness": "riskloco.cli_more:study_robustness",
-    "hardware": "riskloco.cli_more:study_hardware",
-    "bandit": "riskloco.cli_more:study_bandit",
-    "risk": "riskloco.cli_more:study_risk",
+    "training": "riskloco.commands:study_training",
+    "robustness": "riskloco.commands:study_robustness",
+    "hardware": "riskloco.commands:study_hardware",
+    "bandit": "riskloco.commands:study_bandit",
+    "risk": "riskloco.commands:study_risk",
 }
 
 
@@ -446,7 +446,7 @@ def reproduce(
             hardware_accurate, bandit, risk or report (the steps that use the family need
             it trained, or --family).
     """
-    from riskloco.studies.reproduce import run_reproduce
+    from riskloco.studies.pipeline.reproduce import run_reproduce
 
     if address is not None or workers > 1:
         _require_ray()
@@ -467,8 +467,8 @@ def demo(
         checkpoints: Go2 checkpoints to use instead of the shipped family.
         no_video: skip the clip.
     """
-    from riskloco.studies.demo import run_demo
-    from riskloco.studies.evaluate import load_policies
+    from riskloco.studies.core.evaluate import load_policies
+    from riskloco.studies.pipeline.demo import run_demo
 
     check_output_dir(out)
     if checkpoints:
@@ -518,7 +518,7 @@ def play(
     """
     from riskloco.play import play as run_play
     from riskloco.sim.render import check_backend
-    from riskloco.studies.evaluate import load_policies
+    from riskloco.studies.core.evaluate import load_policies
 
     check_scenario(scenario)
     check_output_file(out, "--out", suffixes=(".mp4", ".gif"))
@@ -558,7 +558,7 @@ def replay(
 
     from riskloco.bandit import NAMES
     from riskloco.io import atomic_write_csv
-    from riskloco.studies.common import markdown_table
+    from riskloco.studies.core.common import markdown_table
 
     check_input_file(csv, "CSV", suffixes=(".csv", ".csv.gz"))
     names = _split(bandits)
@@ -644,7 +644,7 @@ def scenarios(
         for name in SCENARIOS:
             print(f"{name:>9s}  {describe(name)}")
         return
-    from riskloco.studies.effect import run_effect
+    from riskloco.studies.core.effect import run_effect
 
     run_effect(effect, effect_scenarios, num_envs, num_steps, 100, variant, seed)
 
@@ -706,7 +706,7 @@ def _family_or(ckpts: Sequence[str]) -> list[str]:
     """The given checkpoints, each loaded and checked against the Go2 env, or the shipped
     family when none is given."""
     from riskloco.policies import shipped_family
-    from riskloco.studies.evaluate import load_policies
+    from riskloco.studies.core.evaluate import load_policies
 
     if ckpts:
         load_policies(list(ckpts))

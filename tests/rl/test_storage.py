@@ -2,7 +2,7 @@ import pytest
 import torch
 
 from riskloco.rl.losses import clipped_surrogate, clipped_value_loss, gaussian_kl
-from riskloco.rl.ppo import (
+from riskloco.rl.storage import (
     adapt_lr,
     compute_gae,
     segment_returns,

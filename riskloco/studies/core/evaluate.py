@@ -36,7 +36,7 @@ from riskloco.envs.config import VelocityEnvConfig, evaluation_config
 from riskloco.envs.scenarios import check_scenario
 from riskloco.progress import Progress
 from riskloco.rl.checkpoint import check_policy_fits, feed_rewards, reset_rewards
-from riskloco.studies.stats import SPAWN_SPLIT, t95
+from riskloco.studies.core.stats import SPAWN_SPLIT, t95
 
 __all__ = [
     "EPISODE_COLUMNS",
@@ -476,7 +476,7 @@ def run_evaluate(
     Raises ``ValueError`` (naming the value) for bad input, before any simulation.
     """
     from riskloco.io import output_lock
-    from riskloco.studies.common import check_out_dir, markdown_table
+    from riskloco.studies.core.common import check_out_dir, markdown_table
 
     alphas, names = _evaluate_inputs(cvar_alpha, scenarios)
     proto = get_protocol(protocol)
@@ -574,7 +574,7 @@ def _store_part(i: int, pol, source, out, proto, names, variant, seed, part) -> 
     """Write the i-th policy's episodes and what they depend on (atomically)."""
     import json
 
-    from riskloco.studies.common import atomic_write_csv, atomic_write_text
+    from riskloco.studies.core.common import atomic_write_csv, atomic_write_text
 
     part_csv, part_key = _part_paths(i, pol, out)
     key = _part_key(pol, source, proto, names, variant, seed)
@@ -593,8 +593,8 @@ def _write_evaluation(
 ) -> dict[str, Any]:
     """``episodes.csv``, ``summary.csv`` and ``summary.md`` of the policies finished so
     far (paired differences against PPO when PPO is among several)."""
-    from riskloco.studies.common import atomic_write_csv, atomic_write_text, markdown_table
-    from riskloco.studies.stats import paired_markdown, paired_table
+    from riskloco.studies.core.common import atomic_write_csv, atomic_write_text, markdown_table
+    from riskloco.studies.core.stats import paired_markdown, paired_table
 
     eps = pd.concat(frames, ignore_index=True)
     summ = summarize(eps, alphas)
@@ -676,7 +676,7 @@ def summarize(
     Returns one row per (policy, scenario): ``policy``, ``scenario``, ``seeds``,
     ``episodes``, then for each metric ``m`` in (mean, cvar_<a>..., fall_rate and, when the
     episodes have a ``length``, the falls split by the time since the spawn:
-    spawn_fall_rate, walk_fall_rate, :mod:`riskloco.studies.stats`) the columns ``m`` and
+    spawn_fall_rate, walk_fall_rate, :mod:`riskloco.studies.core.stats`) the columns ``m`` and
     ``m_ci`` (the interval's half width).
 
     Raises:
@@ -684,7 +684,7 @@ def summarize(
             dropped silently).
     """
     from riskloco.rl.risk import check_alpha
-    from riskloco.studies.stats import replicate
+    from riskloco.studies.core.stats import replicate
 
     alphas = [check_alpha(a) for a in alphas]
     split = list(SPAWN_SPLIT) if "length" in episodes.columns else []
@@ -735,7 +735,7 @@ def _per_seed_metrics(eps: pd.DataFrame, alphas: Sequence[float], split: list[st
     """One row per (policy, seed, scenario): episodes, mean, fall rate, CVaR_a per a and the
     spawn-split shares in ``split``."""
     from riskloco.rl.risk import cvar
-    from riskloco.studies.stats import metric_value
+    from riskloco.studies.core.stats import metric_value
 
     rows = []
     for (pol, seed, scen), g in eps.groupby(["policy", "seed", "scenario"], sort=False):

@@ -9,7 +9,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from riskloco.studies.report import (
+from riskloco.studies.pipeline.report import (
     HOLDS,
     NOT,
     PARTLY,

@@ -7,7 +7,7 @@ paper names, and a tie never counts for the paper. "X performs best" holds only 
 ahead of every other policy beyond the intervals, is *partly* there when X is tied for best,
 and does not hold when another policy is ahead of it. Robustness comparisons are paired
 (the same worlds resampled jointly for every policy, with a seed term where a member has
-several seeds: :mod:`riskloco.studies.stats`); training comparisons have no shared worlds
+several seeds: :mod:`riskloco.studies.core.stats`); training comparisons have no shared worlds
 and use a Welch interval over seeds. A value that cannot be computed is reported as
 undefined with the reason, never dropped.
 """
@@ -32,8 +32,8 @@ from riskloco.paper import (
     SMALL_ALPHA,
     TWICE_SCENARIOS,
 )
-from riskloco.studies.common import atomic_write_text, markdown_table
-from riskloco.studies.stats import (
+from riskloco.studies.core.common import atomic_write_text, markdown_table
+from riskloco.studies.core.stats import (
     Comparison,
     fmt_ci,
     replicate,
@@ -100,7 +100,7 @@ def _row(finding: str, claim: str, effect: str, verdict: str, basis: str) -> dic
 def _seed_by_seed(
     g: pd.DataFrame, metrics: list[str], a: str, b: str, n_boot: int, seed: int
 ) -> str:
-    """:func:`riskloco.studies.stats.seed_comparisons` as text ("; per seed: seed 0:
+    """:func:`riskloco.studies.core.stats.seed_comparisons` as text ("; per seed: seed 0:
     mean ..., ..."); empty with fewer than two seeds."""
     per = seed_comparisons(g, metrics, a, b, n_boot=n_boot, seed=seed)
     if not per:
@@ -468,7 +468,7 @@ def hardware_claims(
     same rule as the bandit's best arm). Completion times exist only for completed trials:
     they are compared on the trials that every compared policy and seed completed. Share and
     time intervals lie within what the quantity can take (``limits``: ``{scene: time limit
-    in s}``; :mod:`riskloco.studies.stats`)."""
+    in s}``; :mod:`riskloco.studies.core.stats`)."""
     from riskloco.studies.hardware import quantity_bounds
 
     rows: list[dict] = []
@@ -571,7 +571,7 @@ def write_report(out: Path, scale) -> Path:
     limits = {s: t * scale_t for s, t in scene_limits(TASKS).items()}
     checks = claim_checks(out, hardware_limits=limits)
     claims_csv = out / "claims.csv"
-    from riskloco.studies.common import atomic_write_csv
+    from riskloco.studies.core.common import atomic_write_csv
 
     atomic_write_csv(checks, claims_csv)
     lines = [

@@ -26,7 +26,7 @@ import numpy as np
 import pandas as pd
 import torch
 
-from riskloco.studies.stats import SPAWN_STEPS
+from riskloco.studies.core.stats import SPAWN_STEPS
 
 __all__ = ["ScenarioEffect", "paired_interval", "per_world", "scenario_effects", "run_effect"]
 
@@ -75,7 +75,7 @@ class ScenarioEffect:
 def paired_interval(d: np.ndarray) -> tuple[float, float, float]:
     """(mean, low, high) of paired differences d[n] with a Student-t 95% interval (n >= 2);
     all-equal differences give a zero-width interval."""
-    from riskloco.studies.stats import t95
+    from riskloco.studies.core.stats import t95
 
     d = np.asarray(d, dtype=np.float64)
     if d.ndim != 1 or d.size < 2:
@@ -121,7 +121,7 @@ def _paired(base: pd.Series, w: pd.Series) -> tuple[float, float, float, tuple[f
 def _run(policy, scenario: str, num_envs: int, num_steps: int, episode_steps: int, variant, seed):
     from riskloco.envs.config import VelocityEnvConfig, evaluation_config
     from riskloco.envs.velocity import VelocityEnv
-    from riskloco.studies.evaluate import rollout_returns
+    from riskloco.studies.core.evaluate import rollout_returns
 
     dt = VelocityEnvConfig().control_dt
     cfg = evaluation_config(

@@ -8,9 +8,9 @@ from pathlib import Path
 
 import pytest
 
-import riskloco.studies.reproduce as rp
+import riskloco.studies.pipeline.reproduce as rp
 from riskloco.cli import main
-from riskloco.studies.reproduce import STEPS, run_reproduce
+from riskloco.studies.pipeline.reproduce import STEPS, run_reproduce
 
 
 def test_reproduce_smoke(tmp_path):
@@ -136,7 +136,7 @@ def test_a_step_that_uses_the_family_needs_it_trained(tmp_path):
 def test_the_risk_step_is_the_dose_response_study_of_the_scale(tmp_path):
     study, base = rp.risk_setup(rp.SCALES["local"], tmp_path)
     # the local scale's study is `riskloco study risk` with its defaults (results/risk_study)
-    from riskloco.studies.risk import RiskStudy
+    from riskloco.studies.dose_response import RiskStudy
 
     default = RiskStudy()
     for f in ("alphas", "seeds", "steps", "num_envs", "protocol"):
@@ -146,7 +146,7 @@ def test_the_risk_step_is_the_dose_response_study_of_the_scale(tmp_path):
 
 
 def test_the_help_names_every_step():
-    import riskloco.cli_more as cm
+    import riskloco.commands as cm
 
     only = cm.reproduce.__doc__.split("only:")[1]
     for s in STEPS:

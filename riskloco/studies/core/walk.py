@@ -16,7 +16,7 @@ import torch
 
 from riskloco.envs.config import evaluation_config
 from riskloco.rl.checkpoint import feed_rewards, reset_rewards
-from riskloco.studies.evaluate import ended_returns
+from riskloco.studies.core.evaluate import ended_returns
 
 MAX_TRACKING_ERROR = 0.25
 MIN_SURVIVAL = 0.95

@@ -14,8 +14,8 @@ import pytest
 
 from riskloco.rl.config import PolicyConfig, PPOConfig, RunnerConfig, TinyEnvConfig, TrainConfig
 from riskloco.rl.risk import LagrangianConfig
-from riskloco.studies.evaluate import EvalProtocol
-from riskloco.studies.risk import (
+from riskloco.studies.core.evaluate import EvalProtocol
+from riskloco.studies.dose_response import (
     RiskStudy,
     RunSpec,
     _spec_mismatch,

@@ -11,7 +11,7 @@ import pytest
 import torch
 
 from riskloco.envs.velocity import VelocityEnv
-from riskloco.studies.evaluate import (
+from riskloco.studies.core.evaluate import (
     EPISODE_COLUMNS,
     PROTOCOLS,
     EvalProtocol,
@@ -242,7 +242,7 @@ def test_same_policy_twice_warns(family):
 
 
 def test_run_evaluate_checks_everything_before_simulating(family, tmp_path, monkeypatch):
-    from riskloco.studies import evaluate as ev
+    from riskloco.studies.core import evaluate as ev
 
     calls = []
     monkeypatch.setattr(ev, "rollout_returns", lambda *a, **k: calls.append(a) or 1 / 0)
@@ -271,7 +271,7 @@ def test_run_evaluate_checks_everything_before_simulating(family, tmp_path, monk
 
 
 def test_policy_for_another_env_is_refused(tmp_path):
-    from riskloco.studies.evaluate import check_policy_fits, load_policies
+    from riskloco.studies.core.evaluate import check_policy_fits, load_policies
 
     pol = SimpleNamespace(env_spec={"env_id": "riskloco/Tiny-v0", "num_obs": 4, "num_actions": 2})
     with pytest.raises(ValueError, match="trained on riskloco/Tiny-v0"):
@@ -284,7 +284,7 @@ def test_policy_for_another_env_is_refused(tmp_path):
 
 
 def test_run_evaluate_writes_each_policy_as_it_finishes_and_reuses_it(family, tmp_path, capsys):
-    from riskloco.studies import evaluate as ev
+    from riskloco.studies.core import evaluate as ev
 
     ckpts = [str(family["ppo"]), str(family["a0.05_s1"])]
     res = ev.run_evaluate(ckpts, "nominal,push", TINY, out=tmp_path, progress=True)
@@ -315,7 +315,7 @@ def test_run_evaluate_writes_each_policy_as_it_finishes_and_reuses_it(family, tm
 
 
 def test_finished_policies_survive_a_failure_in_a_later_one(family, tmp_path, monkeypatch):
-    from riskloco.studies import evaluate as ev
+    from riskloco.studies.core import evaluate as ev
 
     real = ev.evaluate_policy
     seen = []

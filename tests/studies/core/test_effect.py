@@ -9,7 +9,7 @@ import pandas as pd
 import pytest
 import torch
 
-from riskloco.studies.effect import paired_interval, per_world, scenario_effects
+from riskloco.studies.core.effect import paired_interval, per_world, scenario_effects
 
 
 def test_paired_interval_against_hand_computed_t():

@@ -11,7 +11,7 @@ import pytest
 import torch
 
 from riskloco.rl.risk import cvar
-from riskloco.studies.stats import (
+from riskloco.studies.core.stats import (
     fmt_ci,
     metric_value,
     paired_markdown,

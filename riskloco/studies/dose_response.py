@@ -25,7 +25,7 @@ Reported, in ``risk.md`` with its CSVs and a figure:
   command range) and on a mix of the perturbation worlds (the paper's eight scenarios, an
   equal share of the worlds each): mean episode return, CVaR_0.1 of episode return, fall
   rate, with paired intervals (the same worlds resampled jointly for every policy, a seed
-  term across seeds: :mod:`riskloco.studies.stats`), and the paired differences between
+  term across seeds: :mod:`riskloco.studies.core.stats`), and the paired differences between
   members;
 * **the finding**: whether the lower tail orders with alpha (CVaR_0.1 of return: smaller
   alpha at least as good, strictly beyond the intervals for "orders"); if not, that is the
@@ -60,7 +60,7 @@ import pandas as pd
 
 from riskloco.domains import SEED, Checked, Each, Int, Real, Text, check_count
 from riskloco.progress import Progress
-from riskloco.studies.common import (
+from riskloco.studies.core.common import (
     atomic_write_csv,
     atomic_write_text,
     check_out_dir,
@@ -68,14 +68,14 @@ from riskloco.studies.common import (
     markdown_table,
     save_figure,
 )
-from riskloco.studies.evaluate import (
+from riskloco.studies.core.evaluate import (
     EPISODE_COLUMNS,
     EvalProtocol,
     check_policy_fits,
     get_protocol,
     rollout_returns,
 )
-from riskloco.studies.stats import SHARES, fmt_ci, replicate, t_interval, welch_interval
+from riskloco.studies.core.stats import SHARES, fmt_ci, replicate, t_interval, welch_interval
 
 __all__ = [
     "CANDIDATES",
@@ -587,7 +587,7 @@ def eval_conditions(
     if isinstance(env_cfg, Go2EnvConfig) or getattr(env_cfg, "id", "") == "riskloco/Go2Velocity-v0":
         from riskloco.envs.scenarios import PAPER_SCENARIOS
         from riskloco.envs.velocity import VelocityEnv
-        from riskloco.studies.evaluate import eval_env_config
+        from riskloco.studies.core.evaluate import eval_env_config
 
         per = proto.per_part(max(1, n // len(PAPER_SCENARIOS)))
 
@@ -626,7 +626,7 @@ def evaluate_runs(
     scenes: bool = False,
 ) -> pd.DataFrame:
     """Every run's final policy (``last.pt``) in every condition: one row per ended episode
-    with :data:`~riskloco.studies.evaluate.EPISODE_COLUMNS` and ``condition``, ``part`` (the
+    with :data:`~riskloco.studies.core.evaluate.EPISODE_COLUMNS` and ``condition``, ``part`` (the
     scenario within the condition), ``run``; ``policy`` is the run's member (so members
     that share an algorithm and alpha stay apart). World ids are unique within a condition
     and the same for every policy. ``env_cfg``: the nominal env the worlds derive from

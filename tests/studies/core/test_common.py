@@ -6,7 +6,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from riskloco.studies.common import (
+from riskloco.studies.core.common import (
     atomic_path,
     atomic_write_csv,
     atomic_write_text,

@@ -430,7 +430,7 @@ def replicate(
     ep = episodes.reset_index(drop=True)
     clusters = ep[world_col].to_numpy() if paired else np.arange(len(ep))
     ids, cl_index = np.unique(clusters, return_inverse=True)
-    from riskloco.studies.common import family_order
+    from riskloco.studies.core.common import family_order
 
     policies = [p for p in family_order(ep["policy"].astype(str))]
     groups = _seed_groups(ep, cl_index, policies)
@@ -662,7 +662,7 @@ def paired_table(
 def paired_markdown(table: pd.DataFrame, baseline: str) -> str:
     """The paired table as Markdown: one row per (scenario, policy), one column per metric
     with ``difference [lo, hi] verdict``."""
-    from riskloco.studies.common import markdown_table
+    from riskloco.studies.core.common import markdown_table
 
     if table.empty:
         return f"_(no {baseline} in these results: no paired comparison)_"
