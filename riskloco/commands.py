@@ -8,15 +8,29 @@ from the ``Args:`` section of the command's docstring or from the config field's
 from __future__ import annotations
 
 import contextlib
+import functools
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import replace
 from pathlib import Path
-from typing import Annotated, Literal
+from typing import TYPE_CHECKING, Annotated, Any, Literal
 
 import tyro
 
-from riskloco.domains import SEED, Each, Int, Real, Text, check_value, command, deferred
+if TYPE_CHECKING:
+    from riskloco.studies.registry import Study
+
+from riskloco.domains import (
+    SEED,
+    Each,
+    Int,
+    Real,
+    Text,
+    check_value,
+    comma_list,
+    command,
+    deferred,
+)
 from riskloco.envs.scenarios import SCENARIOS, check_scenario, describe
 from riskloco.io import (
     check_input_file,
@@ -38,8 +52,6 @@ from riskloco.rl.config import (
 )
 from riskloco.rl.risk import ALPHA
 from riskloco.rl.runs import check_run_folder
-from riskloco.studies.core.configs import BanditStudy, HardwareStudy, RobustnessStudy, TrainingStudy
-from riskloco.studies.dose_response import RiskStudy
 
 __all__ = [
     "train",
@@ -266,95 +278,13 @@ def _range(text: str) -> float | str:
     return v
 
 
-def study_training(cfg: Annotated[TrainingStudy, tyro.conf.arg(name="")]) -> None:
-    """The training comparison at one alpha: PPO, CVaR-PPO, CPPO, capped PPO, DPPO."""
-    from riskloco.studies.training import run_training_study
-
-    check_output_dir(cfg.out)
-    check_output_dir(cfg.runs, "--runs")
-    with output_lock(cfg.out, label="riskloco study training"):
-        _print_paths(run_training_study(cfg))
-
-
-def study_robustness(cfg: Annotated[RobustnessStudy, tyro.conf.arg(name="")]) -> None:
-    """The robustness study: a family in the nominal world and the paper's eight scenarios."""
-    from riskloco.envs.scenarios import parse_scenarios
-    from riskloco.studies.robustness import run_robustness
-
-    names = parse_scenarios(cfg.scenarios)
-    check_output_dir(cfg.out)
-    ckpts = _family_or(cfg.checkpoints)
-    with output_lock(cfg.out, label="riskloco study robustness"):
-        paths = run_robustness(ckpts, names, cfg.out, cfg.protocol, cfg.cvar_alpha, cfg.variant)
-    _print_paths(paths)
-
-
-def study_hardware(cfg: Annotated[HardwareStudy, tyro.conf.arg(name="")]) -> None:
-    """The hardware study as sim-to-sim scenes: flat ground, a ramp, grass with hidden cones."""
-    from riskloco.studies.hardware import run_hardware
-
-    check_output_dir(cfg.out)
-    ckpts = _family_or(cfg.checkpoints)
-    with output_lock(cfg.out, label="riskloco study hardware"):
-        paths = run_hardware(ckpts, cfg.out, _split(cfg.scenes), cfg.trials, cfg.variant)
-    _print_paths(paths)
-
-
-def study_bandit(cfg: Annotated[BanditStudy, tyro.conf.arg(name="")]) -> None:
-    """The bandit study: online selection among the family, several trials per scene."""
-    from riskloco.studies.bandit_study import run_bandit_study
-
-    # the flags are checked by the study itself, before any simulation (check_study_inputs)
-
-    check_output_dir(cfg.out)
-    ckpts = _family_or(cfg.checkpoints)
-    if not cfg.checkpoints:  # the shipped family: the paper's three arms of it
-        from riskloco.studies.bandit_study import paper_arms
-
-        ckpts = paper_arms(ckpts)
-    with output_lock(cfg.out, label="riskloco study bandit"):
-        paths = run_bandit_study(
-            ckpts,
-            cfg.out,
-            scenes=_split(cfg.scenes),
-            trials=cfg.trials,
-            block_steps=cfg.block_steps,
-            total_steps=cfg.total_steps,
-            bandit=cfg.bandit,
-            variant=cfg.variant,
-            confidence=cfg.confidence,
-            reward_range=cfg.reward_range,
-            prob_window=cfg.prob_window,
-        )
-    _print_paths(paths)
-
-
-def study_risk(cfg: Annotated[RiskStudy, tyro.conf.arg(name="")]) -> None:
-    """The dose-response study (issue #11): PPO and CVaR-PPO at several alphas on equal
-    budgets and the same worlds; does the lower tail order with alpha?"""
-    from riskloco.studies.dose_response import run_risk_study, run_specs
-
-    run_specs(cfg.alphas, cfg.seeds)  # repeated alphas: before the folder is locked
-    check_output_dir(cfg.out)
-    with output_lock(cfg.out, label="riskloco study risk"):
-        paths = run_risk_study(cfg)
-    _print_paths(paths)
-
-
-#: ``riskloco study NAME``: name -> "module:function" (one line per study)
-STUDIES: dict[str, str] = {
-    "training": "riskloco.commands:study_training",
-    "robustness": "riskloco.commands:study_robustness",
-    "hardware": "riskloco.commands:study_hardware",
-    "bandit": "riskloco.commands:study_bandit",
-    "risk": "riskloco.commands:study_risk",
-}
-
-
 def study(argv: list[str], prog: str) -> None:
     """Run one of the paper's studies and write its data, figures and Markdown report:
     `riskloco study {training,robustness,hardware,bandit,...} [FLAGS]`."""
-    _group(argv, prog, STUDIES, "study", plural="studies")
+    from riskloco.studies.registry import STUDIES
+
+    table = {name: functools.partial(_study_command, entry) for name, entry in STUDIES.items()}
+    _group(argv, prog, table, "study", plural="studies")
 
 
 study.takes_argv = True  # type: ignore[attr-defined]
@@ -404,7 +334,7 @@ def sweep(
         env=Go2EnvConfig(num_envs=num_envs), total_steps=steps, runner=RunnerConfig(log_dir=root)
     )
     base.validate()
-    trials = make_grid(_split(algos), alphas, range(seeds))
+    trials = make_grid(comma_list(algos), alphas, range(seeds))
     if address is not None or backend == "ray":
         _require_ray()
     status = run_sweep(
@@ -561,7 +491,7 @@ def replay(
     from riskloco.studies.core.common import markdown_table
 
     check_input_file(csv, "CSV", suffixes=(".csv", ".csv.gz"))
-    names = _split(bandits)
+    names = comma_list(bandits)
     for name in names:
         if name not in NAMES:
             raise ValueError(f"--bandits: unknown bandit {name!r}; valid: {', '.join(NAMES)}")
@@ -655,7 +585,9 @@ def bench(argv: list[str], prog: str) -> None:
     regret and decision cost, time to walk, fast against accurate contacts, deploy latency)."""
     from riskloco.bench import BENCHMARKS
 
-    _group(argv, prog, BENCHMARKS, "benchmark")
+    _group(
+        argv, prog, {n: functools.partial(_target, t) for n, t in BENCHMARKS.items()}, "benchmark"
+    )
 
 
 bench.takes_argv = True  # type: ignore[attr-defined]
@@ -665,21 +597,23 @@ bench.takes_argv = True  # type: ignore[attr-defined]
 
 
 def _group(
-    argv: list[str], prog: str, table: dict[str, str], what: str, plural: str | None = None
+    argv: list[str],
+    prog: str,
+    table: dict[str, Callable[[], Callable[..., Any]]],
+    what: str,
+    plural: str | None = None,
 ) -> None:
-    """Dispatch ``argv[0]`` to the function ``table`` registers for it (``module:function``)."""
-    import importlib
-
+    """Dispatch ``argv[0]`` to the command ``table`` gives for it (a function returning the
+    function tyro parses, so only the module of the one that runs is imported)."""
     if not argv or argv[0] in ("-h", "--help"):
         lines = [
             f"usage: {prog} NAME [FLAGS]   ({prog} NAME --help for its flags)",
             "",
             f"{plural or what + 's'}:",
         ]
-        for name, target in table.items():
-            mod, fn = target.split(":")
+        for name, load in table.items():
             try:
-                doc = (getattr(importlib.import_module(mod), fn).__doc__ or "").strip()
+                doc = (load().__doc__ or "").strip()
                 text = " ".join(doc.split("\n\n")[0].split())
             except ImportError as e:
                 text = f"(unavailable here: {e})"
@@ -691,27 +625,32 @@ def _group(
     name = argv[0]
     if name not in table:
         raise ValueError(f"unknown {what} {name!r}; valid: {', '.join(table)}")
-    mod, fn = table[name].split(":")
     with deferred():  # the domains are checked on the parsed flags, each named by its flag
-        tyro.cli(
-            command(getattr(importlib.import_module(mod), fn)), args=argv[1:], prog=f"{prog} {name}"
-        )
+        tyro.cli(command(table[name]()), args=argv[1:], prog=f"{prog} {name}")
 
 
-def _split(s: str) -> list[str]:
-    return [x.strip() for x in s.split(",") if x.strip()]
+def _target(target: str) -> Callable[..., Any]:
+    """The function registered as ``"module:function"``."""
+    import importlib
+
+    mod, fn = target.split(":")
+    return getattr(importlib.import_module(mod), fn)
 
 
-def _family_or(ckpts: Sequence[str]) -> list[str]:
-    """The given checkpoints, each loaded and checked against the Go2 env, or the shipped
-    family when none is given."""
-    from riskloco.policies import shipped_family
-    from riskloco.studies.core.evaluate import load_policies
+def _study_command(study: Study) -> Callable[..., None]:
+    """The command of one study: its config's fields are the flags (no prefix); it prints
+    the paths the study's ``run(cfg)`` wrote."""
+    run = study.load()
 
-    if ckpts:
-        load_policies(list(ckpts))
-        return list(ckpts)
-    return shipped_family()
+    def study_command(cfg) -> None:
+        _print_paths(run(cfg))
+
+    study_command.__doc__ = run.__doc__
+    study_command.__annotations__ = {
+        "cfg": Annotated[study.config, tyro.conf.arg(name="")],
+        "return": None,
+    }
+    return study_command
 
 
 def _print_paths(paths: dict) -> None:

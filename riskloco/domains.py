@@ -32,6 +32,7 @@ from collections.abc import Callable, Iterator
 from typing import Any
 
 __all__ = [
+    "comma_list",
     "Domain",
     "DomainError",
     "Real",
@@ -60,6 +61,11 @@ __all__ = [
 #: seeds are 32-bit (numpy's legacy seeding and MuJoCo's take 2^32 values; a larger seed
 #: would alias a smaller one)
 SEED_MAX = 2**32 - 1
+
+
+def comma_list(text: str) -> list[str]:
+    """The names of a comma-separated flag (``"flat, ramp,"`` -> ``["flat", "ramp"]``)."""
+    return [x.strip() for x in text.split(",") if x.strip()]
 
 
 class DomainError(ValueError):

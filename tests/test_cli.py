@@ -200,7 +200,7 @@ def _help(argv: list[str], capsys) -> str:
 def test_every_option_has_a_help_line(capsys, monkeypatch):
     from riskloco.bench import BENCHMARKS
     from riskloco.cli import COMMANDS
-    from riskloco.commands import STUDIES
+    from riskloco.studies.registry import STUDIES
 
     monkeypatch.setenv("COLUMNS", "100")
     cases = [[c] for c in COMMANDS if c not in ("train", "study", "bench")]

@@ -82,21 +82,9 @@ TRAIN_FIELDS = train_fields()
 
 
 def _study_configs() -> dict[str, type]:
-    from riskloco.studies.core.configs import (
-        BanditStudy,
-        HardwareStudy,
-        RobustnessStudy,
-        TrainingStudy,
-    )
-    from riskloco.studies.dose_response import RiskStudy
+    from riskloco.studies.registry import STUDIES
 
-    return {
-        "training": TrainingStudy,
-        "robustness": RobustnessStudy,
-        "hardware": HardwareStudy,
-        "bandit": BanditStudy,
-        "risk": RiskStudy,
-    }
+    return {name: study.config for name, study in STUDIES.items()}
 
 
 #: the commands whose own parameters are flags (``riskloco COMMAND``), and the positional

@@ -47,9 +47,10 @@ import numpy as np
 import pandas as pd
 import torch
 
-from riskloco.domains import check_count
+from riskloco.domains import check_count, comma_list
 from riskloco.envs.config import VelocityEnvConfig, evaluation_config
 from riskloco.envs.scenarios import check_scenario
+from riskloco.io import check_output_dir, output_lock
 from riskloco.paper import (
     PAPER_ARMS,
     PAPER_BANDIT_STEPS,
@@ -67,6 +68,7 @@ from riskloco.studies.core.common import (
     markdown_table,
     unique_labels,
 )
+from riskloco.studies.core.configs import BanditStudy
 from riskloco.studies.core.stats import fmt_ci, replicate, t_interval
 
 __all__ = [
@@ -78,6 +80,7 @@ __all__ = [
     "resolve_reward_range",
     "bandit_kwargs",
     "check_study_inputs",
+    "run",
     "run_bandit_study",
     "run_select",
     "paper_arms",
@@ -443,6 +446,31 @@ def check_study_inputs(
         prob_window=prob_window,
         n_boot=n_boot,
     )
+
+
+def run(cfg: BanditStudy) -> dict[str, Path]:
+    """The bandit study: online selection among the family, several trials per scene."""
+    from riskloco.studies.core.evaluate import checked_family
+
+    # the flags are checked by the study itself, before any simulation (check_study_inputs)
+    check_output_dir(cfg.out)
+    ckpts = checked_family(cfg.checkpoints)
+    if not cfg.checkpoints:  # the shipped family: the paper's three arms of it
+        ckpts = paper_arms(ckpts)
+    with output_lock(cfg.out, label="riskloco study bandit"):
+        return run_bandit_study(
+            ckpts,
+            cfg.out,
+            scenes=comma_list(cfg.scenes),
+            trials=cfg.trials,
+            block_steps=cfg.block_steps,
+            total_steps=cfg.total_steps,
+            bandit=cfg.bandit,
+            variant=cfg.variant,
+            confidence=cfg.confidence,
+            reward_range=cfg.reward_range,
+            prob_window=cfg.prob_window,
+        )
 
 
 def run_bandit_study(

@@ -1,4 +1,4 @@
-"""The dose-response study of the CVaR constraint (issue #11): ``riskloco study risk``.
+"""The dose-response study of the CVaR constraint: ``riskloco study risk``.
 
 Does the risk level alpha shape the policy? PPO and CVaR-PPO at each alpha (default 0.05 and
 0.25), ``seeds`` seeds each, all with the same budget of env steps and otherwise the same
@@ -36,7 +36,7 @@ On the tiny env (``riskloco/Tiny-v0``, smoke runs) the perturbation mix is the t
 a weaker and a stronger actuator and a smaller arena (:data:`TINY_PERTURBATIONS`); other envs
 have no perturbation worlds (reported as n/a).
 
-**The screen (issue #21, docs/risk.md 'Screen')** adds three axes: ``candidates`` (named
+**The screen (docs/risk.md 'Screen')** adds three axes: ``candidates`` (named
 estimator / multiplier settings, :data:`CANDIDATES`; ``NAME@DIST`` trains one on that
 training distribution only), ``train_dists`` (``nominal``: the paper's randomisation;
 ``perturbed``: plus :data:`riskloco.envs.config.TRAINING_PERTURBATIONS`, PPO trained on each)
@@ -53,12 +53,13 @@ import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
-from typing import Annotated, Any, Literal
+from typing import Any
 
 import numpy as np
 import pandas as pd
 
-from riskloco.domains import SEED, Checked, Each, Int, Real, Text, check_count
+from riskloco.domains import check_count
+from riskloco.io import check_output_dir, output_lock
 from riskloco.progress import Progress
 from riskloco.studies.core.common import (
     atomic_write_csv,
@@ -68,6 +69,7 @@ from riskloco.studies.core.common import (
     markdown_table,
     save_figure,
 )
+from riskloco.studies.core.configs import RiskStudy
 from riskloco.studies.core.evaluate import (
     EPISODE_COLUMNS,
     EvalProtocol,
@@ -81,7 +83,6 @@ __all__ = [
     "CANDIDATES",
     "Candidate",
     "TRAIN_DISTS",
-    "RiskStudy",
     "RunSpec",
     "screen_decision",
     "screen_scores",
@@ -95,6 +96,7 @@ __all__ = [
     "evaluate_runs",
     "dtilde_curves",
     "tail_order",
+    "run",
     "run_risk_study",
 ]
 
@@ -188,55 +190,6 @@ def parse_candidate(token: str) -> tuple[str, str | None]:
             f"{', '.join(TRAIN_DISTS)}"
         )
     return name, dist or None
-
-
-@dataclass(frozen=True)
-class RiskStudy(Checked):
-    """The dose-response study (issue #11): PPO and CVaR-PPO at several alphas, equal
-    budgets, the same worlds; does the lower tail order with alpha?"""
-
-    out: Annotated[str, Text()] = "runs/risk_study"
-    """study folder: runs/<algo>_a<alpha>_s<seed>/ (PPO: runs/ppo_s<seed>/) and the report."""
-    alphas: Annotated[tuple[float, ...], Each(Real(0.0, 1.0, lo_open=True, hi_open=True))] = (
-        0.05,
-        0.25,
-    )
-    """CVaR levels of the CVaR-PPO members, each in (0, 1)."""
-    seeds: Annotated[int, Int(1, 10_000)] = 2
-    """seeds per member (runs 0 .. seeds-1), >= 1 (>= 2 for intervals across seeds)."""
-    steps: Annotated[int, Int(1, 10**13)] = 8_000_000
-    """env steps of every run (the same budget for all)."""
-    num_envs: Annotated[int, Int(1, 1 << 16)] = 1024
-    """parallel Go2 worlds per run (used only for runs the study trains itself)."""
-    protocol: Literal["paper", "local", "smoke", "demo", "long"] = "local"
-    """evaluation protocol of the final policies: worlds x steps, reset every 100 steps; 'long':
-    one episode per world of up to 1000 steps (20 s, one spawn each)."""
-    variant: Literal["fast", "accurate"] = "fast"
-    """contact model of the evaluation."""
-    eval_seed: Annotated[int, SEED] = 0
-    """seed of the evaluation worlds (the same worlds for every policy)."""
-    train: bool = True
-    """train missing or unfinished runs; with --no-train they are an error."""
-    n_boot: Annotated[int, Int(1, 10**7)] = 2000
-    """bootstrap replicates of the paired intervals."""
-    candidates: Annotated[tuple[str, ...], Each(Text())] = ("paper",)
-    """the risk-aware members (issue #21's screen): names of CANDIDATES (paper, piece-adv,
-    step-baseline, step-baseline-fixed, dppo), each trained at every alpha; NAME@DIST trains
-    it on that training distribution only (e.g. step-baseline@perturbed)."""
-    train_dists: Annotated[tuple[str, ...], Each(Text())] = ("nominal",)
-    """training distributions: 'nominal' (the paper's randomisation) and/or 'perturbed' (plus
-    training-time pushes, action delay and friction, each milder than its evaluation world);
-    PPO is trained on each, as the baseline of the members trained on it."""
-    lam_maxes: Annotated[tuple[float, ...], Each(Real(0.0, 1e3, lo_open=True), min_len=0)] = ()
-    """lam_max values of the Lagrangian members (empty: the base config's); each gives its own
-    runs (_lam<x> in the name). DPPO has no multiplier and is trained once."""
-    screen: bool = False
-    """score every member against the PPO of its training distribution (docs/risk.md
-    'Screen'): risk_screen.csv and a 'Screen' section; on the Go2 the ramp and grass scenes
-    are evaluated too."""
-    spawn_steps: Annotated[int, Int(1, 10**6)] = 50
-    """control steps after a reset that count as the spawn (50 = 1 s at 50 Hz): a fall within
-    them is a spawn fall (the screen's guard)."""
 
 
 @dataclass(frozen=True)
@@ -1300,6 +1253,15 @@ def _dtilde_section(
         "",
     ]
     return lines
+
+
+def run(cfg: RiskStudy) -> dict[str, Path]:
+    """The dose-response study: PPO and CVaR-PPO at several alphas on equal budgets and the
+    same worlds; does the lower tail order with alpha?"""
+    run_specs(cfg.alphas, cfg.seeds)  # repeated alphas: before the folder is locked
+    check_output_dir(cfg.out)
+    with output_lock(cfg.out, label="riskloco study risk"):
+        return run_risk_study(cfg)
 
 
 def run_risk_study(

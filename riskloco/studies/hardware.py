@@ -27,8 +27,9 @@ import numpy as np
 import pandas as pd
 import torch
 
-from riskloco.domains import check_count
+from riskloco.domains import check_count, comma_list
 from riskloco.envs.config import VelocityEnvConfig, evaluation_config
+from riskloco.io import check_output_dir, output_lock
 from riskloco.paper import PAPER_TABLE
 from riskloco.rl.checkpoint import feed_rewards, reset_rewards
 from riskloco.studies.core.common import (
@@ -39,7 +40,8 @@ from riskloco.studies.core.common import (
     markdown_table,
     store_key,
 )
-from riskloco.studies.core.evaluate import ended_returns, policy_label, policy_seed
+from riskloco.studies.core.configs import HardwareStudy
+from riskloco.studies.core.evaluate import checked_family, ended_returns, policy_label, policy_seed
 
 __all__ = [
     "HardwareTask",
@@ -48,6 +50,7 @@ __all__ = [
     "TABLE_COLUMNS",
     "task_env_config",
     "run_task",
+    "run",
     "run_hardware",
     "hardware_table",
     "hardware_markdown",
@@ -318,6 +321,14 @@ def _resolve_tasks(
     if not out:
         raise ValueError("need at least one scene")
     return out
+
+
+def run(cfg: HardwareStudy) -> dict[str, Path]:
+    """The hardware study as sim-to-sim scenes: flat ground, a ramp, grass with hidden cones."""
+    check_output_dir(cfg.out)
+    ckpts = checked_family(cfg.checkpoints)
+    with output_lock(cfg.out, label="riskloco study hardware"):
+        return run_hardware(ckpts, cfg.out, comma_list(cfg.scenes), cfg.trials, cfg.variant)
 
 
 def run_hardware(

@@ -15,6 +15,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+from riskloco.io import check_output_dir, output_lock
 from riskloco.studies.core.common import (
     STORE_DIR,
     atomic_write_csv,
@@ -24,9 +25,11 @@ from riskloco.studies.core.common import (
     save_figure,
     store_key,
 )
+from riskloco.studies.core.configs import RobustnessStudy
 from riskloco.studies.core.evaluate import (
     EPISODE_COLUMNS,
     EvalProtocol,
+    checked_family,
     evaluate,
     get_protocol,
     summarize,
@@ -34,12 +37,24 @@ from riskloco.studies.core.evaluate import (
 from riskloco.studies.core.stats import SHARES, SPAWN_SPLIT, SPAWN_STEPS
 
 __all__ = [
+    "run",
     "run_robustness",
     "plot_robustness",
     "best_per_scenario",
     "best_sets",
     "report_markdown",
 ]
+
+
+def run(cfg: RobustnessStudy) -> dict[str, Path]:
+    """The robustness study: a family in the nominal world and the paper's eight scenarios."""
+    from riskloco.envs.scenarios import parse_scenarios
+
+    names = parse_scenarios(cfg.scenarios)
+    check_output_dir(cfg.out)
+    ckpts = checked_family(cfg.checkpoints)
+    with output_lock(cfg.out, label="riskloco study robustness"):
+        return run_robustness(ckpts, names, cfg.out, cfg.protocol, cfg.cvar_alpha, cfg.variant)
 
 
 def run_robustness(

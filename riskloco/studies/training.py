@@ -20,12 +20,14 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 
+from riskloco.io import check_output_dir, output_lock  # noqa: E402
 from riskloco.studies.core.common import (  # noqa: E402
     atomic_write_csv,
     atomic_write_text,
     markdown_table,
     save_figure,
 )
+from riskloco.studies.core.configs import TrainingStudy  # noqa: E402
 
 ALGO_LABELS = {
     "ppo": "PPO",
@@ -52,7 +54,15 @@ def base_config(num_envs: int, steps: int):
     )
 
 
-def run_training_study(study, base_cfg=None) -> dict[str, Path]:
+def run(cfg: TrainingStudy) -> dict[str, Path]:
+    """The training comparison at one alpha: PPO, CVaR-PPO, CPPO, capped PPO, DPPO."""
+    check_output_dir(cfg.out)
+    check_output_dir(cfg.runs, "--runs")
+    with output_lock(cfg.out, label="riskloco study training"):
+        return run_training_study(cfg)
+
+
+def run_training_study(study: TrainingStudy, base_cfg=None) -> dict[str, Path]:
     """``study``: a :class:`riskloco.studies.core.configs.TrainingStudy`; ``base_cfg`` overrides the
     TrainConfig every run starts from (its algo, alpha, seed and run folder are set per run)."""
     from riskloco.rl.config import ALGORITHMS

@@ -12,10 +12,10 @@ import pandas as pd
 import pytest
 
 from riskloco.rl.config import PolicyConfig, PPOConfig, RunnerConfig, TinyEnvConfig, TrainConfig
+from riskloco.studies.core.configs import RiskStudy
 from riskloco.studies.core.evaluate import EvalProtocol
 from riskloco.studies.dose_response import (
     METRICS,
-    RiskStudy,
     RunSpec,
     dtilde_curves,
     run_risk_study,

@@ -14,9 +14,9 @@ import pytest
 
 from riskloco.rl.config import PolicyConfig, PPOConfig, RunnerConfig, TinyEnvConfig, TrainConfig
 from riskloco.rl.risk import LagrangianConfig
+from riskloco.studies.core.configs import RiskStudy
 from riskloco.studies.core.evaluate import EvalProtocol
 from riskloco.studies.dose_response import (
-    RiskStudy,
     RunSpec,
     _spec_mismatch,
     run_risk_study,

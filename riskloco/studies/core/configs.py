@@ -1,15 +1,16 @@
-"""Typed configurations of the paper's studies (what ``riskloco study NAME`` parses; every
-field is a flag with its docstring as help). The code that runs each study lives beside it in
-:mod:`riskloco.studies` (training, robustness, hardware, bandit_study)."""
+"""Typed configurations of the studies (what ``riskloco study NAME`` parses; every field is a
+flag with its docstring as help). Each study's ``run(cfg) -> paths`` lives in its module of
+:mod:`riskloco.studies` (training, robustness, hardware, bandit_study, dose_response), and
+:data:`riskloco.studies.registry.STUDIES` names them."""
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 from typing import Annotated, Literal
 
-from riskloco.domains import Checked, Each, Int, Real, Text
+from riskloco.domains import SEED, Checked, Each, Int, Real, Text
 
-__all__ = ["TrainingStudy", "RobustnessStudy", "HardwareStudy", "BanditStudy"]
+__all__ = ["TrainingStudy", "RobustnessStudy", "HardwareStudy", "BanditStudy", "RiskStudy"]
 
 Protocol = Literal["paper", "local", "smoke", "demo", "long"]
 Variant = Literal["fast", "accurate"]
@@ -115,3 +116,52 @@ class BanditStudy(Checked):
     """contact model."""
     out: Annotated[str, _TEXT] = "results/bandit"
     """output folder."""
+
+
+@dataclass(frozen=True)
+class RiskStudy(Checked):
+    """The dose-response study: PPO and CVaR-PPO at several alphas, equal
+    budgets, the same worlds; does the lower tail order with alpha?"""
+
+    out: Annotated[str, Text()] = "runs/risk_study"
+    """study folder: runs/<algo>_a<alpha>_s<seed>/ (PPO: runs/ppo_s<seed>/) and the report."""
+    alphas: Annotated[tuple[float, ...], Each(Real(0.0, 1.0, lo_open=True, hi_open=True))] = (
+        0.05,
+        0.25,
+    )
+    """CVaR levels of the CVaR-PPO members, each in (0, 1)."""
+    seeds: Annotated[int, Int(1, 10_000)] = 2
+    """seeds per member (runs 0 .. seeds-1), >= 1 (>= 2 for intervals across seeds)."""
+    steps: Annotated[int, Int(1, 10**13)] = 8_000_000
+    """env steps of every run (the same budget for all)."""
+    num_envs: Annotated[int, Int(1, 1 << 16)] = 1024
+    """parallel Go2 worlds per run (used only for runs the study trains itself)."""
+    protocol: Literal["paper", "local", "smoke", "demo", "long"] = "local"
+    """evaluation protocol of the final policies: worlds x steps, reset every 100 steps; 'long':
+    one episode per world of up to 1000 steps (20 s, one spawn each)."""
+    variant: Literal["fast", "accurate"] = "fast"
+    """contact model of the evaluation."""
+    eval_seed: Annotated[int, SEED] = 0
+    """seed of the evaluation worlds (the same worlds for every policy)."""
+    train: bool = True
+    """train missing or unfinished runs; with --no-train they are an error."""
+    n_boot: Annotated[int, Int(1, 10**7)] = 2000
+    """bootstrap replicates of the paired intervals."""
+    candidates: Annotated[tuple[str, ...], Each(Text())] = ("paper",)
+    """the risk-aware members (the screen, docs/risk.md): names of CANDIDATES (paper, piece-adv,
+    step-baseline, step-baseline-fixed, dppo), each trained at every alpha; NAME@DIST trains
+    it on that training distribution only (e.g. step-baseline@perturbed)."""
+    train_dists: Annotated[tuple[str, ...], Each(Text())] = ("nominal",)
+    """training distributions: 'nominal' (the paper's randomisation) and/or 'perturbed' (plus
+    training-time pushes, action delay and friction, each milder than its evaluation world);
+    PPO is trained on each, as the baseline of the members trained on it."""
+    lam_maxes: Annotated[tuple[float, ...], Each(Real(0.0, 1e3, lo_open=True), min_len=0)] = ()
+    """lam_max values of the Lagrangian members (empty: the base config's); each gives its own
+    runs (_lam<x> in the name). DPPO has no multiplier and is trained once."""
+    screen: bool = False
+    """score every member against the PPO of its training distribution (docs/risk.md
+    'Screen'): risk_screen.csv and a 'Screen' section; on the Go2 the ramp and grass scenes
+    are evaluated too."""
+    spawn_steps: Annotated[int, Int(1, 10**6)] = 50
+    """control steps after a reset that count as the spawn (50 = 1 s at 50 Hz): a fall within
+    them is a spawn fall (the screen's guard)."""

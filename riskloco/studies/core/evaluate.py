@@ -52,6 +52,7 @@ __all__ = [
     "load_policies",
     "check_policy_fits",
     "summarize",
+    "checked_family",
     "policy_alpha",
     "policy_seed",
     "policy_label",
@@ -311,6 +312,17 @@ def load_policies(items: Sequence[Any], *, check_go2: bool = True) -> list[tuple
         for pol, src in loaded:
             check_policy_fits(pol, src, GO2_ENV_ID, n_obs, n_act)
     return loaded
+
+
+def checked_family(checkpoints: Sequence[str]) -> list[str]:
+    """The given checkpoints, each loaded and checked against the Go2 env, or the shipped
+    family when none is given."""
+    from riskloco.policies import shipped_family
+
+    if checkpoints:
+        load_policies(list(checkpoints))
+        return list(checkpoints)
+    return shipped_family()
 
 
 def go2_sizes() -> tuple[int, int]:

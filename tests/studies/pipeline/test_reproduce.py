@@ -136,7 +136,7 @@ def test_a_step_that_uses_the_family_needs_it_trained(tmp_path):
 def test_the_risk_step_is_the_dose_response_study_of_the_scale(tmp_path):
     study, base = rp.risk_setup(rp.SCALES["local"], tmp_path)
     # the local scale's study is `riskloco study risk` with its defaults (results/risk_study)
-    from riskloco.studies.dose_response import RiskStudy
+    from riskloco.studies.core.configs import RiskStudy
 
     default = RiskStudy()
     for f in ("alphas", "seeds", "steps", "num_envs", "protocol"):

@@ -1,0 +1,45 @@
+"""The studies ``riskloco study NAME`` runs: each is one typed config (in
+:mod:`riskloco.studies.core.configs`) and one ``run(cfg) -> dict[str, Path]`` in its module.
+Add a study with one line in :data:`STUDIES`; its module is imported only when it runs (or
+when its help is shown)."""
+
+from __future__ import annotations
+
+import importlib
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from riskloco.studies.core.configs import (
+    BanditStudy,
+    HardwareStudy,
+    RiskStudy,
+    RobustnessStudy,
+    TrainingStudy,
+)
+
+__all__ = ["Study", "STUDIES"]
+
+
+@dataclass(frozen=True)
+class Study:
+    """One study: its config class and its ``run`` as ``"module:function"``."""
+
+    config: type
+    run: str
+
+    def load(self) -> Callable[[Any], dict[str, Path]]:
+        """The study's ``run(cfg) -> paths`` (imports its module)."""
+        mod, fn = self.run.split(":")
+        return getattr(importlib.import_module(mod), fn)
+
+
+#: study name -> its config and run (one line per study)
+STUDIES: dict[str, Study] = {
+    "training": Study(TrainingStudy, "riskloco.studies.training:run"),
+    "robustness": Study(RobustnessStudy, "riskloco.studies.robustness:run"),
+    "hardware": Study(HardwareStudy, "riskloco.studies.hardware:run"),
+    "bandit": Study(BanditStudy, "riskloco.studies.bandit_study:run"),
+    "risk": Study(RiskStudy, "riskloco.studies.dose_response:run"),
+}
