@@ -56,6 +56,9 @@ __all__ = [
     "policy_alpha",
     "policy_seed",
     "policy_label",
+    "PolicyId",
+    "policy_id",
+    "file_digest",
 ]
 
 #: columns of the episode table returned by :func:`evaluate`
@@ -376,16 +379,18 @@ def evaluate(
 
 
 def _warn_duplicates(loaded: list[tuple[Any, str]]) -> list[tuple[Any, str]]:
-    seen: dict[tuple[str, int], str] = {}
+    """Warn when two of the loaded policies are the same training run (member and seed):
+    tables pool their episodes as one seed."""
+    seen: dict[tuple, str] = {}
     for pol, source in loaded:
-        label, pseed = policy_label(pol), policy_seed(pol)
-        if (label, pseed) in seen:
+        pid = policy_id(pol)
+        if pid.run in seen:
             warnings.warn(
-                f"{source} and {seen[label, pseed]} are both {label!r} seed {pseed}: their "
+                f"{source} and {seen[pid.run]} are both {pid.label!r} seed {pid.seed}: their "
                 "episodes are pooled as one seed in summaries",
                 stacklevel=3,
             )
-        seen[label, pseed] = source
+        seen[pid.run] = source
     return loaded
 
 
@@ -421,7 +426,7 @@ def evaluate_policy(
         df.insert(0, "scenario", scen)
         df.insert(0, "seed", pseed)
         df.insert(0, "alpha", policy_alpha(pol))
-        df.insert(0, "algo", str(getattr(pol, "algo", "ppo")))
+        df.insert(0, "algo", policy_id(pol).algo)
         df.insert(0, "policy", label)
         df["checkpoint"] = source
         mine.append(df)
@@ -649,13 +654,82 @@ def _as_progress(progress: bool | Progress, total: float, label: str = "evaluate
     return Progress(total, label, enabled=bool(progress))
 
 
+@dataclass(frozen=True)
+class PolicyId:
+    """Who a policy is: its algorithm, risk level (1.0 for a risk-neutral one), training seed,
+    the checkpoint it was loaded from (the first 16 hex digits of the file's SHA-256; "" for
+    a policy built in memory) and, for a policy that is no family member (a scripted one in
+    a test, a hand-written controller), its ``name``. Two policies are the same member of a
+    family when ``member`` is equal; the same training run when ``run`` is; the same file
+    when ``checkpoint`` is. ``label`` is the name tables show."""
+
+    algo: str
+    alpha: float
+    seed: int
+    checkpoint: str = ""
+    name: str = ""
+
+    @property
+    def member(self) -> tuple[str, float, str]:
+        """The family member (seeds pooled): algorithm, alpha, name."""
+        return (self.algo, self.alpha, self.name)
+
+    @property
+    def run(self) -> tuple[str, float, str, int]:
+        """One training run of the member: its identity up to the file."""
+        return (*self.member, self.seed)
+
+    @property
+    def label(self) -> str:
+        """``'PPO'``, ``'alpha=0.25'`` (CVaR-PPO), ``'cppo alpha=0.25'`` (other risk-aware
+        algorithms), the algorithm's name at alpha = 1, or the ``name`` of a policy that is
+        no family member."""
+        if self.name:
+            return self.name
+        if self.algo == "ppo":
+            return "PPO"
+        if self.alpha >= 1.0:
+            return self.algo
+        if self.algo == "cvar-ppo":
+            return f"alpha={self.alpha:g}"
+        return f"{self.algo} alpha={self.alpha:g}"
+
+
+def file_digest(path: str | os.PathLike) -> str:
+    """The first 16 hex digits of the file's SHA-256."""
+    import hashlib
+
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()[:16]
+
+
+def policy_id(pol: Any, source: str | os.PathLike | None = None) -> PolicyId:
+    """The policy's :class:`PolicyId`: its own ``policy_id`` attribute when it declares one,
+    else read from its ``algo``, ``alpha`` and config seed; with ``source`` a file, its
+    digest as ``checkpoint``."""
+    own = getattr(pol, "policy_id", None)
+    if isinstance(own, PolicyId):
+        return own
+    ck = file_digest(source) if source is not None and os.path.isfile(source) else ""
+    return PolicyId(str(getattr(pol, "algo", "ppo")), policy_alpha(pol), policy_seed(pol), ck)
+
+
 def policy_alpha(pol) -> float:
+    own = getattr(pol, "policy_id", None)
+    if isinstance(own, PolicyId):
+        return own.alpha
     a = getattr(pol, "alpha", None)
     return float(a) if a is not None else 1.0
 
 
 def policy_seed(pol) -> int:
     """The policy's training seed (from its config; 0 when unknown)."""
+    own = getattr(pol, "policy_id", None)
+    if isinstance(own, PolicyId):
+        return own.seed
     cfg = getattr(pol, "config", None)
     if isinstance(cfg, dict):
         return int(cfg.get("seed", 0) or 0)
@@ -663,17 +737,8 @@ def policy_seed(pol) -> int:
 
 
 def policy_label(pol) -> str:
-    """The family member's name: ``'PPO'``, ``'alpha=0.25'`` (CVaR-PPO), ``'cppo
-    alpha=0.25'`` (other risk-aware algorithms), or the algorithm's name at alpha = 1."""
-    algo = str(getattr(pol, "algo", "ppo"))
-    alpha = policy_alpha(pol)
-    if algo == "ppo":
-        return "PPO"
-    if alpha >= 1.0:
-        return algo
-    if algo == "cvar-ppo":
-        return f"alpha={alpha:g}"
-    return f"{algo} alpha={alpha:g}"
+    """The name tables show for the policy: :attr:`PolicyId.label`."""
+    return policy_id(pol).label
 
 
 def summarize(

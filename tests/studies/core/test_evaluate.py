@@ -15,6 +15,7 @@ from riskloco.studies.core.evaluate import (
     EPISODE_COLUMNS,
     PROTOCOLS,
     EvalProtocol,
+    PolicyId,
     eval_env_config,
     evaluate,
     get_protocol,
@@ -146,15 +147,12 @@ def test_policy_labels():
 
 
 class _Scripted:
-    """A policy object as evaluate() accepts it: callable with the family attributes."""
+    """A policy object as evaluate() accepts it: a callable that declares who it is (a
+    scripted controller, no family member: its name is its label)."""
 
     def __init__(self, name, fn):
-        self.name, self.fn, self.algo, self.alpha = (
-            name,
-            fn,
-            "cvar-ppo",
-            0.5 if name == "zero" else 0.75,
-        )
+        self.name, self.fn = name, fn
+        self.policy_id = PolicyId("scripted", 1.0, 0, name=name)
 
     def __call__(self, obs):
         return self.fn(obs)
@@ -169,9 +167,10 @@ def test_standing_still_beats_flailing():
     proto = EvalProtocol("t", num_envs=6, num_steps=60, episode_steps=30)
     ep = evaluate([zero, flail], ["nominal"], proto, progress=False)
     s = summarize(ep).set_index("policy")
-    assert s.loc["alpha=0.5", "mean"] > s.loc["alpha=0.75", "mean"]
-    assert s.loc["alpha=0.5", "fall_rate"] < s.loc["alpha=0.75", "fall_rate"]
-    assert s.loc["alpha=0.75", "fall_rate"] > 0.5
+    assert s.loc["zero", "mean"] > s.loc["flail", "mean"]
+    assert s.loc["zero", "fall_rate"] < s.loc["flail", "fall_rate"]
+    assert s.loc["flail", "fall_rate"] > 0.5
+    assert set(ep["algo"]) == {"scripted"} and set(ep["alpha"]) == {1.0}
 
 
 def _flail(seed: int) -> _Scripted:
@@ -360,3 +359,17 @@ def test_progress_eta():
     assert p.eta() == pytest.approx(50 * 11.0 / 30)
     assert format_duration(185) == "3m05s" and format_duration(3725) == "1h02m"
     assert format_duration(float("nan")) == "?"
+
+
+def test_policy_identity_is_a_type(family):
+    from riskloco.rl.checkpoint import load_policy
+    from riskloco.studies.core.evaluate import file_digest, policy_id
+
+    a = policy_id(load_policy(family["a0.05_s1"]), family["a0.05_s1"])
+    b = policy_id(load_policy(family["a0.05_s2"]), family["a0.05_s2"])
+    assert (a.algo, a.alpha, a.label) == ("cvar-ppo", 0.05, "alpha=0.05")
+    assert a.member == b.member and a.run != b.run  # one member, two training runs
+    assert a.checkpoint == file_digest(family["a0.05_s1"]) != b.checkpoint
+    assert PolicyId("ppo", 1.0, 3).label == "PPO"
+    assert PolicyId("cppo", 0.25, 0).label == "cppo alpha=0.25"
+    assert PolicyId("scripted", 1.0, 0, name="zero").label == "zero"
