@@ -231,7 +231,7 @@ class PerturbationConfig(Checked):
     """the feet's sliding friction drawn per world (None: off)."""
 
 
-#: Training-time perturbations a policy can learn to prevent (issue #21; docs/risk.md,
+#: Training-time perturbations a policy can learn to prevent (docs/risk.md,
 #: 'Training under perturbations'), on top of the paper's randomisation. Each is strictly
 #: milder than the evaluation world of its kind, so those worlds stay beyond the training
 #: distribution: pushes of U(-0.5, 0.5) m/s per axis every 4 s, the first 1-4 s into an

@@ -357,8 +357,8 @@ class RiskConfig(Checked):
     """'advantage_std' (default): P is divided by the std of the raw advantages, the factor
     advantage normalisation applies to the PPO term, so the Lagrangian keeps the weight
     lam/alpha relative to the surrogate that Eq. (policy_update) gives it, whatever the reward
-    scale; 'none': P in raw return units (the paper's Eq. as printed and the behaviour before
-    issue #11; its weight then grows with the reward scale: about 0.08x the surrogate's
+    scale; 'none': P in raw return units (the paper's Eq. as printed; its weight then grows with the
+    reward scale: about 0.08x the surrogate's
     gradient on Go2, docs/risk.md). Only acts when ppo.normalize_advantage is on."""
     cppo_variant: Literal["paper", "ying"] = "paper"
     """--algo cppo only. 'paper': the paper's CPPO baseline, CVaR-PPO's Lagrangian without the
@@ -397,7 +397,7 @@ class CappedConfig(Checked):
     augment_obs: bool = True
     """append the remaining budget (C - R_0:t) * obs_scale to the actor's and the critic's
     observations, so the capped reward is Markov (Mead et al.); False: the observations of the
-    env only (the pre-#11 variant, ablation)."""
+    env only (an ablation: the capped reward is then not Markov)."""
     obs_scale: Annotated[float, Real(0.0, 1e6, lo_open=True)] = 1.0
     """scale of the budget feature (observation normalisation, on by default, standardises it
     anyway)."""
@@ -671,7 +671,7 @@ def _build_env(value: Any) -> Any:
         raise ValueError(f"env config needs an 'id' (one of {', '.join(ENV_CONFIGS)} or a gym id)")
     v = dict(value)
     env_id = v.pop("id")
-    # the shape before issue #13: {"id", "num_envs", "kwargs": {...}} (variant -> sim.variant)
+    # the older stored shape: {"id", "num_envs", "kwargs": {...}} (variant -> sim.variant)
     kw = dict(v.pop("kwargs", None) or {})
     if "variant" in kw:
         sim = dict(v.get("sim") or {})
@@ -685,9 +685,9 @@ def _build_env(value: Any) -> Any:
 
 
 def config_from_dict(d: dict) -> TrainConfig:
-    """Inverse of config_to_dict for TrainConfig (unknown keys are ignored). Reads the shape
-    written before issue #13 too (``env.kwargs``, ``runner.max_iterations``; no
-    ``capped.augment_obs``: False, the network of that time)."""
+    """Inverse of config_to_dict for TrainConfig (unknown keys are ignored). Reads the older
+    stored shape too (``env.kwargs``, ``runner.max_iterations``; no ``capped.augment_obs``:
+    False, and that shape's network)."""
     d = dict(d)
     runner = dict(d.get("runner") or {})
     iters = runner.pop("max_iterations", None)

@@ -25,8 +25,8 @@ VaR_alpha) and is offered as an option only.
 Scale (``LagrangianConfig.scale``, docs/risk.md): with ``"dtilde_std"`` (default) eta's step and
 lambda's gradient are taken in units of s = std(D) of the batch, so the updates do not depend
 on the reward scale: eta moves by about lr_eta * s per iteration (Adam's step is unit-free) and
-grad_lam is divided by s. ``"none"`` keeps them in raw return units (the behaviour before
-issue #11; ablation).
+grad_lam is divided by s. ``"none"`` keeps them in raw return units (an ablation: the
+updates then depend on the reward scale).
 """
 
 from __future__ import annotations
@@ -164,7 +164,7 @@ class LagrangianConfig(Checked):
     """step size on eta (Adam's lr or the SGD step); with scale='dtilde_std' in units of the
     spread std(D~) of the batch (eta moves up to about lr_eta * std(D~) per iteration; 0.3
     keeps the share of D~ <= eta within about 0.03 of alpha on Go2 while returns rise, 0.15
-    lags, docs/risk.md). With scale='none' a raw step (0.05 before issue #11)."""
+    lags, docs/risk.md). With scale='none' a raw step in return units."""
     eta_optimizer: Literal["adam", "sgd"] = "adam"
     """the authors use Adam on eta."""
     eta_grad: Literal["paper", "unscaled"] = "paper"
@@ -187,8 +187,7 @@ class LagrangianConfig(Checked):
     public code also holds lambda at 0 during a warm-up."""
     scale: Literal["dtilde_std", "none"] = "dtilde_std"
     """'dtilde_std': eta's step and lambda's gradient in units of s, a running std(D~)
-    (independent of the reward scale; default); 'none': raw return units (before issue #11;
-    ablation)."""
+    (independent of the reward scale; default); 'none': raw return units (an ablation)."""
     spread_ema: Annotated[float, Real(0.0, 1.0, lo_open=True)] = 0.3
     """weight of the batch's std(D~) in the running spread s <- w std + (1 - w) s. A running
     value, not the batch's own std: when a batch degenerates (e.g. every episode takes the same
