@@ -1330,6 +1330,31 @@ def run_risk_study(
     return paths
 
 
+def per_run_metrics(eps: pd.DataFrame) -> pd.DataFrame:
+    """Per condition and run (one training seed of one member): episodes, mean return,
+    CVaR_0.1 and fall rate, rounded to 4 digits (``risk_per_seed.csv``). The study's tables
+    pool the seeds with a t term across them; this shows whether the seeds agree in
+    direction."""
+    import torch
+
+    from riskloco.rl.risk import cvar
+
+    rows = []
+    for (cond, run), g in eps.groupby(["condition", "run"], sort=True):
+        r = torch.tensor(g["return"].to_numpy(), dtype=torch.float64)
+        rows.append(
+            {
+                "condition": cond,
+                "run": run,
+                "episodes": len(g),
+                "mean": round(float(r.mean()), 4),
+                "cvar_0.1": round(float(cvar(r, 0.1)), 4),
+                "fall_rate": round(float(g["terminated"].mean()), 4),
+            }
+        )
+    return pd.DataFrame(rows)
+
+
 def _summarise_and_write(
     study: RiskStudy,
     specs: Sequence[RunSpec],
@@ -1353,6 +1378,7 @@ def _summarise_and_write(
         paths["screen_worlds"] = atomic_write_csv(pw, out / "risk_screen_worlds.csv")
         screen = _screen_section(scores, pw, study)
     paths["summary"] = atomic_write_csv(summary, out / "risk_summary.csv")
+    paths["per_seed"] = atomic_write_csv(per_run_metrics(eps), out / "risk_per_seed.csv")
     paths["comparisons"] = atomic_write_csv(comps, out / "risk_comparisons.csv")
     paths["order"] = atomic_write_csv(order, out / "risk_order.csv")
     curves, finals, notes = dtilde_curves(runs, runs_dir)

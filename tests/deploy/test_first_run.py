@@ -211,9 +211,10 @@ def test_the_go_and_a_stop_from_the_keyboard(tmp_path, ppo_onnx, shared_bridge, 
     p = _deploy(ppo_onnx, tmp_path, d, *WATCHDOG, yes=False, stdin=subprocess.PIPE)
 
     def key(b: bytes) -> float:
+        t = time.perf_counter()  # before the write: the deploy may read and log it at once
         p.stdin.write(b)
         p.stdin.flush()
-        return time.perf_counter()
+        return t
 
     try:
         wait = _wait_event(log, "waiting_for_go", phase="ramp")
@@ -259,8 +260,10 @@ class _Remote:
         self._th.start()
 
     def set(self, **kw) -> float:
+        """New key and stick state; returns the time before it can be sent."""
+        t = time.perf_counter()
         self.remote = sdk.new_joystick(**kw)
-        return time.perf_counter()
+        return t
 
     def _run(self) -> None:
         while not self._stop.is_set():

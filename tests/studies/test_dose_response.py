@@ -246,3 +246,16 @@ def test_missing_cvar_runs_share_their_seeds_ppo_warmup(tmp_path):
     assert "ppo_s0" in (cvar / "WARM_START").read_text()
     assert json.loads((cvar / "DONE").read_text())["config_hash"]
     assert not (tmp_path / "ppo_s0" / "WARM_START").exists()
+
+
+def test_per_seed_table_is_written_by_the_study(study):
+    # risk_per_seed.csv (one row per condition and run) comes from the study itself
+    _out, paths = study
+    per = pd.read_csv(paths["per_seed"])
+    eps = pd.read_csv(paths["episodes"])
+    assert len(per) == eps.groupby(["condition", "run"]).ngroups
+    row = per.iloc[0]
+    g = eps[(eps["condition"] == row["condition"]) & (eps["run"] == row["run"])]
+    assert row["episodes"] == len(g)
+    assert row["mean"] == pytest.approx(round(g["return"].mean(), 4), abs=1e-12)
+    assert row["fall_rate"] == pytest.approx(round(g["terminated"].mean(), 4), abs=1e-12)
