@@ -423,6 +423,7 @@ def train_runs(
     train: bool = True,
     progress: bool = True,
     strict: bool = False,
+    records: Path | None = None,
 ) -> pd.DataFrame:
     """Bring every run to ``steps`` env steps (``strict``: a run found trained with another
     config than the study's is refused, :func:`run_state`): train the missing ones from ``base`` (its
@@ -432,7 +433,8 @@ def train_runs(
     run at the end of the warm-up when that run is in ``specs`` and saved a checkpoint there.
     Returns one row per run: ``run``, ``member``, ``algo``, ``alpha``, ``seed``, ``before``
     (state found), ``env_steps`` (at the end), and beyond the default grid ``family``
-    (:attr:`RunSpec.family`) and ``train_dist``.
+    (:attr:`RunSpec.family`) and ``train_dist``. With ``records``, every finished run's
+    small records go to ``records/<run>/`` as soon as it is finished (:func:`copy_records`).
 
     Raises:
         ValueError: a run folder for another member; with ``train=False``, runs not finished.
@@ -463,6 +465,8 @@ def train_runs(
         if state != "finished":
             env_steps = _train_one(spec, state, env_steps, runs_dir, steps, base, progress,
                                    ppo_cfg.get((spec.seed, spec.dist)), bar)  # fmt: skip
+        if records is not None:
+            copy_records(runs_dir / spec.name, records / spec.name)
         rows.append(
             {
                 "run": spec.name,
@@ -480,6 +484,25 @@ def train_runs(
     if not (df["family"] != "").any():  # the default grid: the table of before the screen
         df = df.drop(columns=["family", "train_dist"])
     return df
+
+
+#: the files of a finished run that are small enough to commit (checkpoints stay out)
+RECORD_FILES = ("config.json", "metrics.csv", "DONE", "WARM_START")
+
+
+def copy_records(run_dir: Path, dst: Path) -> list[Path]:
+    """Copy a finished run's :data:`RECORD_FILES` (those it has) to ``dst``, each atomically;
+    returns the files written. A run without a DONE marker is not finished: nothing is
+    copied."""
+    from riskloco.io import atomic_write_bytes
+
+    if not (run_dir / "DONE").is_file():
+        return []
+    return [
+        atomic_write_bytes(dst / name, (run_dir / name).read_bytes())
+        for name in RECORD_FILES
+        if (run_dir / name).is_file()
+    ]
 
 
 def _train_one(
@@ -1304,6 +1327,7 @@ def run_risk_study(
         train=study.train,
         progress=progress,
         strict=study.screen,
+        records=None if study.records is None else Path(study.records),
     )
     paths: dict[str, Path] = {"runs": atomic_write_csv(runs, out / "risk_runs.csv")}
     eps = evaluate_runs(

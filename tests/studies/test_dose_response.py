@@ -16,7 +16,9 @@ from riskloco.studies.core.configs import RiskStudy
 from riskloco.studies.core.evaluate import EvalProtocol
 from riskloco.studies.dose_response import (
     METRICS,
+    RECORD_FILES,
     RunSpec,
+    copy_records,
     dtilde_curves,
     run_risk_study,
     run_specs,
@@ -259,3 +261,28 @@ def test_per_seed_table_is_written_by_the_study(study):
     assert row["episodes"] == len(g)
     assert row["mean"] == pytest.approx(round(g["return"].mean(), 4), abs=1e-12)
     assert row["fall_rate"] == pytest.approx(round(g["terminated"].mean(), 4), abs=1e-12)
+
+
+def test_finished_runs_records_are_copied_for_committing(study, tmp_path):
+    # train_runs(records=...) on the finished study: each run with a DONE marker gets its
+    # small records (no checkpoint) byte for byte; the pre-trained run without one gets none
+    from riskloco.studies.dose_response import train_runs
+
+    out, _paths = study
+    specs = run_specs((0.05, 0.25), 2)
+    rec = tmp_path / "records"
+    train_runs(specs, out / "runs", STEPS, base_cfg(), train=False, progress=False, records=rec)
+    for s in specs:
+        src, dst = out / "runs" / s.name, rec / s.name
+        if not (src / "DONE").is_file():
+            assert not dst.exists()
+            continue
+        got = sorted(p.name for p in dst.iterdir())
+        assert got == sorted(n for n in RECORD_FILES if (src / n).is_file())
+        assert "metrics.csv" in got and "DONE" in got
+        for n in got:
+            assert (dst / n).read_bytes() == (src / n).read_bytes()
+    assert sorted(p.name for p in rec.iterdir()) == sorted(
+        s.name for s in specs if (out / "runs" / s.name / "DONE").is_file()
+    )
+    assert copy_records(tmp_path / "nothing", tmp_path / "x") == []

@@ -8,7 +8,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Annotated, Literal
 
-from riskloco.domains import SEED, Checked, Each, Int, Real, Text
+from riskloco.domains import SEED, Checked, Each, Int, Maybe, Real, Text
 
 __all__ = ["TrainingStudy", "RobustnessStudy", "HardwareStudy", "BanditStudy", "RiskStudy"]
 
@@ -165,3 +165,7 @@ class RiskStudy(Checked):
     spawn_steps: Annotated[int, Int(1, 10**6)] = 50
     """control steps after a reset that count as the spawn (50 = 1 s at 50 Hz): a fall within
     them is a spawn fall (the screen's guard)."""
+    records: Annotated[str | None, Maybe(Text())] = None
+    """folder that receives each finished run's small records (config.json, metrics.csv, DONE,
+    WARM_START) as <records>/<run>/ as soon as the run is finished, for committing while a long
+    study goes on (checkpoints stay out); none: no copies."""
