@@ -605,12 +605,31 @@ def warmup_iters(cfg: TrainConfig) -> int:
     return GO2_WARMUP_ITERS if cfg.env.id == GO2_ENV_ID else 0
 
 
+#: fields added after runs were trained, each with the value that reproduces the behaviour
+#: before it existed (dotted paths in :func:`config_to_dict`'s tree, e.g. ``"ppo.overlap"``):
+#: while a config holds that value the field is left out of :func:`shaping_dict`, so a run
+#: trained before the field existed keeps its hash (and a study's strict check still accepts
+#: it). A new field that changes nothing at its default goes here with that default.
+HASH_NEUTRAL: dict[str, Any] = {}
+
+
+def _drop_neutral(d: dict[str, Any], neutral: dict[str, Any]) -> None:
+    for path, value in neutral.items():
+        *parents, leaf = path.split(".")
+        node: Any = d
+        for key in parents:
+            node = node.get(key) if isinstance(node, dict) else None
+        if isinstance(node, dict) and leaf in node and node[leaf] == value:
+            del node[leaf]
+
+
 def shaping_dict(cfg: TrainConfig) -> dict[str, Any]:
     """The settings that shape the trained result apart from its length, canonical: the config
     without ``total_steps`` and the runner block (log folder, progress bar, save interval, ...),
     without the blocks the algorithm does not read (``risk`` for PPO, ``capped`` but for capped
     PPO, ``dppo`` but for DPPO), and with lambda's warm-up resolved to its value (a default of
-    ``None`` and the task's default written out are the same run)."""
+    ``None`` and the task's default written out are the same run); a field of
+    :data:`HASH_NEUTRAL` at its neutral value is left out."""
     d = config_to_dict(cfg)
     d.pop("runner", None)
     d.pop("total_steps", None)
@@ -623,6 +642,7 @@ def shaping_dict(cfg: TrainConfig) -> dict[str, Any]:
         d.pop("capped", None)
     if cfg.algo != "dppo":
         d.pop("dppo", None)
+    _drop_neutral(d, HASH_NEUTRAL)
     return d
 
 
