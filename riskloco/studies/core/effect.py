@@ -26,7 +26,7 @@ import numpy as np
 import pandas as pd
 import torch
 
-from riskloco.studies.core.stats import SPAWN_STEPS
+from riskloco.studies.core.stats import SPAWN_STEPS, ratio_parts
 
 __all__ = ["ScenarioEffect", "paired_interval", "per_world", "scenario_effects", "run_effect"]
 
@@ -95,15 +95,13 @@ def per_world(
     as has ``walk`` for a world whose episodes all ended within the spawn."""
     g = episodes.groupby("world")
     out = pd.DataFrame({"return": g["return"].mean(), "falls": g["terminated"].mean()})
-    if "length" in episodes.columns:
-        fell = episodes["terminated"].astype(bool)
-        early = episodes["length"] <= spawn_steps
-        e = episodes.assign(_spawn=(fell & early).astype(float), _past=(~early).astype(float))
-        e["_walk"] = (fell & ~early).astype(float)
-        gg = e.groupby("world")
-        out["spawn"] = gg["_spawn"].mean()
-        past = gg["_past"].sum()
-        out["walk"] = (gg["_walk"].sum() / past).where(past > 0)
+    if "length" in episodes.columns:  # the shares as the paired statistics define them
+        args = (episodes["return"], episodes["terminated"], episodes["length"], spawn_steps)
+        for col, metric in (("spawn", "spawn_fall_rate"), ("walk", "walk_fall_rate")):
+            num, den = ratio_parts(metric, *args)
+            sums = pd.DataFrame({"num": num, "den": den}, index=episodes.index)
+            sums = sums.groupby(episodes["world"]).sum()
+            out[col] = (sums["num"] / sums["den"]).where(sums["den"] > 0)
     return out.reindex(range(num_envs))
 
 
