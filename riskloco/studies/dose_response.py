@@ -49,6 +49,7 @@ perturbed worlds and, on the Go2, the ramp and grass scenes.
 
 from __future__ import annotations
 
+import json
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
@@ -59,7 +60,7 @@ import numpy as np
 import pandas as pd
 
 from riskloco.domains import check_count
-from riskloco.io import check_output_dir, output_lock
+from riskloco.io import atomic_write_json, check_output_dir, output_lock
 from riskloco.progress import Progress
 from riskloco.studies.core.common import (
     atomic_write_csv,
@@ -600,13 +601,20 @@ def evaluate_runs(
     progress: bool = True,
     env_cfg: Any | None = None,
     scenes: bool = False,
+    parts_dir: Path | None = None,
 ) -> pd.DataFrame:
     """Every run's final policy (``last.pt``) in every condition: one row per ended episode
     with :data:`~riskloco.studies.core.evaluate.EPISODE_COLUMNS` and ``condition``, ``part`` (the
     scenario within the condition), ``run``; ``policy`` is the run's member (so members
     that share an algorithm and alpha stay apart). World ids are unique within a condition
     and the same for every policy. ``env_cfg``: the nominal env the worlds derive from
-    (default: the first run's training env); ``scenes``: :func:`eval_conditions`'."""
+    (default: the first run's training env); ``scenes``: :func:`eval_conditions`'.
+
+    ``parts_dir``: each run's episodes are stored there as ``<run>.csv`` beside
+    ``<run>.json``, what they depend on (:func:`eval_part_key`: the checkpoint's bytes, the
+    protocol, the variant, the seed, the worlds and the env), as soon as the run is
+    evaluated, and reused while all of it matches; so an evaluation stopped part-way
+    resumes at the next run, and adding runs to a study evaluates only those."""
     from riskloco.rl.checkpoint import load_policy
 
     pols = []
@@ -628,37 +636,102 @@ def evaluate_runs(
     bar = Progress(len(pols) * steps_per_policy, "risk study: evaluation", enabled=progress)
     frames = []
     for r, pol, src in pols:
-        for cond, parts in conds.items():
-            offset = 0
-            for part, make, _k in parts:
-                env = make()
-                try:
-                    df = rollout_returns(
-                        pol,
-                        env,
-                        proto.num_steps,
-                        on_step=lambda k, w=f"{r.run} | {part}": bar.advance(k, w),
-                        first_only=proto.first_only,
-                    )
-                    n_worlds = int(env.num_envs)
-                finally:
-                    if hasattr(env, "close"):
-                        env.close()
-                df["world"] = df["world"] + offset
-                offset += n_worlds
-                df.insert(0, "scenario", cond)
-                df.insert(0, "seed", int(r.seed))
-                df.insert(0, "alpha", float(r.alpha))
-                df.insert(0, "algo", r.algo)
-                df.insert(0, "policy", str(r.member))
-                df["checkpoint"] = src
-                df = df.loc[:, list(EPISODE_COLUMNS)]
-                df["part"] = part
-                df["run"] = r.run
-                frames.append(df)
-            bar.finished(f"{r.run} | {cond}: done")
-    eps = pd.concat(frames, ignore_index=True).rename(columns={"scenario": "condition"})
-    return eps
+        key = eval_part_key(src, proto, variant, seed, conds, env_cfg)
+        df = _stored_part(parts_dir, r.run, key)
+        if df is not None:
+            bar.skip(steps_per_policy, f"{r.run}: reused {parts_dir / (r.run + '.csv')}")
+        else:
+            df = _evaluate_run(r, pol, src, conds, proto, bar)
+            if parts_dir is not None:
+                atomic_write_csv(df, parts_dir / f"{r.run}.csv")
+                atomic_write_json(parts_dir / f"{r.run}.json", key)
+        frames.append(df)
+    return pd.concat(frames, ignore_index=True)
+
+
+def eval_part_key(
+    checkpoint: str, proto: EvalProtocol, variant: str, seed: int, conds: dict, env_cfg: Any
+) -> dict[str, Any]:
+    """What one run's evaluation depends on, JSON-ready: the checkpoint's sha256 (its
+    bytes, not its path or time), the protocol, the contact variant, the world seed, every
+    condition's parts and world counts, and the nominal env config."""
+    import hashlib
+    from dataclasses import asdict, is_dataclass
+
+    digest = hashlib.sha256(Path(checkpoint).read_bytes()).hexdigest()
+    env = asdict(env_cfg) if is_dataclass(env_cfg) else repr(env_cfg)
+    return json.loads(
+        json.dumps(
+            {
+                "format": 1,
+                "checkpoint_sha256": digest,
+                "protocol": asdict(proto),
+                "variant": variant,
+                "seed": int(seed),
+                "conditions": {
+                    c: [[p, int(k)] for p, _m, k in parts] for c, parts in conds.items()
+                },
+                "env": env,
+            },
+            default=repr,
+        )
+    )
+
+
+def _stored_part(parts_dir: Path | None, run: str, key: dict[str, Any]) -> pd.DataFrame | None:
+    """The run's stored episodes when its key file matches ``key``; None otherwise (no
+    folder, no part, another key, an unreadable file)."""
+    if parts_dir is None:
+        return None
+    csv, kf = parts_dir / f"{run}.csv", parts_dir / f"{run}.json"
+    if not (csv.is_file() and kf.is_file()):
+        return None
+    try:
+        if json.loads(kf.read_text()) != key:
+            return None
+        df = pd.read_csv(csv)
+    except (OSError, ValueError):
+        return None
+    for col in ("policy", "algo", "checkpoint", "condition", "part", "run"):
+        df[col] = df[col].astype(str)
+    return df
+
+
+def _evaluate_run(
+    r: Any, pol: Any, src: str, conds: dict, proto: EvalProtocol, bar: Progress
+) -> pd.DataFrame:
+    """One run's final policy in every condition (:func:`evaluate_runs`' rows)."""
+    frames = []
+    for cond, parts in conds.items():
+        offset = 0
+        for part, make, _k in parts:
+            env = make()
+            try:
+                df = rollout_returns(
+                    pol,
+                    env,
+                    proto.num_steps,
+                    on_step=lambda k, w=f"{r.run} | {part}": bar.advance(k, w),
+                    first_only=proto.first_only,
+                )
+                n_worlds = int(env.num_envs)
+            finally:
+                if hasattr(env, "close"):
+                    env.close()
+            df["world"] = df["world"] + offset
+            offset += n_worlds
+            df.insert(0, "scenario", cond)
+            df.insert(0, "seed", int(r.seed))
+            df.insert(0, "alpha", float(r.alpha))
+            df.insert(0, "algo", r.algo)
+            df.insert(0, "policy", str(r.member))
+            df["checkpoint"] = src
+            df = df.loc[:, list(EPISODE_COLUMNS)]
+            df["part"] = part
+            df["run"] = r.run
+            frames.append(df)
+        bar.finished(f"{r.run} | {cond}: done")
+    return pd.concat(frames, ignore_index=True).rename(columns={"scenario": "condition"})
 
 
 def summarize_conditions(
@@ -1339,6 +1412,7 @@ def run_risk_study(
         progress,
         env_cfg=base.env,
         scenes=study.screen,
+        parts_dir=out / "eval_parts",
     )
     paths["episodes"] = atomic_write_csv(eps, out / "risk_episodes.csv")
     written, order = _summarise_and_write(study, specs, runs, runs_dir, eps, proto, base, out)

@@ -286,3 +286,41 @@ def test_finished_runs_records_are_copied_for_committing(study, tmp_path):
         s.name for s in specs if (out / "runs" / s.name / "DONE").is_file()
     )
     assert copy_records(tmp_path / "nothing", tmp_path / "x") == []
+
+
+def test_evaluation_parts_are_reused_only_while_their_key_matches(study, monkeypatch):
+    import riskloco.studies.dose_response as dr
+
+    out, paths = study
+    runs = pd.read_csv(paths["runs"])
+    parts = out / "eval_parts"
+    assert sorted(p.stem for p in parts.glob("*.csv")) == sorted(runs["run"])
+    fresh = dr.evaluate_runs(runs, out / "runs", PROTO, "fast", 0, progress=False)
+    evaluated: list[str] = []
+    real = dr._evaluate_run
+
+    def counting(r, *a, **k):
+        evaluated.append(r.run)
+        return real(r, *a, **k)
+
+    monkeypatch.setattr(dr, "_evaluate_run", counting)
+    reused = dr.evaluate_runs(runs, out / "runs", PROTO, "fast", 0, False, parts_dir=parts)
+    assert evaluated == []  # every part matched
+    pd.testing.assert_frame_equal(reused, fresh, check_dtype=False)
+    # a part stored for other worlds is evaluated again, and only that one
+    victim = runs["run"].iloc[0]
+    key = json.loads((parts / f"{victim}.json").read_text())
+    (parts / f"{victim}.json").write_text(json.dumps({**key, "seed": 99}))
+    again = dr.evaluate_runs(runs, out / "runs", PROTO, "fast", 0, False, parts_dir=parts)
+    assert evaluated == [victim]
+    pd.testing.assert_frame_equal(again, fresh, check_dtype=False)
+    # another checkpoint under the same name: a new key (its bytes are hashed)
+    ck = out / "runs" / victim / "checkpoints" / "last.pt"
+    k0 = dr.eval_part_key(str(ck), PROTO, "fast", 0, {"nominal": []}, base_cfg().env)
+    original = ck.read_bytes()
+    try:
+        ck.write_bytes(original + b"\0")
+        k1 = dr.eval_part_key(str(ck), PROTO, "fast", 0, {"nominal": []}, base_cfg().env)
+    finally:
+        ck.write_bytes(original)
+    assert k0["checkpoint_sha256"] != k1["checkpoint_sha256"]
