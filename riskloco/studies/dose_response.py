@@ -614,7 +614,9 @@ def evaluate_runs(
     ``<run>.json``, what they depend on (:func:`eval_part_key`: the checkpoint's bytes, the
     protocol, the variant, the seed, the worlds and the env), as soon as the run is
     evaluated, and reused while all of it matches; so an evaluation stopped part-way
-    resumes at the next run, and adding runs to a study evaluates only those."""
+    resumes at the next run, and adding runs to a study evaluates only those. A part is
+    keyed by the checkpoint's bytes, not its path: it stays valid where the run folder moves
+    (its ``checkpoint`` column is the path of this evaluation)."""
     from riskloco.rl.checkpoint import load_policy
 
     pols = []
@@ -639,6 +641,7 @@ def evaluate_runs(
         key = eval_part_key(src, proto, variant, seed, conds, env_cfg)
         df = _stored_part(parts_dir, r.run, key)
         if df is not None:
+            df["checkpoint"] = src  # the part holds the bytes' digest, not where they lie
             bar.skip(steps_per_policy, f"{r.run}: reused {parts_dir / (r.run + '.csv')}")
         else:
             df = _evaluate_run(r, pol, src, conds, proto, bar)
