@@ -238,6 +238,13 @@ class VelocityEnv:
             "env_config": asdict(self.cfg),
         }
 
+    def mirrors(self) -> tuple:
+        """The task's left-right (observation, critic observation, action) mirrors
+        (:mod:`riskloco.envs.mdp.symmetry`), for ``ppo.symmetry = "augment"``."""
+        from riskloco.envs.mdp.symmetry import task_mirrors
+
+        return task_mirrors()
+
     # -- internals ----------------------------------------------------------------------------
     def _noisy(self, clean: torch.Tensor) -> torch.Tensor:
         if not self.cfg.noise.enabled:

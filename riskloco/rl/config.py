@@ -339,6 +339,11 @@ class PPOConfig(Checked):
     """running standardisation of the value targets (the critic learns standardised values)."""
     normalize_advantage: bool = True
     """standardise the advantages of each minibatch."""
+    symmetry: Literal["none", "augment"] = "none"
+    """'augment': every sample is learnt from twice, as collected and mirrored left-right
+    (the env's ``mirrors()``: the Go2 task, riskloco.envs.mdp.symmetry), the mirrored copy
+    with the behaviour policy's own log-probability and value at the mirrored state, and the
+    observation normaliser fitted on both so it stays symmetric; 'none': as collected."""
 
 
 @dataclass(frozen=True)
@@ -610,7 +615,7 @@ def warmup_iters(cfg: TrainConfig) -> int:
 #: while a config holds that value the field is left out of :func:`shaping_dict`, so a run
 #: trained before the field existed keeps its hash (and a study's strict check still accepts
 #: it). A new field that changes nothing at its default goes here with that default.
-HASH_NEUTRAL: dict[str, Any] = {}
+HASH_NEUTRAL: dict[str, Any] = {"ppo.symmetry": "none"}
 
 
 def _drop_neutral(d: dict[str, Any], neutral: dict[str, Any]) -> None:

@@ -116,6 +116,20 @@ def env_spec_of(env: Any, cfg: TrainConfig) -> dict:
     return _plain(spec)
 
 
+def env_mirrors(env: Any, cfg: TrainConfig) -> tuple:
+    """The env's (obs, critic obs, action) mirrors for ``--ppo.symmetry augment``.
+
+    Raises:
+        ValueError: the env declares none (only the Go2 velocity task does)."""
+    fn = getattr(env, "mirrors", None)
+    if not callable(fn):
+        raise ValueError(
+            f"--ppo.symmetry augment: env {cfg.env.id!r} declares no left-right mirror "
+            "(riskloco/Go2Velocity-v0 does); use --ppo.symmetry none"
+        )
+    return tuple(fn())
+
+
 def _plain(x: Any) -> Any:
     """Make a structure torch.save/json friendly (tuples -> lists, paths -> str)."""
     if isinstance(x, dict):
@@ -283,6 +297,8 @@ class Runner:
         self.algo: PPO = make_algorithm(
             cfg, spec["num_obs"], spec["num_critic_obs"], spec["num_actions"], self.num_envs
         )
+        if cfg.ppo.symmetry == "augment":
+            self.algo.set_mirrors(*env_mirrors(env, cfg))
         self.iteration = 0
         self.env_steps = 0
         self.run_dir = Path(log_dir) if log_dir is not None else None

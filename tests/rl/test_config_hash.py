@@ -34,7 +34,7 @@ def test_a_field_added_later_keeps_old_hashes_at_its_neutral_value(monkeypatch):
     new = replace(old, ppo=NewPPO(**{f: getattr(old.ppo, f) for f in old.ppo.__dataclass_fields__}))
     assert "overlap" in shaping_dict(new)["ppo"]
     assert config_hash(new) != before  # without the registry, every old run would be refused
-    monkeypatch.setattr(C, "HASH_NEUTRAL", {"ppo.overlap": False})
+    monkeypatch.setattr(C, "HASH_NEUTRAL", {**C.HASH_NEUTRAL, "ppo.overlap": False})
     assert config_hash(new) == before  # at its neutral value: the old hash
     on = replace(new, ppo=replace(new.ppo, overlap=True))
     assert config_hash(on) != before  # the new behaviour is a new run
@@ -42,7 +42,9 @@ def test_a_field_added_later_keeps_old_hashes_at_its_neutral_value(monkeypatch):
 
 
 def test_neutral_paths_that_are_absent_are_ignored(monkeypatch):
-    monkeypatch.setattr(C, "HASH_NEUTRAL", {"nothing.here": 1, "ppo.no_such_field": 0})
+    monkeypatch.setattr(
+        C, "HASH_NEUTRAL", {**C.HASH_NEUTRAL, "nothing.here": 1, "ppo.no_such_field": 0}
+    )
     assert config_hash(DEFAULT_PPO) == config_hash(TrainConfig())
     json.dumps(shaping_dict(DEFAULT_PPO))  # still a plain tree
 

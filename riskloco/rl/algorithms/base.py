@@ -40,7 +40,7 @@ from riskloco.rl.losses import (
     grad_norm_ratio,
     ppo_loss,
 )
-from riskloco.rl.networks import ActorCritic, RunningNorm
+from riskloco.rl.networks import ActorCritic, RunningNorm, gaussian_log_prob
 from riskloco.rl.risk import check_alpha, cvar, monitor_logs, var
 from riskloco.rl.storage import (
     NonFiniteError,
@@ -53,6 +53,7 @@ from riskloco.rl.storage import (
 )
 
 if TYPE_CHECKING:  # pragma: no cover
+    from riskloco.envs.mdp.symmetry import Mirror
     from riskloco.rl.config import TrainConfig
 
 __all__ = ["PPO", "Processed"]
@@ -125,6 +126,8 @@ class PPO:
         self._t = 0
         self._adv: Tensor | None = None
         self._ret: Tensor | None = None
+        #: (obs, critic obs, action) mirrors when ppo.symmetry = "augment" (set_mirrors)
+        self.mirrors: tuple[Mirror, Mirror, Mirror] | None = None
 
     def init_algorithm_state(self) -> None:
         """Set up the variant's own state (called before the networks are built)."""
@@ -144,15 +147,31 @@ class PPO:
 
     # -- normalisation helpers ----------------------------------------------------------
     def normalize_obs(self, obs: Tensor, critic_obs: Tensor, update: bool) -> tuple[Tensor, Tensor]:
+        m = self.mirrors
         if self.obs_norm is not None:
-            if update:
-                self.obs_norm.update(obs)
+            if update:  # with mirrors: fitted on both copies, so norm(mirror x) = mirror(norm x)
+                self.obs_norm.update(obs if m is None else torch.cat([obs, m[0](obs)]))
             obs = self.obs_norm(obs)
         if self.critic_obs_norm is not None:
             if update:
-                self.critic_obs_norm.update(critic_obs)
+                c = critic_obs if m is None else torch.cat([critic_obs, m[1](critic_obs)])
+                self.critic_obs_norm.update(c)
             critic_obs = self.critic_obs_norm(critic_obs)
         return obs, critic_obs
+
+    def set_mirrors(self, obs: Mirror, critic_obs: Mirror, actions: Mirror) -> None:
+        """Learn from every sample twice, as collected and mirrored (``ppo.symmetry =
+        "augment"``): the env's mirrors of obs[O], critic_obs[C] and actions[A]; the
+        algorithm's ``obs_extra`` dims keep their place.
+
+        Raises:
+            ValueError: a mirror whose size is not the env's."""
+        sizes = (self.model.num_obs, self.model.num_critic_obs, self.model.num_actions)
+        extra = (self.obs_extra, self.obs_extra, 0)
+        got = tuple(m.dim + e for m, e in zip((obs, critic_obs, actions), extra))
+        if got != sizes:
+            raise ValueError(f"mirrors of sizes {got} (obs, critic obs, actions) for {sizes}")
+        self.mirrors = (obs.extended(self.obs_extra), critic_obs.extended(self.obs_extra), actions)
 
     def critic_units(self, critic_obs: Tensor) -> Tensor:
         """Critic outputs [B, K] in return units for raw (augmented) critic obs [B, C]."""
@@ -247,9 +266,12 @@ class PPO:
         if self._adv is None or self._ret is None:
             raise RuntimeError("update() before compute_returns()")
         monitor = monitor_logs(self.monitor_dtilde(ro))
+        mirrored = None if self.mirrors is None else self.mirrored_samples(ro)
         pr = self.process_rollout(ro, self._adv, self._ret)
         self._adv = self._ret = None
         batch = self.flat_batch(ro, pr)
+        if mirrored is not None:
+            batch = self.with_mirrored(batch, mirrored)
         spec = LossSpec(
             clip=cfg.clip_param,
             value_clip=cfg.value_clip,
@@ -288,6 +310,55 @@ class PPO:
             old_value_out=self.to_critic_units(ro.value_out).reshape(B, -1),
             penalty=None if pr.penalty is None else pr.penalty.reshape(B),
             value_targets=None if vt is None else self.to_critic_units(vt).reshape(B, -1),
+        )
+
+    @torch.no_grad()
+    def mirrored_samples(self, ro: Rollout) -> Minibatch:
+        """The rollout mirrored left-right, flattened to [B = T N]: normalised obs and
+        critic obs (the normalisers are symmetric, :meth:`normalize_obs`), actions, and the
+        behaviour policy's log-probabilities, means and critic outputs (return units) at the
+        mirrored states, which the networks give before the update changes them. Advantages,
+        returns and the rest are filled by :meth:`with_mirrored` (the task is symmetric, so
+        a mirrored sample keeps its reward). Call before the value normaliser is refitted."""
+        assert self.mirrors is not None
+        mo, mc, ma = self.mirrors
+        B = ro.num_steps * ro.num_envs
+        obs = mo(ro.obs.reshape(B, -1))
+        cobs = mc(ro.critic_obs.reshape(B, -1))
+        actions = ma(ro.actions.reshape(B, -1))
+        means = self.model.act_mean(obs)
+        vout = self.model.critic_out(cobs)
+        vout = vout if self.value_norm is None else self.value_norm.denormalize(vout)
+        empty = torch.empty(0)
+        return Minibatch(
+            obs=obs,
+            critic_obs=cobs,
+            actions=actions,
+            old_log_probs=gaussian_log_prob(actions, means, ro.log_std),
+            old_means=means,
+            advantages=empty,
+            returns=empty,
+            old_value_out=vout,
+        )
+
+    def with_mirrored(self, batch: Minibatch, m: Minibatch) -> Minibatch:
+        """``batch`` [B] followed by its mirror [B] (from :meth:`mirrored_samples`), with the
+        same advantages, return targets, penalties and quantile targets: [2B]."""
+
+        def both(x: Tensor | None) -> Tensor | None:
+            return None if x is None else torch.cat([x, x])
+
+        return Minibatch(
+            obs=torch.cat([batch.obs, m.obs]),
+            critic_obs=torch.cat([batch.critic_obs, m.critic_obs]),
+            actions=torch.cat([batch.actions, m.actions]),
+            old_log_probs=torch.cat([batch.old_log_probs, m.old_log_probs]),
+            old_means=torch.cat([batch.old_means, m.old_means]),
+            advantages=torch.cat([batch.advantages, batch.advantages]),
+            returns=torch.cat([batch.returns, batch.returns]),
+            old_value_out=torch.cat([batch.old_value_out, self.to_critic_units(m.old_value_out)]),
+            penalty=both(batch.penalty),
+            value_targets=both(batch.value_targets),
         )
 
     def value_loss_spec(self) -> dict[str, Any]:

@@ -1,0 +1,120 @@
+"""``ppo.symmetry = "augment"``: every sample is learnt from twice, the mirrored copy with the
+behaviour policy's own log-probability and value at the mirrored state; the observation
+normaliser stays symmetric; an env without a mirror is refused by name."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import pytest
+import torch
+
+from riskloco.envs.mdp.symmetry import Mirror
+from riskloco.rl.algorithms import make_algorithm
+from riskloco.rl.config import config_hash
+from riskloco.rl.networks import gaussian_log_prob
+
+from .conftest import small_cfg, tiny_env
+
+OBS, ACT, N, T = 4, 2, 6, 5
+# swap the two halves and negate the second dim of each (a signed involution)
+MO = Mirror(torch.tensor([2, 3, 0, 1]), torch.tensor([1.0, -1.0, 1.0, -1.0]))
+MA = Mirror(torch.tensor([1, 0]), torch.tensor([-1.0, -1.0]))
+
+
+def _filled(algo: str = "ppo", mirrors: bool = True):
+    cfg = small_cfg(algo, num_envs=N, num_steps=T, ppo={"num_epochs": 1, "num_minibatches": 1})
+    a = make_algorithm(cfg, OBS, OBS, ACT, N)
+    if mirrors:
+        a.set_mirrors(MO, MO, MA)
+    g = torch.Generator().manual_seed(0)
+    for _ in range(T):
+        obs = torch.randn(N, OBS, generator=g) * 3 + 1
+        a.act(obs, obs.clone())
+        z = torch.zeros(N, dtype=torch.bool)
+        a.process_env_step(torch.rand(N, generator=g), z, z, {})
+    a.compute_returns(torch.randn(N, OBS, generator=g))
+    return a
+
+
+def test_the_update_sees_every_sample_and_its_exact_mirror(monkeypatch):
+    a = _filled()
+    ro = a.storage.data
+    B = T * N
+    obs = ro.obs.reshape(B, -1).clone()
+    acts = ro.actions.reshape(B, -1).clone()
+    logp = ro.log_probs.reshape(B).clone()
+    with torch.no_grad():  # the behaviour policy, before the update moves it
+        mean_m = a.model.act_mean(MO(obs))
+        v_m = a.value_norm.denormalize(a.model.critic_out(MO(ro.critic_obs.reshape(B, -1))))
+    logp_m = gaussian_log_prob(MA(acts), mean_m, ro.log_std)
+    seen = {}
+    real = a.run_epochs
+
+    def spy(batch, spec, log_std_old, it):
+        seen["b"] = batch
+        return real(batch, spec, log_std_old, it)
+
+    monkeypatch.setattr(a, "run_epochs", spy)
+    a.update(0)
+    b = seen["b"]
+    assert b.size == 2 * B
+    assert torch.equal(b.obs[:B], obs) and torch.equal(b.obs[B:], MO(obs))
+    assert torch.equal(b.actions[B:], MA(acts))
+    assert torch.allclose(b.old_log_probs[:B], logp) and torch.allclose(b.old_log_probs[B:], logp_m)
+    assert not torch.allclose(logp_m, logp)  # the mirrored samples are not the same ones
+    assert torch.allclose(b.old_means[B:], mean_m)
+    assert torch.equal(b.advantages[B:], b.advantages[:B])
+    assert torch.equal(b.returns[B:], b.returns[:B])
+    assert torch.allclose(b.old_value_out[B:, 0], a.value_norm.normalize(v_m)[:, 0], atol=1e-6)
+
+
+def test_the_observation_normaliser_is_symmetric_with_mirrors():
+    x = torch.randn(20, OBS) * 2 + 3
+    sym = _filled(mirrors=True).obs_norm
+    assert torch.allclose(sym(MO(x)), MO(sym(x)), atol=1e-5)
+    plain = _filled(mirrors=False).obs_norm
+    assert not torch.allclose(plain(MO(x)), MO(plain(x)), atol=1e-2)
+
+
+def test_capped_ppo_budget_dim_keeps_its_place():
+    a = _filled("capped-ppo")
+    mo, mc, ma = a.mirrors
+    assert mo.dim == OBS + a.obs_extra and mc.dim == OBS + a.obs_extra and ma.dim == ACT
+    x = torch.randn(3, OBS + a.obs_extra)
+    assert torch.equal(mo(x)[:, OBS:], x[:, OBS:])
+
+
+def test_mirrors_of_the_wrong_size_are_refused():
+    a = make_algorithm(small_cfg(num_envs=N), OBS, OBS, ACT, N)
+    with pytest.raises(ValueError, match=r"mirrors of sizes \(4, 4, 4\)"):
+        a.set_mirrors(MO, MO, MO)
+
+
+def test_an_env_without_mirrors_is_refused_by_the_flag_name():
+    from riskloco.rl.runner import Runner
+
+    cfg = small_cfg(ppo={"symmetry": "augment"})
+    with pytest.raises(ValueError, match="--ppo.symmetry augment: env 'riskloco/Tiny-v0'"):
+        Runner(tiny_env(cfg), cfg, None)
+
+
+def test_go2_training_with_augmentation_runs_and_keeps_the_default_hash(tmp_path):
+    from riskloco.rl.config import Go2EnvConfig, PolicyConfig, PPOConfig, RunnerConfig, TrainConfig
+    from riskloco.rl.runner import Runner
+
+    cfg = TrainConfig(
+        total_steps=2 * 8 * 16,
+        env=Go2EnvConfig(num_envs=16),
+        policy=PolicyConfig(hidden_dims=(16, 16)),
+        ppo=PPOConfig(num_steps=8, num_epochs=1, num_minibatches=2, symmetry="augment"),
+        runner=RunnerConfig(tensorboard=False, progress=False),
+    )
+    r = Runner(cfg.make_env(), cfg, None)
+    assert r.algo.mirrors is not None
+    r.learn()
+    assert r.iteration == 2
+    off = replace(cfg, ppo=replace(cfg.ppo, symmetry="none"))
+    assert config_hash(cfg) != config_hash(off)
+    base = replace(off, ppo=PPOConfig(num_steps=8, num_epochs=1, num_minibatches=2))
+    assert config_hash(off) == config_hash(base)
