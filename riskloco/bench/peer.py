@@ -276,6 +276,8 @@ def bench_peer(
     peer_threads: int = 0,
     out: str = "runs/bench_peer",
     check_worlds: int = 64,
+    symmetry: str = "none",
+    epochs: int | None = None,
 ) -> list[dict[str, Any]]:
     """riskloco's PPO and rsl_rl's PPO on the same Go2 env, back to back, per seed.
 
@@ -289,8 +291,10 @@ def bench_peer(
         peer_threads: rsl_rl's torch threads (0: torch's default, every core).
         out: folder for riskloco's runs and peer.json.
         check_worlds: worlds of each walking check.
+        symmetry: riskloco's ``ppo.symmetry`` ('augment': every sample also mirrored).
+        epochs: riskloco's epochs per update (none: its default).
     """
-    from riskloco.bench.walk import time_to_walk
+    from riskloco.bench.walk import time_to_walk, trainer_config
     from riskloco.doctor import versions, versions_line
     from riskloco.rl.config import TrainConfig
 
@@ -300,9 +304,10 @@ def bench_peer(
         raise ValueError(
             f"--eval-every must be >= 1 and --max-minutes > 0, got {eval_every}, {max_minutes}"
         )
+    cfg = trainer_config(symmetry, epochs)
     check_output_dir(out)
     rows = []
-    base = TrainConfig(algo="ppo")
+    base = cfg or TrainConfig(algo="ppo")
     for seed in seeds:
         ours = time_to_walk(
             "ppo",
@@ -312,6 +317,7 @@ def bench_peer(
             seed=seed,
             out=str(Path(out) / f"seed{seed}"),
             check_worlds=check_worlds,
+            cfg=cfg,
         )
         ours = dict(
             ours,

@@ -11,6 +11,7 @@ physics throughput measured in the same run, then keeps the checkpoint that walk
 from __future__ import annotations
 
 import time
+import typing
 from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -32,7 +33,7 @@ from riskloco.rl.runner import Runner, make_train_env, threads_label
 from riskloco.studies.core.walk import walk_metrics
 from riskloco.sweep import Trial
 
-__all__ = ["time_to_walk", "bench_walk"]
+__all__ = ["time_to_walk", "bench_walk", "trainer_config"]
 
 
 def bench_walk(
@@ -45,6 +46,8 @@ def bench_walk(
     out: str = "runs/time_to_walk",
     check_worlds: int = 64,
     check_seconds: float = 20.0,
+    symmetry: str = "none",
+    epochs: int | None = None,
 ) -> list[dict]:
     """Wall time and env steps until a policy trained from scratch on flat ground walks.
 
@@ -58,7 +61,11 @@ def bench_walk(
         out: folder for the runs (checkpoints, time_to_walk.json).
         check_worlds: worlds of each walking check.
         check_seconds: episode length of each walking check (the criterion's 20 s).
+        symmetry: the trainer's ``ppo.symmetry`` ('none', or 'augment': every sample also
+            mirrored left-right).
+        epochs: the trainer's epochs per update (none: its default).
     """
+    cfg = trainer_config(symmetry, epochs)
     for a in algos:
         if a not in ALGORITHMS:
             raise ValueError(f"--algos: unknown algorithm {a!r}; valid: {', '.join(ALGORITHMS)}")
@@ -82,9 +89,30 @@ def bench_walk(
             out=out,
             check_worlds=check_worlds,
             check_seconds=check_seconds,
+            cfg=cfg,
         )
         for a in algos
     ]
+
+
+def trainer_config(symmetry: str = "none", epochs: int | None = None) -> TrainConfig | None:
+    """The default TrainConfig with the benchmark's trainer settings (None: all defaults),
+    saving no periodic checkpoints.
+
+    Raises:
+        ValueError: an unknown symmetry or epochs < 1, naming the flag."""
+    from riskloco.rl.config import PPOConfig
+
+    allowed = typing.get_args(typing.get_type_hints(PPOConfig)["symmetry"])
+    if symmetry not in allowed:
+        raise ValueError(f"--symmetry {symmetry!r}: valid: {', '.join(allowed)}")
+    if epochs is not None and epochs < 1:
+        raise ValueError(f"--epochs must be >= 1, got {epochs}")
+    if symmetry == "none" and epochs is None:
+        return None
+    base = TrainConfig()
+    ppo = replace(base.ppo, symmetry=symmetry, num_epochs=epochs or base.ppo.num_epochs)
+    return replace(base, ppo=ppo, runner=RunnerConfig(save_interval=10**9))
 
 
 def time_to_walk(
@@ -111,7 +139,7 @@ def time_to_walk(
     start = time.perf_counter()
     print(
         f"time to walk: {name}, N={num_envs}, {cfg.ppo.num_epochs} epochs x "
-        f"{cfg.ppo.num_minibatches} minibatches, update on {threads_label(cfg.runner)} torch "
+        f"{cfg.ppo.num_minibatches} minibatches, symmetry {cfg.ppo.symmetry}, update on {threads_label(cfg.runner)} torch "
         f"threads, budget {max_minutes:.0f} min, check every {iters_per_eval} iterations"
     )
     run = _train_until_walks(
@@ -228,6 +256,7 @@ def _walk_result(
         / max(len(runner.history), 1),
         "epochs": cfg.ppo.num_epochs,
         "minibatches": cfg.ppo.num_minibatches,
+        "symmetry": cfg.ppo.symmetry,
         "versions": versions(),
     }
 

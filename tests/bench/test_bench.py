@@ -61,3 +61,16 @@ def test_bench_walk_writes_its_figures(tmp_path):
     assert res["algo"] == "ppo" and res["alpha"] == 1.0 and res["history"]
     assert math.isfinite(res["train_steps_per_s"]) and res["train_steps_per_s"] > 0
     assert (tmp_path / "ppo_a1_s0" / "time_to_walk.json").is_file()
+
+
+def test_walk_trainer_settings_reach_the_config_and_bad_ones_name_the_flag():
+    from riskloco.bench.walk import trainer_config
+
+    assert trainer_config() is None  # the defaults, as a fresh `bench walk` has them
+    cfg = trainer_config("augment", 2)
+    assert cfg.ppo.symmetry == "augment" and cfg.ppo.num_epochs == 2
+    assert cfg.runner.save_interval >= 10**9  # no periodic checkpoints in a timing
+    with pytest.raises(ValueError, match="--symmetry 'mirror': valid: none, augment"):
+        trainer_config("mirror")
+    with pytest.raises(ValueError, match="--epochs must be >= 1"):
+        trainer_config(epochs=0)
