@@ -966,6 +966,94 @@ def _screen_world_differences(
     return pd.DataFrame(per_world), reps_diff
 
 
+#: what the frontier reports per world: the return's mean and tail, and the falls, split
+FRONTIER_METRICS = ("mean", "cvar_0.1", "fall_rate", "spawn_fall_rate", "walk_fall_rate")
+#: metrics where lower is better (the falls)
+_LOWER_BETTER = ("fall_rate", "spawn_fall_rate", "walk_fall_rate")
+
+
+def screen_frontier(
+    eps: pd.DataFrame,
+    specs: Sequence[RunSpec],
+    n_boot: int,
+    spawn_steps: int,
+    seed: int = 0,
+) -> tuple[pd.DataFrame, pd.DataFrame]:
+    """What each screened member costs at nominal and buys in the shifted worlds, against
+    the PPO of its training distribution (the pairs of :func:`screen_scores`): issue #21's
+    frontier when no candidate wins.
+
+    Per world (the nominal one too) and metric of :data:`FRONTIER_METRICS`: the paired
+    difference member - reference with its 95% interval, ``better``/``worse`` when the
+    interval excludes 0 in the member's favour / against it (falls: lower is better).
+    Per member: the nominal mean's difference and its share of the reference's, the mean
+    over the shifted worlds of the fall-rate differences (all falls, spawn falls, falls
+    once walking; intervals from the worlds' replicates averaged like the score), and how
+    many of the paper's eight worlds and of the scenes the member is better / worse in,
+    by CVaR_0.1 or fall rate beyond the interval.
+
+    Returns: (frontier: one row per member; per_world: one row per member, world, metric).
+    """
+    pairs = _screen_pairs(specs)
+    worlds = eps[["condition", "part"]].drop_duplicates().itertuples(index=False)
+    rows, reps_of = [], {(pair, m): [] for pair in pairs for m in _LOWER_BETTER}
+    for cond, part in worlds:
+        g = eps[(eps["condition"] == cond) & (eps["part"] == part)]
+        reps = replicate(
+            g.drop(columns=["condition"]),
+            FRONTIER_METRICS,
+            n_boot=n_boot,
+            seed=seed,
+            spawn_steps=spawn_steps,
+        )
+        for a, b in pairs:
+            if a not in reps.policies or b not in reps.policies:
+                continue
+            for m in FRONTIER_METRICS:
+                c = reps.compare(m, a, b)
+                up, down = bool(c.lo > 0), bool(c.hi < 0)  # beyond the interval
+                better, worse = (down, up) if m in _LOWER_BETTER else (up, down)
+                rows.append(
+                    {"member": a, "reference": b, "condition": cond, "world": part,
+                     "metric": m, "difference": c.estimate, "lo": c.lo, "hi": c.hi,
+                     "better": better, "worse": worse}
+                )  # fmt: skip
+                if cond != "nominal" and m in _LOWER_BETTER:
+                    r = reps.reps[m]
+                    i, j = reps.policies.index(a), reps.policies.index(b)
+                    reps_of[((a, b), m)].append(r[:, i] - r[:, j])
+    pw = pd.DataFrame(rows)
+    return _frontier_rows(pw, pairs, reps_of), pw
+
+
+def _frontier_rows(pw: pd.DataFrame, pairs: list[tuple[str, str]], reps_of: dict) -> pd.DataFrame:
+    """:func:`screen_frontier`'s per-member table from its per-world rows."""
+    out = []
+    for a, b in pairs:
+        d = pw[(pw["member"] == a) & (pw["reference"] == b)] if len(pw) else pw
+        if d.empty:
+            continue
+        nom = d[(d["condition"] == "nominal") & (d["metric"] == "mean")]
+        row: dict[str, Any] = {"member": a, "reference": b}
+        if len(nom):
+            n = nom.iloc[0]
+            row.update(nominal_mean_diff=n["difference"], nominal_lo=n["lo"], nominal_hi=n["hi"])
+        shifted = d[d["condition"] != "nominal"]
+        for m in _LOWER_BETTER:
+            x = shifted[shifted["metric"] == m]["difference"]
+            reps = reps_of.get(((a, b), m)) or []
+            lo = hi = float("nan")
+            if reps:
+                lo, hi = np.nanpercentile(np.nanmean(np.stack(reps), axis=0), [2.5, 97.5])
+            row.update({f"{m}_diff": float(x.mean()), f"{m}_lo": float(lo), f"{m}_hi": float(hi)})
+        for label, cond in (("paper_worlds", "perturbed"), ("scenes", "scenes")):
+            w = d[(d["condition"] == cond) & d["metric"].isin(["cvar_0.1", "fall_rate"])]
+            row[f"{label}_better"] = int(w[w["better"]]["world"].nunique())
+            row[f"{label}_worse"] = int(w[w["worse"]]["world"].nunique())
+        out.append(row)
+    return pd.DataFrame(out)
+
+
 def screen_decision(scores: pd.DataFrame) -> tuple[str | None, str]:
     """The screen's decision (docs/risk.md 'Screen') on :func:`screen_scores`' table:
     ``(winning family or None, the reason in words)``.
@@ -1025,6 +1113,100 @@ def _screen_section(scores: pd.DataFrame, pw: pd.DataFrame, study: RiskStudy) ->
         ).drop(columns=["lo", "hi"])
         lines += ["Per world (`risk_screen_worlds.csv`):", "", markdown_table(d), ""]
     return lines
+
+
+def _frontier_section(front: pd.DataFrame) -> list[str]:
+    """The frontier: each member's nominal cost against what it buys in the shifted worlds."""
+    lines = [
+        "### Frontier: the nominal cost against the tail and the falls",
+        "",
+        "Member - the PPO of its training distribution, 95% paired intervals: the nominal mean "
+        "return; over the ten shifted worlds (eight + ramp + grass) the mean difference of the "
+        "fall rate, of the spawn falls (within 1 s of the episode's start) and of the falls "
+        "once walking; and in how many of the eight worlds and of the two scenes the member is "
+        "better / worse beyond the interval in CVaR_0.1 or fall rate (`risk_screen_frontier.csv`, "
+        "per world and metric: `risk_screen_frontier_worlds.csv`; figure "
+        "`risk_screen_frontier.png`).",
+        "",
+    ]
+    if front.empty:
+        return lines + ["_(no member has a reference)_", ""]
+
+    def ci(col: str, pct: bool = False) -> list[str]:
+        k = 100.0 if pct else 1.0
+        v, lo, hi = (front[f"{col}_{x}"] for x in ("diff", "lo", "hi"))
+        return [fmt_ci(k * a, k * b, k * c) for a, b, c in zip(v, lo, hi)]
+
+    t = pd.DataFrame(
+        {
+            "member": front["member"],
+            "reference": front["reference"],
+            "nominal mean": [
+                fmt_ci(v, lo, hi)
+                for v, lo, hi in zip(
+                    front["nominal_mean_diff"], front["nominal_lo"], front["nominal_hi"]
+                )
+            ],
+            "falls (points)": ci("fall_rate", True),
+            "spawn falls (points)": ci("spawn_fall_rate", True),
+            "falls once walking (points)": ci("walk_fall_rate", True),
+            "8 worlds better / worse": [
+                f"{b} / {w}"
+                for b, w in zip(front["paper_worlds_better"], front["paper_worlds_worse"])
+            ],
+            "scenes better / worse": [
+                f"{b} / {w}" for b, w in zip(front["scenes_better"], front["scenes_worse"])
+            ],
+        }
+    )
+    return lines + [markdown_table(t), ""]
+
+
+def plot_frontier(scores: pd.DataFrame, front: pd.DataFrame, stem: Path) -> list[Path]:
+    """Each screened member: the nominal mean's difference to its PPO (x) against the score
+    (left) and the shifted worlds' fall-rate difference (right), 95% intervals."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    f = front.merge(scores[["member", "score", "lo", "hi"]], on="member", how="left")
+    fig = Figure(figsize=(11.0, 4.2))
+    FigureCanvasAgg(fig)
+    axes = fig.subplots(1, 2)
+    from matplotlib import colormaps
+
+    cmap = colormaps["tab20"]
+    x = f["nominal_mean_diff"].to_numpy(float)
+    xerr = np.vstack([x - f["nominal_lo"].to_numpy(float), f["nominal_hi"].to_numpy(float) - x])
+    for ax, (col, lo, hi, k, title) in zip(
+        axes,
+        (
+            ("score", "lo", "hi", 1.0, "score: mean paired CVaR$_{0.1}$ difference"),
+            (
+                "fall_rate_diff",
+                "fall_rate_lo",
+                "fall_rate_hi",
+                100.0,
+                "fall-rate difference (points)",
+            ),
+        ),
+    ):
+        y = k * f[col].to_numpy(float)
+        yerr = np.vstack([y - k * f[lo].to_numpy(float), k * f[hi].to_numpy(float) - y])
+        for i, m in enumerate(f["member"]):
+            ax.errorbar(x[i], y[i], xerr=np.nan_to_num(xerr[:, i : i + 1]),
+                        yerr=np.nan_to_num(yerr[:, i : i + 1]), marker="os^Dv<>P"[i % 8],
+                        capsize=3, color=cmap(i % 20), label=m.replace("alpha=", "α="))  # fmt: skip
+        ax.axhline(0.0, color="k", lw=0.8)
+        ax.axvline(0.0, color="k", lw=0.8)
+        ax.set_xlabel("nominal mean return: member - its PPO")
+        ax.set_title(title, fontsize=10)
+        ax.grid(alpha=0.3)
+    axes[1].legend(fontsize=6, loc="center left", bbox_to_anchor=(1.02, 0.5))
+    fig.suptitle(
+        "Screen frontier: what each member costs at nominal and buys when the world shifts"
+    )
+    fig.tight_layout()
+    return save_figure(fig, stem)
 
 
 # --------------------------------------------------------------------------- training
@@ -1373,7 +1555,10 @@ def run_risk_study(
     on the same worlds, write ``risk_runs.csv``, ``risk_episodes.csv``,
     ``risk_summary.csv``, ``risk_comparisons.csv``, ``risk_order.csv``,
     ``risk_dtilde_curves.csv``, ``risk_dtilde_final.csv``, ``risk_tail.png``/``.svg`` and
-    ``risk.md`` into ``study.out``. Returns the paths by kind.
+    ``risk.md`` into ``study.out`` (with ``screen``: ``risk_screen.csv``,
+    ``risk_screen_worlds.csv``, ``risk_screen_frontier.csv``,
+    ``risk_screen_frontier_worlds.csv`` and ``risk_screen_frontier.png``/``.svg`` too).
+    Returns the paths by kind.
 
     ``base``: the TrainConfig the missing runs start from (default: the Go2 task with
     ``study.num_envs`` worlds, everything else at its defaults, as ``riskloco train`` has
@@ -1477,7 +1662,12 @@ def _summarise_and_write(
         scores, pw = screen_scores(eps, specs, study.n_boot, study.spawn_steps)
         paths["screen"] = atomic_write_csv(scores, out / "risk_screen.csv")
         paths["screen_worlds"] = atomic_write_csv(pw, out / "risk_screen_worlds.csv")
-        screen = _screen_section(scores, pw, study)
+        front, fpw = screen_frontier(eps, specs, study.n_boot, study.spawn_steps)
+        paths["frontier"] = atomic_write_csv(front, out / "risk_screen_frontier.csv")
+        paths["frontier_worlds"] = atomic_write_csv(fpw, out / "risk_screen_frontier_worlds.csv")
+        if len(front):
+            paths["frontier_figure"] = plot_frontier(scores, front, out / "risk_screen_frontier")[0]
+        screen = _screen_section(scores, pw, study) + _frontier_section(front)
     paths["summary"] = atomic_write_csv(summary, out / "risk_summary.csv")
     paths["per_seed"] = atomic_write_csv(per_run_metrics(eps), out / "risk_per_seed.csv")
     paths["comparisons"] = atomic_write_csv(comps, out / "risk_comparisons.csv")

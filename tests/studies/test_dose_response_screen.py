@@ -202,3 +202,56 @@ def test_screen_decision_rule():
     base[1]["lo"] = -0.1  # a's best no longer above 0 beyond its interval
     win, why = screen_decision(pd.DataFrame(base))
     assert win is None and "stays the paper's" in why
+
+
+def test_frontier_is_written_and_agrees_with_its_worlds(screen):
+    out, paths = screen
+    front = pd.read_csv(paths["frontier"]).set_index("member")
+    scores = pd.read_csv(paths["screen"]).set_index("member")
+    assert set(front.index) == set(scores.index)
+    fw = pd.read_csv(paths["frontier_worlds"])
+    for m, r in front.iterrows():
+        d = fw[(fw["member"] == m) & (fw["condition"] != "nominal")]
+        assert r["fall_rate_diff"] == pytest.approx(
+            d[d["metric"] == "fall_rate"]["difference"].mean()
+        )
+        nom = fw[(fw["member"] == m) & (fw["condition"] == "nominal") & (fw["metric"] == "mean")]
+        assert r["nominal_mean_diff"] == pytest.approx(nom["difference"].iloc[0])
+    # better / worse are the interval's side, falls counted lower-is-better
+    falls = fw[fw["metric"] == "fall_rate"]
+    assert (falls["better"] == (falls["hi"] < 0)).all() and (
+        falls["worse"] == (falls["lo"] > 0)
+    ).all()
+    tail = fw[fw["metric"] == "cvar_0.1"]
+    assert (tail["better"] == (tail["lo"] > 0)).all()
+    assert paths["frontier_figure"].is_file()
+    assert "### Frontier" in paths["report"].read_text()
+
+
+def test_frontier_counts_a_member_that_falls_less_in_every_world():
+    """Synthetic episodes: the member falls in 2 of 40 worlds per scenario (one at the spawn),
+    PPO in 20 (ten at the spawn); the same nominal return."""
+    from riskloco.studies.dose_response import screen_frontier
+
+    specs = run_specs([0.25], 1, ["step-baseline@perturbed"], ["perturbed"])
+    rows = []
+    for cond, parts in (("nominal", ["nominal"]), ("perturbed", ["push", "delay", "rough"])):
+        for part in parts:
+            for w in range(40):
+                for pol, falls in (
+                    ("PPO [perturbed]", 20),
+                    ("alpha=0.25 step-baseline [perturbed]", 2),
+                ):
+                    fell = cond != "nominal" and w < falls
+                    spawn = fell and w % 2 == 0
+                    length = 10 if spawn else (400 if fell else 1000)
+                    rows.append({"policy": pol, "seed": 0, "condition": cond, "part": part,
+                                 "world": w, "return": length / 100 + 0.01 * w,
+                                 "terminated": fell, "length": length})  # fmt: skip
+    eps = pd.DataFrame(rows)
+    front, pw = screen_frontier(eps, specs, n_boot=300, spawn_steps=50)
+    r = front.set_index("member").loc["alpha=0.25 step-baseline [perturbed]"]
+    assert r["fall_rate_diff"] == pytest.approx(-18 / 40)
+    assert r["spawn_fall_rate_diff"] == pytest.approx(-9 / 40)
+    assert r["fall_rate_hi"] < 0 and r["nominal_mean_diff"] == pytest.approx(0.0)
+    assert r["paper_worlds_better"] == 3 and r["paper_worlds_worse"] == 0
