@@ -342,8 +342,9 @@ class PPOConfig(Checked):
     symmetry: Literal["none", "augment"] = "none"
     """'augment': every sample is learnt from twice, as collected and mirrored left-right
     (the env's ``mirrors()``: the Go2 task, riskloco.envs.mdp.symmetry), the mirrored copy
-    with the behaviour policy's own log-probability and value at the mirrored state, and the
-    observation normaliser fitted on both so it stays symmetric; 'none': as collected."""
+    counted as collected by the mirror image of the behaviour policy (its advantage and
+    log-probability are the original's), and the observation normaliser fitted on both so
+    it stays symmetric; 'none': as collected."""
 
 
 @dataclass(frozen=True)

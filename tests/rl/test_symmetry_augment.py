@@ -37,17 +37,16 @@ def _filled(algo: str = "ppo", mirrors: bool = True):
     return a
 
 
-def test_the_update_sees_every_sample_and_its_exact_mirror(monkeypatch):
+def test_the_update_sees_every_sample_and_its_mirror(monkeypatch):
     a = _filled()
     ro = a.storage.data
     B = T * N
     obs = ro.obs.reshape(B, -1).clone()
     acts = ro.actions.reshape(B, -1).clone()
+    means = ro.means.reshape(B, -1).clone()
     logp = ro.log_probs.reshape(B).clone()
-    with torch.no_grad():  # the behaviour policy, before the update moves it
-        mean_m = a.model.act_mean(MO(obs))
+    with torch.no_grad():  # the critic at the mirrored states, before the update moves it
         v_m = a.value_norm.denormalize(a.model.critic_out(MO(ro.critic_obs.reshape(B, -1))))
-    logp_m = gaussian_log_prob(MA(acts), mean_m, ro.log_std)
     seen = {}
     real = a.run_epochs
 
@@ -61,9 +60,12 @@ def test_the_update_sees_every_sample_and_its_exact_mirror(monkeypatch):
     assert b.size == 2 * B
     assert torch.equal(b.obs[:B], obs) and torch.equal(b.obs[B:], MO(obs))
     assert torch.equal(b.actions[B:], MA(acts))
-    assert torch.allclose(b.old_log_probs[:B], logp) and torch.allclose(b.old_log_probs[B:], logp_m)
-    assert not torch.allclose(logp_m, logp)  # the mirrored samples are not the same ones
-    assert torch.allclose(b.old_means[B:], mean_m)
+    # the mirror image of the behaviour policy collected the mirrored samples: its mean is
+    # the mirrored mean, and the mirrored action has the original's density under it
+    assert torch.equal(b.old_means[B:], MA(means))
+    assert torch.equal(b.old_log_probs[B:], logp)
+    std = ro.log_std[MA.perm]
+    assert torch.allclose(gaussian_log_prob(MA(acts), MA(means), std), logp, atol=1e-5)
     assert torch.equal(b.advantages[B:], b.advantages[:B])
     assert torch.equal(b.returns[B:], b.returns[:B])
     assert torch.allclose(b.old_value_out[B:, 0], a.value_norm.normalize(v_m)[:, 0], atol=1e-6)

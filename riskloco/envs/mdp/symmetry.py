@@ -4,7 +4,7 @@ world and the robot are reflected in the robot's sagittal plane (body y -> -y).
 The Go2 and the velocity task are symmetric under that reflection: the mirrored state of a
 trajectory is itself a trajectory of the task, under the mirrored commands and actions, with
 the same rewards. PPO can then learn from every sample twice (``ppo.symmetry = "augment"``,
-:meth:`riskloco.rl.algorithms.base.PPO.mirror_batch`), which rsl_rl and mjlab also offer.
+:meth:`riskloco.rl.algorithms.base.PPO.mirrored_samples`), which rsl_rl and mjlab also offer.
 
 A mirror is a signed permutation ``x -> x[..., perm] * sign`` of the last axis, an
 involution (mirroring twice is the identity), built from the declared observation terms:

@@ -40,7 +40,7 @@ from riskloco.rl.losses import (
     grad_norm_ratio,
     ppo_loss,
 )
-from riskloco.rl.networks import ActorCritic, RunningNorm, gaussian_log_prob
+from riskloco.rl.networks import ActorCritic, RunningNorm
 from riskloco.rl.risk import check_alpha, cvar, monitor_logs, var
 from riskloco.rl.storage import (
     NonFiniteError,
@@ -316,26 +316,30 @@ class PPO:
     def mirrored_samples(self, ro: Rollout) -> Minibatch:
         """The rollout mirrored left-right, flattened to [B = T N]: normalised obs and
         critic obs (the normalisers are symmetric, :meth:`normalize_obs`), actions, and the
-        behaviour policy's log-probabilities, means and critic outputs (return units) at the
-        mirrored states, which the networks give before the update changes them. Advantages,
+        critic's outputs (return units) at the mirrored states, which it gives before the
+        update changes it. Call before the value normaliser is refitted.
+
+        Each mirrored sample counts as collected by the mirror image of the behaviour
+        policy: its old mean is the mirrored old mean and its old log-probability the
+        original's (a signed permutation keeps a diagonal Gaussian's density). Scoring the
+        mirrored action under the behaviour policy itself instead is exact importance
+        sampling but off-policy wherever that policy is not yet symmetric: with a small std
+        the ratio overflows (a Go2 run hit a non-finite gradient at iteration 83). Advantages,
         returns and the rest are filled by :meth:`with_mirrored` (the task is symmetric, so
-        a mirrored sample keeps its reward). Call before the value normaliser is refitted."""
+        a mirrored sample keeps its reward)."""
         assert self.mirrors is not None
         mo, mc, ma = self.mirrors
         B = ro.num_steps * ro.num_envs
-        obs = mo(ro.obs.reshape(B, -1))
         cobs = mc(ro.critic_obs.reshape(B, -1))
-        actions = ma(ro.actions.reshape(B, -1))
-        means = self.model.act_mean(obs)
         vout = self.model.critic_out(cobs)
         vout = vout if self.value_norm is None else self.value_norm.denormalize(vout)
         empty = torch.empty(0)
         return Minibatch(
-            obs=obs,
+            obs=mo(ro.obs.reshape(B, -1)),
             critic_obs=cobs,
-            actions=actions,
-            old_log_probs=gaussian_log_prob(actions, means, ro.log_std),
-            old_means=means,
+            actions=ma(ro.actions.reshape(B, -1)),
+            old_log_probs=ro.log_probs.reshape(B),
+            old_means=ma(ro.means.reshape(B, -1)),
             advantages=empty,
             returns=empty,
             old_value_out=vout,
