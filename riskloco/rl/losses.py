@@ -46,7 +46,10 @@ class Minibatch:
     advantages[B] (already normalised and, for CPPO-as-Ying, penalised); returns[B]: value
     targets in the critic's (normalised) units; old_value_out[B, K]: the critic's outputs at
     collection, critic units; penalty[B] (optional): the Lagrangian P per sample, in the units
-    the loss uses; value_targets[B, M] (optional): quantile targets, critic units (DPPO).
+    the loss uses; value_targets[B, M] (optional): quantile targets, critic units (DPPO);
+    collected[B] (optional, bool): the samples the behaviour policy collected, False for
+    the mirrored copies (``ppo.symmetry``), which the KL of the adaptive learning rate leaves
+    out (None: all collected).
     """
 
     obs: Tensor
@@ -59,6 +62,7 @@ class Minibatch:
     old_value_out: Tensor
     penalty: Tensor | None = None
     value_targets: Tensor | None = None
+    collected: Tensor | None = None
 
     @property
     def size(self) -> int:

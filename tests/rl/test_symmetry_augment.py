@@ -66,6 +66,7 @@ def test_the_update_sees_every_sample_and_its_mirror(monkeypatch):
     assert torch.equal(b.old_log_probs[B:], logp)
     std = ro.log_std[MA.perm]
     assert torch.allclose(gaussian_log_prob(MA(acts), MA(means), std), logp, atol=1e-5)
+    assert b.collected is not None and b.collected[:B].all() and not b.collected[B:].any()
     assert torch.equal(b.advantages[B:], b.advantages[:B])
     assert torch.equal(b.returns[B:], b.returns[:B])
     assert torch.allclose(b.old_value_out[B:, 0], a.value_norm.normalize(v_m)[:, 0], atol=1e-6)
@@ -120,3 +121,22 @@ def test_go2_training_with_augmentation_runs_and_keeps_the_default_hash(tmp_path
     assert config_hash(cfg) != config_hash(off)
     base = replace(off, ppo=PPOConfig(num_steps=8, num_epochs=1, num_minibatches=2))
     assert config_hash(off) == config_hash(base)
+
+
+def test_the_learning_rate_schedule_sees_the_kl_of_the_collected_samples_only():
+    """A policy far from symmetric: its mirrored copies are far from their (mirrored) old
+    policy whatever the step; counted in the KL they would drive the adaptive rate down."""
+    from riskloco.rl.algorithms.base import gaussian_kl_mean
+    from riskloco.rl.losses import Minibatch, gaussian_kl
+
+    g = torch.Generator().manual_seed(1)
+    old = torch.randn(8, ACT, generator=g)
+    new = old + 0.01
+    new[4:] += 3.0  # the mirrored half: the asymmetry, not the update
+    z, ls = torch.zeros(8), torch.zeros(ACT)
+    mb = Minibatch(torch.zeros(8, OBS), torch.zeros(8, OBS), torch.zeros(8, ACT), z, old, z, z,
+                   torch.zeros(8, 1), collected=torch.arange(8) < 4)  # fmt: skip
+    want = gaussian_kl(old[:4], ls, new[:4], ls).mean().item()
+    assert gaussian_kl_mean(mb, ls, new, ls) == pytest.approx(want)
+    assert gaussian_kl_mean(replace(mb, collected=None), ls, new, ls) > 100 * want
+    assert gaussian_kl_mean(mb.select(torch.tensor([5, 6])), ls, new[[5, 6]], ls) == 0.0

@@ -363,6 +363,12 @@ class PPO:
             old_value_out=torch.cat([batch.old_value_out, self.to_critic_units(m.old_value_out)]),
             penalty=both(batch.penalty),
             value_targets=both(batch.value_targets),
+            collected=torch.cat(
+                [
+                    torch.ones(batch.size, dtype=torch.bool),
+                    torch.zeros(m.obs.shape[0], dtype=torch.bool),
+                ]
+            ),
         )
 
     def value_loss_spec(self) -> dict[str, Any]:
@@ -532,5 +538,13 @@ class PPO:
 
 
 def gaussian_kl_mean(mb: Minibatch, log_std_old: Tensor, mean: Tensor, log_std: Tensor) -> float:
-    """Mean KL(old || new) over the minibatch (detached)."""
-    return gaussian_kl(mb.old_means, log_std_old, mean.detach(), log_std.detach()).mean().item()
+    """Mean KL(old || new) over the minibatch's collected samples (detached): how far the
+    update moved the policy from the behaviour policy. Mirrored copies are left out: their
+    old policy is the behaviour policy's mirror image, whose distance to the current policy
+    is the policy's asymmetry, not the step; counted, it keeps the KL above the schedule's
+    target at any learning rate and drives the rate to its floor (a Go2 run: 1e-5 by
+    iteration 140, and no walking at 4.9M steps)."""
+    kl = gaussian_kl(mb.old_means, log_std_old, mean.detach(), log_std.detach())
+    if mb.collected is not None:
+        kl = kl[mb.collected]
+    return kl.mean().item() if kl.numel() else 0.0
