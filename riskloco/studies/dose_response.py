@@ -425,6 +425,7 @@ def train_runs(
     progress: bool = True,
     strict: bool = False,
     records: Path | None = None,
+    skip_unfinished: bool = False,
 ) -> pd.DataFrame:
     """Bring every run to ``steps`` env steps (``strict``: a run found trained with another
     config than the study's is refused, :func:`run_state`): train the missing ones from ``base`` (its
@@ -437,8 +438,12 @@ def train_runs(
     (:attr:`RunSpec.family`) and ``train_dist``. With ``records``, every finished run's
     small records go to ``records/<run>/`` as soon as it is finished (:func:`copy_records`).
 
+    With ``train=False`` and ``skip_unfinished`` the runs not finished are left out of the
+    table instead.
+
     Raises:
-        ValueError: a run folder for another member; with ``train=False``, runs not finished.
+        ValueError: a run folder for another member; with ``train=False``, runs not finished
+        (unless ``skip_unfinished``).
     """
     from riskloco.rl.config import config_hash
 
@@ -454,11 +459,15 @@ def train_runs(
         if s.algo == "ppo"
     }
     todo = [(s, st) for s, st, _ in found if st != "finished"]
+    if todo and not train and skip_unfinished:
+        found = [f for f in found if f[1] == "finished"]
+        todo = []
     if todo and not train:
         raise ValueError(
             "runs not finished (and --no-train): "
             + ", ".join(f"{s.name} ({st})" for s, st in todo)
-            + f"; train them into {runs_dir} or drop --no-train"
+            + f"; train them into {runs_dir}, drop --no-train, or leave them out with "
+            "--unfinished skip"
         )
     rows = []
     bar = Progress(len(todo) or 1, "risk study: training", enabled=progress and bool(todo))
@@ -482,6 +491,8 @@ def train_runs(
             }
         )
     df = pd.DataFrame(rows)
+    if df.empty:
+        return df
     if not (df["family"] != "").any():  # the default grid: the table of before the screen
         df = df.drop(columns=["family", "train_dist"])
     return df
@@ -788,6 +799,9 @@ def tail_order(comps: pd.DataFrame, members: Sequence[str], metric: str = TAIL) 
     ``no order detected (all tied)``, ``does not order`` (some pair reversed: a larger alpha
     or PPO ahead beyond the interval)."""
     rows = []
+    cols = ["condition", "verdict", "adjacent differences"]
+    if comps.empty:  # one member: nothing to order
+        return pd.DataFrame(columns=cols)
     for cond, g in comps[comps["metric"] == metric].groupby("condition", sort=False):
         signs = []
         for a, b in zip(members[:-1], members[1:]):
@@ -808,7 +822,7 @@ def tail_order(comps: pd.DataFrame, members: Sequence[str], metric: str = TAIL) 
             f"{a} - {b} {fmt_ci(r['difference'], r['lo'], r['hi'])}" for a, b, _, r in signs
         )
         rows.append({"condition": cond, "verdict": v, "adjacent differences": detail})
-    return pd.DataFrame(rows)
+    return pd.DataFrame(rows, columns=cols)
 
 
 def family_members(specs: Sequence[RunSpec]) -> dict[str, list[str]]:
@@ -1385,10 +1399,18 @@ def _report(
     notes: list[str],
     env_id: str,
     screen: list[str] | None = None,
+    not_run: Sequence[str] = (),
 ) -> str:
     """The study's Markdown report, section by section."""
     members = family_order(summary["member"])
     lines = _report_header(study, runs, proto, env_id, members)
+    if not_run:
+        lines[2:2] = [
+            f"**Interim: {len(not_run)} run(s) of the grid were not finished and are left out "
+            f"(`--unfinished skip`): {', '.join(not_run)}.** Members with fewer seeds than "
+            "the grid's have intervals from the seeds they have.",
+            "",
+        ]
     lines += _finding_section(order, finals)
     lines += screen or []
     lines += _final_policies_section(summary, members)
@@ -1589,7 +1611,12 @@ def run_risk_study(
         progress=progress,
         strict=study.screen,
         records=None if study.records is None else Path(study.records),
+        skip_unfinished=study.unfinished == "skip",
     )
+    if runs.empty:
+        raise ValueError(f"no run of the study is finished in {runs_dir}: nothing to evaluate")
+    not_run = [s.name for s in specs if s.name not in set(runs["run"])]
+    specs = [s for s in specs if s.name in set(runs["run"])]
     paths: dict[str, Path] = {"runs": atomic_write_csv(runs, out / "risk_runs.csv")}
     eps = evaluate_runs(
         runs,
@@ -1603,7 +1630,9 @@ def run_risk_study(
         parts_dir=out / "eval_parts",
     )
     paths["episodes"] = atomic_write_csv(eps, out / "risk_episodes.csv")
-    written, order = _summarise_and_write(study, specs, runs, runs_dir, eps, proto, base, out)
+    written, order = _summarise_and_write(
+        study, specs, runs, runs_dir, eps, proto, base, out, not_run
+    )
     paths.update(written)
     if progress:
         for r in order.to_dict("records"):
@@ -1650,6 +1679,7 @@ def _summarise_and_write(
     proto: EvalProtocol,
     base: Any,
     out: Path,
+    not_run: Sequence[str] = (),
 ) -> tuple[dict[str, Path], pd.DataFrame]:
     """Everything :func:`run_risk_study` writes after the evaluation: the summary, the
     comparisons, the order, the screen, the D~ curves, the figure and the report; returns
@@ -1681,7 +1711,19 @@ def _summarise_and_write(
     paths["report"] = atomic_write_text(
         out / "risk.md",
         _report(
-            study, runs, proto, summary, comps, order, curves, finals, dcomp, notes, env_id, screen
+            study,
+            runs,
+            proto,
+            summary,
+            comps,
+            order,
+            curves,
+            finals,
+            dcomp,
+            notes,
+            env_id,
+            screen,
+            not_run,
         ),
     )
     return paths, order

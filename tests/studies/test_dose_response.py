@@ -324,3 +324,21 @@ def test_evaluation_parts_are_reused_only_while_their_key_matches(study, monkeyp
     finally:
         ck.write_bytes(original)
     assert k0["checkpoint_sha256"] != k1["checkpoint_sha256"]
+
+
+def test_an_interim_report_skips_the_unfinished_runs_and_lists_them(tmp_path):
+    _pretrain(tmp_path, RunSpec("ppo", 1.0, 0), STEPS)
+    kw = dict(seeds=1, alphas=(0.05,), train=False)
+    with pytest.raises(ValueError, match="--unfinished skip"):
+        run_risk_study(_study(tmp_path, **kw), base=base_cfg(), protocol=PROTO, progress=False)
+    paths = run_risk_study(
+        _study(tmp_path, unfinished="skip", **kw), base=base_cfg(), protocol=PROTO, progress=False
+    )
+    assert list(pd.read_csv(paths["runs"])["run"]) == ["ppo_s0"]
+    assert not (tmp_path / "runs" / "cvar-ppo_a0.05_s0").exists()  # nothing trained
+    assert "**Interim: 1 run(s) of the grid were not finished" in paths["report"].read_text()
+    assert "cvar-ppo_a0.05_s0" in paths["report"].read_text()
+    empty = tmp_path / "empty"
+    with pytest.raises(ValueError, match="no run of the study is finished"):
+        run_risk_study(_study(empty, unfinished="skip", **kw), base=base_cfg(), protocol=PROTO,
+                       progress=False)  # fmt: skip

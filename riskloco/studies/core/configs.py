@@ -144,7 +144,12 @@ class RiskStudy(Checked):
     eval_seed: Annotated[int, SEED] = 0
     """seed of the evaluation worlds (the same worlds for every policy)."""
     train: bool = True
-    """train missing or unfinished runs; with --no-train they are an error."""
+    """train missing or unfinished runs; with --no-train they are an error (see
+    --unfinished)."""
+    unfinished: Literal["error", "skip"] = "error"
+    """with --no-train, a run that is not finished: 'error', or 'skip': left out of the
+    evaluation and listed in the report as not run (an interim report of a study that is
+    still training)."""
     n_boot: Annotated[int, Int(1, 10**7)] = 2000
     """bootstrap replicates of the paired intervals."""
     candidates: Annotated[tuple[str, ...], Each(Text())] = ("paper",)
