@@ -458,17 +458,7 @@ def train_runs(
         for s in specs
         if s.algo == "ppo"
     }
-    todo = [(s, st) for s, st, _ in found if st != "finished"]
-    if todo and not train and skip_unfinished:
-        found = [f for f in found if f[1] == "finished"]
-        todo = []
-    if todo and not train:
-        raise ValueError(
-            "runs not finished (and --no-train): "
-            + ", ".join(f"{s.name} ({st})" for s, st in todo)
-            + f"; train them into {runs_dir}, drop --no-train, or leave them out with "
-            "--unfinished skip"
-        )
+    found, todo = _to_train(found, train, skip_unfinished, runs_dir)
     rows = []
     bar = Progress(len(todo) or 1, "risk study: training", enabled=progress and bool(todo))
     for spec, state, env_steps in found:
@@ -496,6 +486,25 @@ def train_runs(
     if not (df["family"] != "").any():  # the default grid: the table of before the screen
         df = df.drop(columns=["family", "train_dist"])
     return df
+
+
+def _to_train(
+    found: list, train: bool, skip_unfinished: bool, runs_dir: Path
+) -> tuple[list, list[tuple[RunSpec, str]]]:
+    """(the runs to report, the runs to train) from :func:`run_state`'s ``found`` rows:
+    without ``train`` none is trained, and a run not finished is an error, or left out
+    with ``skip_unfinished``."""
+    todo = [(s, st) for s, st, _ in found if st != "finished"]
+    if todo and not train and skip_unfinished:
+        return [f for f in found if f[1] == "finished"], []
+    if todo and not train:
+        raise ValueError(
+            "runs not finished (and --no-train): "
+            + ", ".join(f"{s.name} ({st})" for s, st in todo)
+            + f"; train them into {runs_dir}, drop --no-train, or leave them out with "
+            "--unfinished skip"
+        )
+    return found, todo
 
 
 #: the files of a finished run that are small enough to commit (checkpoints stay out)
