@@ -1046,7 +1046,37 @@ def screen_frontier(
                     i, j = reps.policies.index(a), reps.policies.index(b)
                     reps_of[((a, b), m)].append(r[:, i] - r[:, j])
     pw = pd.DataFrame(rows)
-    return _frontier_rows(pw, pairs, reps_of), pw
+    front = _frontier_rows(pw, pairs, reps_of)
+    if len(front):
+        by_seed = _frontier_by_seed(eps, pairs)
+        front = front.merge(by_seed, on=["member", "reference"], how="left")
+    return front, pw
+
+
+def _frontier_by_seed(eps: pd.DataFrame, pairs: list[tuple[str, str]]) -> pd.DataFrame:
+    """Per pair, each training seed's point estimates (member seed k - reference seed k):
+    the nominal mean return and the shifted worlds' mean fall-rate difference, as text
+    (``"s0 -0.61, s1 -4.05"``): with two seeds the pooled interval's seed term is wide, and
+    whether the seeds agree in direction is what a reader can still see."""
+    g = eps.groupby(["policy", "seed", "condition", "part"], sort=False)
+    cell = g.agg(mean=("return", "mean"), fall=("terminated", "mean")).reset_index()
+    rows = []
+    for a, b in pairs:
+        ca, cb = cell[cell["policy"] == a], cell[cell["policy"] == b]
+        both = ca.merge(cb, on=["seed", "condition", "part"], suffixes=("_a", "_b"))
+        nom, nfall = [], []
+        for sd, x in both.groupby("seed", sort=True):
+            n = x[x["condition"] == "nominal"]
+            sh = x[x["condition"] != "nominal"]
+            if len(n):
+                nom.append(f"s{sd} {float(n['mean_a'].iloc[0] - n['mean_b'].iloc[0]):+.2f}")
+            if len(sh):
+                nfall.append(f"s{sd} {100 * float((sh['fall_a'] - sh['fall_b']).mean()):+.1f}")
+        rows.append(
+            {"member": a, "reference": b, "nominal_mean_diff_by_seed": ", ".join(nom),
+             "fall_points_by_seed": ", ".join(nfall)}
+        )  # fmt: skip
+    return pd.DataFrame(rows)
 
 
 def _frontier_rows(pw: pd.DataFrame, pairs: list[tuple[str, str]], reps_of: dict) -> pd.DataFrame:
@@ -1066,8 +1096,9 @@ def _frontier_rows(pw: pd.DataFrame, pairs: list[tuple[str, str]], reps_of: dict
             x = shifted[shifted["metric"] == m]["difference"]
             reps = reps_of.get(((a, b), m)) or []
             lo = hi = float("nan")
-            if reps:
+            if reps:  # a share's difference lies in [-1, 1] (the seed term can overshoot)
                 lo, hi = np.nanpercentile(np.nanmean(np.stack(reps), axis=0), [2.5, 97.5])
+                lo, hi = max(float(lo), -1.0), min(float(hi), 1.0)
             row.update({f"{m}_diff": float(x.mean()), f"{m}_lo": float(lo), f"{m}_hi": float(hi)})
         for label, cond in (("paper_worlds", "perturbed"), ("scenes", "scenes")):
             w = d[(d["condition"] == cond) & d["metric"].isin(["cvar_0.1", "fall_rate"])]
@@ -1149,7 +1180,9 @@ def _frontier_section(front: pd.DataFrame) -> list[str]:
         "once walking; and in how many of the eight worlds and of the two scenes the member is "
         "better / worse beyond the interval in CVaR_0.1 or fall rate (`risk_screen_frontier.csv`, "
         "per world and metric: `risk_screen_frontier_worlds.csv`; figure "
-        "`risk_screen_frontier.png`).",
+        "`risk_screen_frontier.png`). Per seed: each training seed's point estimates "
+        "(member seed k - its PPO seed k), which show whether the seeds agree in direction "
+        "where the pooled interval's seed term is wide.",
         "",
     ]
     if front.empty:
@@ -1173,6 +1206,8 @@ def _frontier_section(front: pd.DataFrame) -> list[str]:
             "falls (points)": ci("fall_rate", True),
             "spawn falls (points)": ci("spawn_fall_rate", True),
             "falls once walking (points)": ci("walk_fall_rate", True),
+            "nominal mean, per seed": front.get("nominal_mean_diff_by_seed", ""),
+            "falls (points), per seed": front.get("fall_points_by_seed", ""),
             "8 worlds better / worse": [
                 f"{b} / {w}"
                 for b, w in zip(front["paper_worlds_better"], front["paper_worlds_worse"])

@@ -255,3 +255,5 @@ def test_frontier_counts_a_member_that_falls_less_in_every_world():
     assert r["spawn_fall_rate_diff"] == pytest.approx(-9 / 40)
     assert r["fall_rate_hi"] < 0 and r["nominal_mean_diff"] == pytest.approx(0.0)
     assert r["paper_worlds_better"] == 3 and r["paper_worlds_worse"] == 0
+    assert r["fall_points_by_seed"] == "s0 -45.0" and r["nominal_mean_diff_by_seed"] == "s0 +0.00"
+    assert -1.0 <= r["fall_rate_lo"] <= r["fall_rate_hi"] <= 1.0
