@@ -379,7 +379,10 @@ def test_a_signal_ends_in_damping_held_in_full(
     p = _deploy(ppo_onnx, tmp_path, d, "--vx", "0.3", "--stand-s", "0.2", *WATCHDOG)
     try:
         _wait_event(log, "policy_start" if during == "walking" else "ramp_start")
-        time.sleep(0.4)
+        # soon after the phase starts: on a loaded machine the real-time bridge can let the
+        # walking robot tip past the tilt limit within 0.3 s, and the safety layer's own
+        # damping would then come before the signal (seen once under a concurrent training)
+        time.sleep(0.15)
         assert not w.damping_times()
         t_sig = time.perf_counter()
         p.send_signal(sig)
