@@ -87,6 +87,7 @@ __all__ = [
     "RunSpec",
     "screen_decision",
     "screen_scores",
+    "screen_frontier",
     "spec_config",
     "train_env",
     "TINY_PERTURBATIONS",
@@ -991,8 +992,8 @@ def _screen_world_differences(
 
 #: what the frontier reports per world: the return's mean and tail, and the falls, split
 FRONTIER_METRICS = ("mean", "cvar_0.1", "fall_rate", "spawn_fall_rate", "walk_fall_rate")
-#: metrics where lower is better (the falls)
-_LOWER_BETTER = ("fall_rate", "spawn_fall_rate", "walk_fall_rate")
+#: metrics where lower is better (the falls: the shares)
+_LOWER_BETTER = SHARES
 
 
 def screen_frontier(
@@ -1003,8 +1004,8 @@ def screen_frontier(
     seed: int = 0,
 ) -> tuple[pd.DataFrame, pd.DataFrame]:
     """What each screened member costs at nominal and buys in the shifted worlds, against
-    the PPO of its training distribution (the pairs of :func:`screen_scores`): issue #21's
-    frontier when no candidate wins.
+    the PPO of its training distribution (the pairs of :func:`screen_scores`): the frontier
+    the screen reports beside its decision.
 
     Per world (the nominal one too) and metric of :data:`FRONTIER_METRICS`: the paired
     difference member - reference with its 95% interval, ``better``/``worse`` when the

@@ -372,27 +372,39 @@ def test_the_remote_goes_sticks_fallback_and_b(tmp_path, ppo_onnx, shared_bridge
 def test_a_signal_ends_in_damping_held_in_full(
     tmp_path, ppo_onnx, shared_bridge, wire, name, during
 ):
-    d = shared_bridge.domain_id
-    w = wire(d)
-    log = tmp_path / "events.jsonl"
-    sig = getattr(signal, name)
-    p = _deploy(ppo_onnx, tmp_path, d, "--vx", "0.3", "--stand-s", "0.2", *WATCHDOG)
-    try:
-        _wait_event(log, "policy_start" if during == "walking" else "ramp_start")
-        # soon after the phase starts: on a loaded machine the real-time bridge can let the
-        # walking robot tip past the tilt limit within 0.3 s, and the safety layer's own
-        # damping would then come before the signal (seen once under a concurrent training)
-        time.sleep(0.15)
-        assert not w.damping_times()
-        t_sig = time.perf_counter()
-        p.send_signal(sig)
-        time.sleep(0.3)
-        t_again = time.perf_counter()
-        p.send_signal(sig)  # again, mid-hold: must not cut it short
-        rc, err = _finish(p, tmp_path)
-    finally:
-        if p.poll() is None:
-            p.kill()
+    import contextlib
+
+    from riskloco.deploy.loopback import BridgeProcess, reserve_domain
+
+    with contextlib.ExitStack() as stack:
+        if during == "walking":
+            # its own bridge, the Go2 lying as after a fresh start: the shared one keeps the
+            # robot where the last test's damping left it, and walking off that pose tipped
+            # past the tilt limit 0.1 s into the policy in 2 of 4 full runs, so the safety
+            # layer's own damping came before the signal
+            d = stack.enter_context(reserve_domain())
+            (tmp_path / "bridge").mkdir()
+            bridge = BridgeProcess(tmp_path / "bridge", d, rt_priority=RT)
+            stack.callback(bridge.stop)
+        else:
+            d = shared_bridge.domain_id
+        w = wire(d)
+        log = tmp_path / "events.jsonl"
+        sig = getattr(signal, name)
+        p = _deploy(ppo_onnx, tmp_path, d, "--vx", "0.3", "--stand-s", "0.2", *WATCHDOG)
+        try:
+            _wait_event(log, "policy_start" if during == "walking" else "ramp_start")
+            time.sleep(0.15)
+            assert not w.damping_times()
+            t_sig = time.perf_counter()
+            p.send_signal(sig)
+            time.sleep(0.3)
+            t_again = time.perf_counter()
+            p.send_signal(sig)  # again, mid-hold: must not cut it short
+            rc, err = _finish(p, tmp_path)
+        finally:
+            if p.poll() is None:
+                p.kill()
     assert rc == 130, err[-2000:]
     assert f"interrupted: {name}: damping sent and held 1.0 s" in err
     damp = _held_damping(w, t_sig)
