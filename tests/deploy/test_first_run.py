@@ -380,7 +380,7 @@ def test_a_signal_ends_in_damping_held_in_full(
         if during == "walking":
             # its own bridge, the Go2 lying as after a fresh start: the shared one keeps the
             # robot where the last test's damping left it, and walking off that pose tipped
-            # past the tilt limit 0.1 s into the policy in 2 of 4 full runs, so the safety
+            # past the tilt limit 0.1 s into the policy in 2 of 3 full runs, so the safety
             # layer's own damping came before the signal
             d = stack.enter_context(reserve_domain())
             (tmp_path / "bridge").mkdir()
