@@ -659,14 +659,16 @@ def evaluate_runs(
     bar = Progress(len(pols) * steps_per_policy, "risk study: evaluation", enabled=progress)
     frames = []
     for r, pol, src in pols:
-        key = eval_part_key(src, proto, variant, seed, conds, env_cfg)
-        df = _stored_part(parts_dir, r.run, key)
+        key = (
+            None if parts_dir is None else eval_part_key(src, proto, variant, seed, conds, env_cfg)
+        )
+        df = None if key is None else _stored_part(parts_dir, r.run, key)
         if df is not None:
             df["checkpoint"] = src  # the part holds the bytes' digest, not where they lie
             bar.skip(steps_per_policy, f"{r.run}: reused {parts_dir / (r.run + '.csv')}")
         else:
             df = _evaluate_run(r, pol, src, conds, proto, bar)
-            if parts_dir is not None:
+            if key is not None:
                 atomic_write_csv(df, parts_dir / f"{r.run}.csv")
                 atomic_write_json(parts_dir / f"{r.run}.json", key)
         frames.append(df)
@@ -702,11 +704,9 @@ def eval_part_key(
     )
 
 
-def _stored_part(parts_dir: Path | None, run: str, key: dict[str, Any]) -> pd.DataFrame | None:
+def _stored_part(parts_dir: Path, run: str, key: dict[str, Any]) -> pd.DataFrame | None:
     """The run's stored episodes when its key file matches ``key``; None otherwise (no
-    folder, no part, another key, an unreadable file)."""
-    if parts_dir is None:
-        return None
+    part, another key, an unreadable file)."""
     csv, kf = parts_dir / f"{run}.csv", parts_dir / f"{run}.json"
     if not (csv.is_file() and kf.is_file()):
         return None
@@ -1224,6 +1224,7 @@ def _frontier_section(front: pd.DataFrame) -> list[str]:
 def plot_frontier(scores: pd.DataFrame, front: pd.DataFrame, stem: Path) -> list[Path]:
     """Each screened member: the nominal mean's difference to its PPO (x) against the score
     (left) and the shifted worlds' fall-rate difference (right), 95% intervals."""
+    from matplotlib import colormaps
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
@@ -1231,8 +1232,6 @@ def plot_frontier(scores: pd.DataFrame, front: pd.DataFrame, stem: Path) -> list
     fig = Figure(figsize=(11.0, 4.2))
     FigureCanvasAgg(fig)
     axes = fig.subplots(1, 2)
-    from matplotlib import colormaps
-
     cmap = colormaps["tab20"]
     x = f["nominal_mean_diff"].to_numpy(float)
     xerr = np.vstack([x - f["nominal_lo"].to_numpy(float), f["nominal_hi"].to_numpy(float) - x])
