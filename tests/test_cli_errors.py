@@ -59,6 +59,7 @@ CASES: list[tuple[str, str, str, int, list[str]]] = [
     ("values", "negative entropy coefficient", "riskloco train --ppo.entropy-coef -0.1", 2, ["--ppo.entropy-coef", "-0.1"]),
     ("values", "mirror augmentation on an env without a mirror", "riskloco train env:tiny --ppo.symmetry augment --steps 100", 2, ["--ppo.symmetry augment", "declares no left-right mirror"]),
     ("values", "unknown symmetry", "riskloco train --ppo.symmetry mirror", 2, ["--ppo.symmetry", "mirror"]),
+    ("values", "overlap with an algorithm whose rollout and update share state", "riskloco train env:tiny --algo capped-ppo --ppo.overlap --steps 100", 2, ["--ppo.overlap with --algo capped-ppo", "ppo, cvar-ppo, dppo"]),
     ("values", "negative checkpoints to keep", "riskloco train --runner.keep-checkpoints -1", 2, ["--runner.keep-checkpoints", "got -1"]),
     ("values", "zero save interval", "riskloco train --runner.save-interval 0", 2, ["--runner.save-interval", "got 0"]),
     ("values", "alpha above 1", "riskloco train --alpha 1.5", 2, ["alpha", "(0, 1]", "1.5"]),

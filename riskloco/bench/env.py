@@ -25,7 +25,7 @@ from riskloco.envs.config import VelocityEnvConfig
 from riskloco.envs.velocity import VelocityEnv
 from riskloco.sim import BatchSim
 
-__all__ = ["bench_env"]
+__all__ = ["bench_env", "env_alone_rate"]
 
 
 def bench_env(
@@ -89,3 +89,32 @@ def bench_env(
     for n, f, p, q, s in rows:
         print(f"{n:>6} | {f:>16,.0f} | {p:>15,.0f} | {q:>6.1%} | {s:>18,.0f}")
     return rows
+
+
+def env_alone_rate(num_envs: int = 1024, seconds: float = 30.0, seed: int = 0) -> float:
+    """Env steps/s of the Go2 training env (the default TrainConfig's, ``num_envs`` worlds)
+    stepped alone under random actions (std 0.3, torch on 1 thread, MuJoCo on its own
+    threads): the rate a trainer would reach if its policy and update cost nothing. Steps
+    for about ``seconds`` after a warm-up of 10 steps."""
+    from riskloco.rl.config import Go2EnvConfig, TrainConfig
+
+    if num_envs < 1 or not seconds > 0:
+        raise ValueError(f"num_envs must be >= 1 and seconds > 0, got {num_envs}, {seconds}")
+    before = torch.get_num_threads()
+    torch.set_num_threads(1)
+    env = TrainConfig(env=Go2EnvConfig(num_envs=num_envs), seed=seed).make_env()
+    try:
+        env.reset(seed=seed)
+        gen = torch.Generator().manual_seed(seed)
+        acts = [torch.randn(num_envs, env.num_actions, generator=gen) * 0.3 for _ in range(8)]
+        for i in range(10):
+            env.step(acts[i % 8])
+        steps, t0 = 0, time.perf_counter()
+        while time.perf_counter() - t0 < seconds:
+            env.step(acts[steps % 8])
+            steps += 1
+        return num_envs * steps / (time.perf_counter() - t0)
+    finally:
+        if hasattr(env, "close"):
+            env.close()
+        torch.set_num_threads(before)

@@ -7,7 +7,11 @@ normalisation, gamma, GAE lambda, clip, entropy, learning rate and its adaptive 
 checks both with the same walking criterion (:mod:`riskloco.studies.core.walk`) every
 ``eval_every`` env steps. Prints, per trainer, the wall time and env steps until the policy
 first walks, the training throughput (updates included) and the env stepping alone measured
-in the same run, then the ratios.
+in the same run, then the ratios. The env stepping alone is measured twice: inside training
+(the seconds in ``env.step``; with ``--overlap`` those share the cores with the update, so
+they run slower than alone) and apart, before the trainers, by stepping the same env under
+random actions (:func:`riskloco.bench.env.env_alone_rate`); the last column divides by the
+second.
 
 rsl_rl runs its own recipe for the update (``peer_epochs`` x ``peer_minibatches``, default its
 5 x 4); riskloco runs its defaults. Both print their epochs, minibatches and torch threads in
@@ -254,6 +258,8 @@ def _row(r: dict[str, Any]) -> str:
         if "update_threads_mean" in r
         else str(r["torch_threads"])
     )
+    if r.get("overlap"):
+        threads = f"{r['update_threads']}, beside the rollout (--overlap)"
     walk = (
         f"{r['minutes_to_walk']:.2f} min, {r['env_steps_to_walk'] / 1e6:.2f}M steps"
         if r["walked"]
@@ -262,7 +268,8 @@ def _row(r: dict[str, Any]) -> str:
     return (
         f"| {r['trainer']} | {r['epochs']} x {r['minibatches']} | {threads} | {walk} | "
         f"{r['train_steps_per_s']:,.0f} | {r['physics_steps_per_s']:,.0f} | "
-        f"{r['train_steps_per_s'] / r['physics_steps_per_s']:.0%} |"
+        f"{r['env_alone_steps_per_s']:,.0f} | "
+        f"{r['train_steps_per_s'] / r['env_alone_steps_per_s']:.0%} |"
     )
 
 
@@ -278,6 +285,8 @@ def bench_peer(
     check_worlds: int = 64,
     symmetry: str = "none",
     epochs: int | None = None,
+    overlap: bool = False,
+    alone_seconds: float = 30.0,
 ) -> list[dict[str, Any]]:
     """riskloco's PPO and rsl_rl's PPO on the same Go2 env, back to back, per seed.
 
@@ -293,19 +302,19 @@ def bench_peer(
         check_worlds: worlds of each walking check.
         symmetry: riskloco's ``ppo.symmetry`` ('augment': every sample also mirrored).
         epochs: riskloco's epochs per update (none: its default).
+        overlap: riskloco's ``ppo.overlap`` (the next rollout collected while the update runs).
+        alone_seconds: seconds of stepping the env alone, apart from training.
     """
+    from riskloco.bench.env import env_alone_rate
     from riskloco.bench.walk import time_to_walk, trainer_config
     from riskloco.doctor import versions, versions_line
     from riskloco.rl.config import TrainConfig
 
-    if not seeds:
-        raise ValueError("--seeds: give at least one seed")
-    if eval_every < 1 or not max_minutes > 0:
-        raise ValueError(
-            f"--eval-every must be >= 1 and --max-minutes > 0, got {eval_every}, {max_minutes}"
-        )
-    cfg = trainer_config(symmetry, epochs)
+    _check_peer_flags(seeds, eval_every, max_minutes, alone_seconds)
+    cfg = trainer_config(symmetry, epochs, overlap)
     check_output_dir(out)
+    alone = env_alone_rate(num_envs, alone_seconds)
+    print(f"env stepping alone, apart from training: {alone:,.0f} env steps/s (N = {num_envs})")
     rows = []
     base = cfg or TrainConfig(algo="ppo")
     for seed in seeds:
@@ -324,17 +333,13 @@ def bench_peer(
             trainer="riskloco",
             epochs=base.ppo.num_epochs,
             minibatches=base.ppo.num_minibatches,
+            env_alone_steps_per_s=alone,
         )
         peer = train_rsl_rl(
-            num_envs,
-            seed,
-            max_minutes,
-            eval_every,
-            peer_epochs,
-            peer_minibatches,
-            peer_threads,
-            check_worlds,
-        )
+            num_envs, seed, max_minutes, eval_every, peer_epochs, peer_minibatches,
+            peer_threads, check_worlds,
+        )  # fmt: skip
+        peer = dict(peer, env_alone_steps_per_s=alone)
         rows.append({"seed": seed, "riskloco": ours, "rsl_rl": peer})
         _print_table(seed, ours, peer)
     atomic_write_json(Path(out) / "peer.json", {"versions": versions(), "rows": rows})
@@ -342,12 +347,25 @@ def bench_peer(
     return rows
 
 
+def _check_peer_flags(
+    seeds: Sequence[int], eval_every: int, max_minutes: float, alone_seconds: float
+) -> None:
+    if not seeds:
+        raise ValueError("--seeds: give at least one seed")
+    if eval_every < 1 or not max_minutes > 0:
+        raise ValueError(
+            f"--eval-every must be >= 1 and --max-minutes > 0, got {eval_every}, {max_minutes}"
+        )
+    if not alone_seconds > 0:
+        raise ValueError(f"--alone-seconds must be > 0, got {alone_seconds}")
+
+
 def _print_table(seed: int, ours: dict, peer: dict) -> None:
     print(f"\nseed {seed}:")
     print(
-        "| trainer | epochs x minibatches | torch threads (update) | walks after | training env steps/s | env stepping alone | training / env alone |"
+        "| trainer | epochs x minibatches | torch threads (update) | walks after | training env steps/s | env stepping inside training | env stepping alone, apart | training / env alone |"
     )
-    print("|---|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|---|")
     print(_row(ours))
     print(_row(peer))
     if ours["walked"] and peer["walked"]:

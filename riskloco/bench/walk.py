@@ -33,7 +33,7 @@ from riskloco.rl.runner import Runner, make_train_env, threads_label
 from riskloco.studies.core.walk import walk_metrics
 from riskloco.sweep import Trial
 
-__all__ = ["time_to_walk", "bench_walk", "trainer_config"]
+__all__ = ["time_to_walk", "bench_walk", "trainer_config", "update_threads_label"]
 
 
 def bench_walk(
@@ -48,6 +48,7 @@ def bench_walk(
     check_seconds: float = 20.0,
     symmetry: str = "none",
     epochs: int | None = None,
+    overlap: bool = False,
 ) -> list[dict]:
     """Wall time and env steps until a policy trained from scratch on flat ground walks.
 
@@ -64,8 +65,10 @@ def bench_walk(
         symmetry: the trainer's ``ppo.symmetry`` ('none', or 'augment': every sample also
             mirrored left-right).
         epochs: the trainer's epochs per update (none: its default).
+        overlap: the trainer's ``ppo.overlap`` (the next rollout collected while the update
+            runs).
     """
-    cfg = trainer_config(symmetry, epochs)
+    cfg = trainer_config(symmetry, epochs, overlap)
     for a in algos:
         if a not in ALGORITHMS:
             raise ValueError(f"--algos: unknown algorithm {a!r}; valid: {', '.join(ALGORITHMS)}")
@@ -95,7 +98,9 @@ def bench_walk(
     ]
 
 
-def trainer_config(symmetry: str = "none", epochs: int | None = None) -> TrainConfig | None:
+def trainer_config(
+    symmetry: str = "none", epochs: int | None = None, overlap: bool = False
+) -> TrainConfig | None:
     """The default TrainConfig with the benchmark's trainer settings (None: all defaults),
     saving no periodic checkpoints.
 
@@ -108,10 +113,12 @@ def trainer_config(symmetry: str = "none", epochs: int | None = None) -> TrainCo
         raise ValueError(f"--symmetry {symmetry!r}: valid: {', '.join(allowed)}")
     if epochs is not None and epochs < 1:
         raise ValueError(f"--epochs must be >= 1, got {epochs}")
-    if symmetry == "none" and epochs is None:
+    if symmetry == "none" and epochs is None and not overlap:
         return None
     base = TrainConfig()
-    ppo = replace(base.ppo, symmetry=symmetry, num_epochs=epochs or base.ppo.num_epochs)
+    ppo = replace(
+        base.ppo, symmetry=symmetry, num_epochs=epochs or base.ppo.num_epochs, overlap=overlap
+    )
     return replace(base, ppo=ppo, runner=RunnerConfig(save_interval=10**9))
 
 
@@ -139,7 +146,8 @@ def time_to_walk(
     start = time.perf_counter()
     print(
         f"time to walk: {name}, N={num_envs}, {cfg.ppo.num_epochs} epochs x "
-        f"{cfg.ppo.num_minibatches} minibatches, symmetry {cfg.ppo.symmetry}, update on {threads_label(cfg.runner)} torch "
+        f"{cfg.ppo.num_minibatches} minibatches, symmetry {cfg.ppo.symmetry}, "
+        f"{'overlapped update' if cfg.ppo.overlap else 'update'} on {update_threads_label(cfg)} torch "
         f"threads, budget {max_minutes:.0f} min, check every {iters_per_eval} iterations"
     )
     run = _train_until_walks(
@@ -149,6 +157,14 @@ def time_to_walk(
     atomic_write_json(run_dir / "time_to_walk.json", result)
     _print_walk_summary(name, max_minutes, runner.env_steps, run, result)
     return result
+
+
+def update_threads_label(cfg: TrainConfig) -> str:
+    """The update's torch threads as the tables print them: with ppo.overlap the update runs
+    beside the rollout on the rollout's threads (``runner.num_threads``)."""
+    if cfg.ppo.overlap:
+        return str(cfg.runner.num_threads or torch.get_num_threads())
+    return threads_label(cfg.runner)
 
 
 def _walk_config(
@@ -251,12 +267,13 @@ def _walk_result(
         "checkpoint": str(runner.last_checkpoint),
         "history": run.history,
         "torch_threads": torch.get_num_threads(),
-        "update_threads": threads_label(cfg.runner),
+        "update_threads": update_threads_label(cfg),
         "update_threads_mean": sum(h.get("perf/update_threads", 0) for h in runner.history)
         / max(len(runner.history), 1),
         "epochs": cfg.ppo.num_epochs,
         "minibatches": cfg.ppo.num_minibatches,
         "symmetry": cfg.ppo.symmetry,
+        "overlap": cfg.ppo.overlap,
         "versions": versions(),
     }
 

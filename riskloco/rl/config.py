@@ -63,6 +63,8 @@ __all__ = [
 
 ALGORITHMS = ("ppo", "cvar-ppo", "cppo", "capped-ppo", "dppo")
 AlgoName = Literal["ppo", "cvar-ppo", "cppo", "capped-ppo", "dppo"]
+#: the algorithms whose update reads nothing the next rollout writes (--ppo.overlap)
+OVERLAP_ALGORITHMS = ("ppo", "cvar-ppo", "dppo")
 
 
 #: upper bounds that catch typos (1e23 steps) before any work starts
@@ -345,6 +347,15 @@ class PPOConfig(Checked):
     counted as collected by the mirror image of the behaviour policy (its advantage and
     log-probability are the original's), and the observation normaliser fitted on both so
     it stays symmetric; 'none': as collected."""
+    overlap: bool = False
+    """collect the next rollout while the update of the last one runs (a thread of its
+    own; MuJoCo's threads, the rollout and the update share the cores): the rollout is then
+    collected by a snapshot of the actor, critic and value normaliser taken before that
+    update, one update old, which PPO's ratio and clip correct for; the adaptive learning
+    rate's KL is measured from the policy each update starts at. The pipeline drains (the
+    update runs in line) at every checkpoint and at the end of a learn() call, so a resume
+    is exact. ppo, cvar-ppo and dppo (capped-ppo and cppo keep per-env state that the
+    rollout writes and the update reads)."""
 
 
 @dataclass(frozen=True)
@@ -543,6 +554,12 @@ class TrainConfig(Checked):
         p = self.ppo
         if p.lr_min > p.lr_max:
             raise ValueError(f"--ppo.lr-min ({p.lr_min}) must be <= --ppo.lr-max ({p.lr_max})")
+        if p.overlap and self.algo not in OVERLAP_ALGORITHMS:
+            raise ValueError(
+                f"--ppo.overlap with --algo {self.algo}: the rollout and the update of "
+                f"{self.algo} share per-env state; --ppo.overlap works with "
+                f"{', '.join(OVERLAP_ALGORITHMS)}"
+            )
 
 
 #: the settings a resumed run cannot change: its identity (the seed: the RNG states come from
@@ -616,7 +633,7 @@ def warmup_iters(cfg: TrainConfig) -> int:
 #: while a config holds that value the field is left out of :func:`shaping_dict`, so a run
 #: trained before the field existed keeps its hash (and a study's strict check still accepts
 #: it). A new field that changes nothing at its default goes here with that default.
-HASH_NEUTRAL: dict[str, Any] = {"ppo.symmetry": "none"}
+HASH_NEUTRAL: dict[str, Any] = {"ppo.symmetry": "none", "ppo.overlap": False}
 
 
 def _drop_neutral(d: dict[str, Any], neutral: dict[str, Any]) -> None:

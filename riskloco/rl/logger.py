@@ -140,11 +140,23 @@ class TrainLogger:
         """Collect the step's ended episodes and env log scalars."""
         self.episodes.add(info)
 
-    def end_iteration(self, iteration: int, env_steps: int, logs: dict[str, float]) -> dict:
-        """Merge the iteration's episode statistics into logs, write them everywhere, reset
-        the collector. Returns the merged logs."""
-        logs = {**logs, **self.episodes.summary()}
+    def take_episodes(self) -> dict[str, float]:
+        """The iteration's episode statistics, and a fresh collector for the next (a row
+        written later, ``end_iteration(..., episodes=)``: ppo.overlap)."""
+        summary = self.episodes.summary()
         self.episodes = EpisodeStats()
+        return summary
+
+    def end_iteration(
+        self,
+        iteration: int,
+        env_steps: int,
+        logs: dict[str, float],
+        episodes: dict[str, float] | None = None,
+    ) -> dict:
+        """Merge the iteration's episode statistics (``episodes``, else the collector's, which
+        is then reset) into logs and write them everywhere. Returns the merged logs."""
+        logs = {**logs, **(self.take_episodes() if episodes is None else episodes)}
         if self._writer is not None:
             for k, v in logs.items():
                 if isinstance(v, int | float) and math.isfinite(v):

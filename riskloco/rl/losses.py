@@ -49,7 +49,9 @@ class Minibatch:
     the loss uses; value_targets[B, M] (optional): quantile targets, critic units (DPPO);
     collected[B] (optional, bool): the samples the behaviour policy collected, False for
     the mirrored copies (``ppo.symmetry``), which the KL of the adaptive learning rate leaves
-    out (None: all collected).
+    out (None: all collected); kl_means[B, A] (optional): the means the KL of the adaptive
+    learning rate is measured from (``ppo.overlap``: the policy the update starts at;
+    None: old_means).
     """
 
     obs: Tensor
@@ -63,6 +65,7 @@ class Minibatch:
     penalty: Tensor | None = None
     value_targets: Tensor | None = None
     collected: Tensor | None = None
+    kl_means: Tensor | None = None
 
     @property
     def size(self) -> int:

@@ -13,6 +13,14 @@ parameters as an uninterrupted run. Other envs (Go2) get their ``state_dict`` ba
 fresh episodes are started (reset without reseeding), so their random streams and curriculum
 continue; the algorithm's per-env running statistics restart with the episodes.
 
+Overlap (``--ppo.overlap``): the update of rollout k runs in a worker thread while rollout k+1
+is collected by the algorithm's snapshot of the policy from before that update
+(:meth:`riskloco.rl.algorithms.PPO.enable_overlap`); the runner waits for the update at the
+end of rollout k+1, refreshes the snapshot and hands rollout k+1 over. metrics.csv's row k is
+written once update k is done, so every row still holds its own rollout and its own update.
+The pipeline drains (the update runs in line) before each checkpoint and at the end of every
+``learn()`` call, so a checkpoint never misses an update and a resume is exact.
+
 Signals: the first Ctrl-C (SIGINT) or SIGTERM finishes the current iteration, saves a
 checkpoint and raises :class:`TrainingInterrupted` (a KeyboardInterrupt) whose message names
 the checkpoint; a second one aborts at once. The run folder is locked (``.lock``, an advisory
@@ -32,7 +40,8 @@ import signal
 import threading
 import time
 from collections.abc import Callable, Iterator
-from dataclasses import replace
+from concurrent.futures import Future, ThreadPoolExecutor
+from dataclasses import dataclass, replace
 from datetime import datetime
 from pathlib import Path
 from typing import Any
@@ -80,6 +89,17 @@ class TrainingInterrupted(KeyboardInterrupt):
 
 class RunFolderLocked(OutputLocked):
     """Another process is writing the run folder."""
+
+
+@dataclass(frozen=True)
+class _Row:
+    """A metrics row: the iteration it ends (1-based), env steps, logs and the episode
+    statistics taken when its rollout ended (None: the logger's collector, taken now)."""
+
+    iteration: int
+    env_steps: int
+    logs: dict[str, float]
+    episodes: dict[str, float] | None
 
 
 def seed_everything(seed: int) -> None:
@@ -299,6 +319,11 @@ class Runner:
         )
         if cfg.ppo.symmetry == "augment":
             self.algo.set_mirrors(*env_mirrors(env, cfg))
+        if cfg.ppo.overlap:
+            self.algo.enable_overlap(cfg.seed)
+        #: ppo.overlap: the update in flight and the row it completes
+        self._inflight: tuple[Future, _Row] | None = None
+        self._pool: ThreadPoolExecutor | None = None
         self.iteration = 0
         self.env_steps = 0
         self.run_dir = Path(log_dir) if log_dir is not None else None
@@ -336,22 +361,30 @@ class Runner:
             stop = stack.enter_context(_StopSignals())
             log = TrainLogger(self.run_dir, rc.tensorboard, rc.progress, self.iteration, end)
             stack.callback(log.close)
+            stack.callback(self._abandon_update)  # an exception: no worker left running
+            every = max(rc.save_interval, 1)
             while self.iteration < end:
-                logs = self.iterate(log)
-                self.history.append(logs)
+                after = self.iteration + 1
+                self.iterate(log, drain=after >= end or after % every == 0)
                 if self.run_dir is not None and (
-                    self.iteration % max(rc.save_interval, 1) == 0 or self.iteration >= end
+                    self.iteration % every == 0 or self.iteration >= end
                 ):
                     self.save()
                 if stop.signum is not None:
+                    self.finish_update(log)
                     self._stop(stop.signum)
+            self.finish_update(log)
         return self.run_dir
 
-    def iterate(self, log: TrainLogger) -> dict[str, float]:
-        """One iteration: T env steps through the algorithm, its update, the logs.
+    def iterate(self, log: TrainLogger, drain: bool = True) -> dict[str, float]:
+        """One iteration: T env steps through the algorithm, its update, the logs. Returns
+        the newest metrics row written ({} when none was: ppo.overlap's first iteration).
 
         The rollout runs torch on ``runner.num_threads`` threads (MuJoCo's own threads step
-        the physics), the update on ``runner.update_threads`` (the cores are free then)."""
+        the physics), the update on ``runner.update_threads`` (the cores are free then).
+        With ppo.overlap the update is handed to the worker thread and this rollout's row is
+        written when it is done, at the end of the next iteration, unless ``drain``: then the
+        update runs in line (before a checkpoint, and at the end of ``learn``)."""
         algo, env = self.algo, self.env
         if self._obs is None:
             self._reset_env(seed=self.cfg.seed)
@@ -377,36 +410,110 @@ class Runner:
             algo.compute_returns(cobs)
             self._obs, self._cobs = obs, cobs
             t2 = clock()
-            n_threads = self._update_threads.next()
-            with _torch_threads(n_threads):
-                logs = algo.update(self.iteration)
-            self._update_threads.record(n_threads, clock() - t2)
-        except NonFiniteError as e:
-            msg = f"{e}. Training stopped; last good checkpoint: {self.last_checkpoint}"
-            raise NonFiniteError(msg) from None
-        t3 = clock()
-        steps = self.cfg.ppo.num_steps * self.num_envs
-        self.iteration += 1
-        self.env_steps += steps
-        dt = max(t3 - t0, 1e-9)
-        logs.update(
-            {
+            row = {
                 "train/mean_step_reward": algo.storage.data.raw_rewards.mean().item(),
                 "perf/physics_s": t_env,
                 "perf/collect_overhead_s": t2 - t0 - t_env,
                 "perf/inference_s": t_act,
                 "perf/storage_s": t_store,
-                "perf/learn_s": t3 - t2,
-                "perf/update_threads": n_threads,
-                "perf/iteration_s": t3 - t0,
-                "perf/steps_per_s": steps / dt,
-                "perf/physics_fraction": t_env / dt,
-                "perf/learn_fraction": (t3 - t2) / dt,
             }
-        )
-        if mujoco0 is not None:
-            logs["perf/mujoco_s"] = sim.physics_seconds - mujoco0
-        return log.end_iteration(self.iteration, self.env_steps, logs)
+            if mujoco0 is not None:
+                row["perf/mujoco_s"] = sim.physics_seconds - mujoco0
+            if algo.overlapped:
+                return self._hand_over(log, row, t0, t2, drain)
+            n_threads = self._update_threads.next()
+            with _torch_threads(n_threads):
+                logs = algo.update(self.iteration)
+            self._update_threads.record(n_threads, clock() - t2)
+        except NonFiniteError as e:
+            raise self._non_finite(e) from None
+        t3 = clock()
+        self.iteration += 1
+        self.env_steps += self.cfg.ppo.num_steps * self.num_envs
+        logs.update(row)
+        logs.update(self._timing(t0, t2, t3, t_env, n_threads))
+        return self._emit(log, _Row(self.iteration, self.env_steps, logs, None))
+
+    def _timing(
+        self, t0: float, t2: float, t3: float, t_env: float, n_threads: int
+    ) -> dict[str, float]:
+        steps = self.cfg.ppo.num_steps * self.num_envs
+        dt = max(t3 - t0, 1e-9)
+        return {
+            "perf/learn_s": t3 - t2,
+            "perf/update_threads": n_threads,
+            "perf/iteration_s": t3 - t0,
+            "perf/steps_per_s": steps / dt,
+            "perf/physics_fraction": t_env / dt,
+            "perf/learn_fraction": (t3 - t2) / dt,
+        }
+
+    def _non_finite(self, e: NonFiniteError) -> NonFiniteError:
+        msg = f"{e}. Training stopped; last good checkpoint: {self.last_checkpoint}"
+        return NonFiniteError(msg)
+
+    def _emit(self, log: TrainLogger, r: _Row) -> dict[str, float]:
+        row = log.end_iteration(r.iteration, r.env_steps, r.logs, r.episodes)
+        self.history.append(row)
+        return row
+
+    def _hand_over(
+        self, log: TrainLogger, row: dict[str, float], t0: float, t2: float, drain: bool
+    ) -> dict[str, float]:
+        """ppo.overlap, after rollout k+1: wait for update k (its row is written), refresh
+        the behaviour snapshot, hand rollout k+1 to the worker (or, with ``drain``, update it
+        in line and write its row too)."""
+        written = self.finish_update(log)
+        clock = time.perf_counter
+        t3 = clock()
+        job = self.algo.take_rollout()
+        update_of = self.iteration
+        self.iteration += 1
+        self.env_steps += self.cfg.ppo.num_steps * self.num_envs
+        row.update(self._timing(t0, t2, t3, row["perf/physics_s"], torch.get_num_threads()))
+        pending = _Row(self.iteration, self.env_steps, row, log.take_episodes())
+        if drain:
+            logs = self._timed_update(update_of, job)
+            self.algo.sync_behaviour()
+            t4 = clock()
+            row.update(self._timing(t0, t2, t4, row["perf/physics_s"], torch.get_num_threads()))
+            return self._emit(log, replace(pending, logs={**logs, **row}))
+        if self._pool is None:
+            self._pool = ThreadPoolExecutor(1, thread_name_prefix="riskloco-update")
+        self._inflight = (self._pool.submit(self._timed_update, update_of, job), pending)
+        return written
+
+    def _timed_update(self, iteration: int, job: Any) -> dict[str, float]:
+        t = time.perf_counter()
+        logs = self.algo.update(iteration, job)
+        logs["perf/update_s"] = time.perf_counter() - t
+        return logs
+
+    def finish_update(self, log: TrainLogger) -> dict[str, float]:
+        """ppo.overlap: wait for the update in flight, write its row and refresh the behaviour
+        snapshot. Returns the row ({} when none was in flight)."""
+        if self._inflight is None:
+            return {}
+        future, pending = self._inflight
+        self._inflight = None
+        try:
+            logs = future.result()
+        except NonFiniteError as e:
+            raise self._non_finite(e) from None
+        self.algo.sync_behaviour()
+        return self._emit(log, replace(pending, logs={**logs, **pending.logs}))
+
+    def _abandon_update(self) -> None:
+        """Leaving learn() by an exception: let the update in flight end (its row is not
+        written, its error not raised twice) and stop the worker."""
+        if self._inflight is not None:
+            future, _ = self._inflight
+            self._inflight = None
+            with contextlib.suppress(BaseException):
+                future.result()
+        if self._pool is not None:
+            self._pool.shutdown(wait=True)
+            self._pool = None
 
     def _check_finite(self, obs: torch.Tensor, cobs: torch.Tensor, rew: torch.Tensor) -> None:
         if not bool(torch.isfinite(rew).all()):
@@ -459,6 +566,8 @@ class Runner:
 
     # ------------------------------------------------------------------ checkpoints
     def checkpoint_dict(self) -> dict[str, Any]:
+        if self._inflight is not None:
+            raise RuntimeError("a checkpoint while an update is in flight (ppo.overlap)")
         exact = bool(getattr(self.env, "supports_exact_resume", False))
         runner_state = {
             "exact": exact,
@@ -466,6 +575,8 @@ class Runner:
             "critic_obs": None if self._cobs is None else self._cobs.clone(),
             "algo_runtime": self.algo.runtime_state(),
         }
+        if self.algo.update_rng is not None:
+            runner_state["update_rng"] = self.algo.update_rng.get_state()
         env_state = self.env.state_dict() if hasattr(self.env, "state_dict") else None
         return build_checkpoint(
             self.algo,
@@ -511,6 +622,7 @@ class Runner:
         if ckpt["algo"] != self.cfg.algo:
             raise ValueError(f"checkpoint algo {ckpt['algo']!r} != config algo {self.cfg.algo!r}")
         restore_algorithm(self.algo, ckpt)
+        self.algo.sync_behaviour()
         self.iteration = int(ckpt["iteration"])
         self.env_steps = int(ckpt["env_steps"])
         if not isinstance(path_or_ckpt, dict):
@@ -537,6 +649,8 @@ class Runner:
             self.algo.reset_runtime()
         if restore_rng and ckpt.get("rng") is not None:
             set_rng_state(ckpt["rng"])
+            if self.algo.update_rng is not None and rs.get("update_rng") is not None:
+                self.algo.update_rng.set_state(rs["update_rng"])
 
 
 #: the hidden temporary files :func:`riskloco.io.atomic_path` writes in a run folder

@@ -48,7 +48,7 @@ def test_bench_bandit(capsys):
         assert f"| {label}" in out
 
 
-def test_bench_walk_writes_its_figures(tmp_path):
+def _tiny_walk(tmp_path, **kw):
     (res,) = load("walk")(
         algos=("ppo",),
         num_envs=8,
@@ -57,7 +57,13 @@ def test_bench_walk_writes_its_figures(tmp_path):
         out=str(tmp_path),
         check_worlds=2,
         check_seconds=0.2,
+        **kw,
     )
+    return res
+
+
+def test_bench_walk_writes_its_figures(tmp_path):
+    res = _tiny_walk(tmp_path)
     assert res["algo"] == "ppo" and res["alpha"] == 1.0 and res["history"]
     assert math.isfinite(res["train_steps_per_s"]) and res["train_steps_per_s"] > 0
     assert (tmp_path / "ppo_a1_s0" / "time_to_walk.json").is_file()
@@ -74,3 +80,19 @@ def test_walk_trainer_settings_reach_the_config_and_bad_ones_name_the_flag():
         trainer_config("mirror")
     with pytest.raises(ValueError, match="--epochs must be >= 1"):
         trainer_config(epochs=0)
+    assert trainer_config(overlap=True).ppo.overlap is True
+
+
+def test_bench_walk_with_overlap_records_it_and_the_env_alone_rate_is_measured(tmp_path):
+    res = _tiny_walk(tmp_path, overlap=True)
+    assert res["overlap"] is True and res["train_steps_per_s"] > 0
+    from riskloco.bench.env import env_alone_rate
+    from riskloco.bench.peer import _row
+
+    rate = env_alone_rate(num_envs=8, seconds=0.05)
+    assert math.isfinite(rate) and rate > 0
+    line = _row(dict(res, trainer="riskloco", env_alone_steps_per_s=rate))
+    assert "beside the rollout (--overlap)" in line
+    assert f"{res['train_steps_per_s'] / rate:.0%}" in line
+    with pytest.raises(ValueError, match="seconds > 0"):
+        env_alone_rate(num_envs=8, seconds=0)

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import signal
+
 import pytest
 import torch
 
@@ -56,3 +58,19 @@ def tiny_env(cfg: TrainConfig, **kwargs):
 
 def params_vector(model: torch.nn.Module) -> torch.Tensor:
     return torch.cat([p.detach().reshape(-1) for p in model.parameters()])
+
+
+class SignalAt:
+    """An env that raises ``sig`` at its k-th step (a Ctrl-C or SIGTERM inside an iteration)."""
+
+    def __init__(self, env, k, sig=signal.SIGINT):
+        self.env, self.k, self.n, self.sig = env, k, 0, sig
+
+    def __getattr__(self, name):
+        return getattr(self.env, name)
+
+    def step(self, a):
+        self.n += 1
+        if self.n == self.k:
+            signal.raise_signal(self.sig)
+        return self.env.step(a)

@@ -24,21 +24,30 @@ def test_runner_and_budget_do_not_shape_a_run():
 
 
 def test_a_field_added_later_keeps_old_hashes_at_its_neutral_value(monkeypatch):
-    # a later field, simulated: PPOConfig gains 'overlap' (False reproduces the old trainer)
+    # a later field, simulated: PPOConfig gains 'later' (False reproduces the old trainer)
     @dataclass(frozen=True)
     class NewPPO(PPOConfig):
-        overlap: bool = False
+        later: bool = False
 
     old = TrainConfig()
     before = config_hash(old)
     new = replace(old, ppo=NewPPO(**{f: getattr(old.ppo, f) for f in old.ppo.__dataclass_fields__}))
-    assert "overlap" in shaping_dict(new)["ppo"]
+    assert "later" in shaping_dict(new)["ppo"]
     assert config_hash(new) != before  # without the registry, every old run would be refused
-    monkeypatch.setattr(C, "HASH_NEUTRAL", {**C.HASH_NEUTRAL, "ppo.overlap": False})
+    monkeypatch.setattr(C, "HASH_NEUTRAL", {**C.HASH_NEUTRAL, "ppo.later": False})
     assert config_hash(new) == before  # at its neutral value: the old hash
-    on = replace(new, ppo=replace(new.ppo, overlap=True))
+    on = replace(new, ppo=replace(new.ppo, later=True))
     assert config_hash(on) != before  # the new behaviour is a new run
-    assert shaping_dict(on)["ppo"]["overlap"] is True
+    assert shaping_dict(on)["ppo"]["later"] is True
+
+
+@pytest.mark.parametrize("field,on", [("symmetry", "augment"), ("overlap", True)])
+def test_the_trainer_options_added_later_are_hash_neutral_off_and_shape_a_run_on(field, on):
+    old = TrainConfig()
+    assert field not in shaping_dict(old)["ppo"]
+    changed = replace(old, ppo=replace(old.ppo, **{field: on}))
+    assert config_hash(changed) != config_hash(old)
+    assert shaping_dict(changed)["ppo"][field] == on
 
 
 def test_neutral_paths_that_are_absent_are_ignored(monkeypatch):

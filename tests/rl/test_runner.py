@@ -11,7 +11,7 @@ from riskloco.rl.config import TrainConfig, config_from_dict, config_to_dict
 from riskloco.rl.runner import Runner, train
 from riskloco.rl.storage import NonFiniteError
 
-from .conftest import params_vector, small_cfg, tiny_env
+from .conftest import SignalAt, params_vector, small_cfg, tiny_env
 
 
 @pytest.mark.parametrize("algo", sorted(REGISTRY))
@@ -205,23 +205,9 @@ def test_nan_loss_raises():
         r.learn()
 
 
-class _CtrlCAt:
-    def __init__(self, env, k):
-        self.env, self.k, self.n = env, k, 0
-
-    def __getattr__(self, name):
-        return getattr(self.env, name)
-
-    def step(self, a):
-        self.n += 1
-        if self.n == self.k:
-            signal.raise_signal(signal.SIGINT)
-        return self.env.step(a)
-
-
 def test_ctrl_c_saves_then_exits(tmp_path):
     cfg = small_cfg("cvar-ppo", iters=50, runner={"save_interval": 100})
-    r = Runner(_CtrlCAt(tiny_env(cfg), k=8 + 3), cfg, tmp_path / "run")  # inside iteration 2
+    r = Runner(SignalAt(tiny_env(cfg), k=8 + 3), cfg, tmp_path / "run")  # inside iteration 2
     before = signal.getsignal(signal.SIGINT)
     with pytest.raises(KeyboardInterrupt):
         r.learn()
@@ -348,23 +334,11 @@ def test_a_killed_runs_tail_is_superseded_not_lost(tmp_path):
 # ----------------------------------------------------------------------------- #11 / #12 / #13
 
 
-class _SignalAt(_CtrlCAt):
-    def __init__(self, env, k, sig):
-        super().__init__(env, k)
-        self.sig = sig
-
-    def step(self, a):
-        self.n += 1
-        if self.n == self.k:
-            signal.raise_signal(self.sig)
-        return self.env.step(a)
-
-
 def test_sigterm_saves_like_ctrl_c_and_names_the_checkpoint(tmp_path):
     from riskloco.rl.runner import TrainingInterrupted
 
     cfg = small_cfg("cvar-ppo", iters=50, runner={"save_interval": 100})
-    r = Runner(_SignalAt(tiny_env(cfg), 8 + 3, signal.SIGTERM), cfg, tmp_path / "run")
+    r = Runner(SignalAt(tiny_env(cfg), 8 + 3, signal.SIGTERM), cfg, tmp_path / "run")
     before = signal.getsignal(signal.SIGTERM)
     with pytest.raises(TrainingInterrupted) as ei:
         r.learn()

@@ -8,6 +8,11 @@ and exposes the four calls the runner makes:
     algo.compute_returns(last_critic_obs)                    # after the T-th step
     logs = algo.update(iteration)                            # the PPO update
 
+With ``ppo.overlap`` the runner instead hands the filled rollout over (``job =
+algo.take_rollout()``), runs ``algo.update(iteration, job)`` in a thread of its own while the
+next rollout is collected by ``algo.behaviour`` (a snapshot of the model taken before that
+update), and calls ``algo.sync_behaviour()`` once the update is done.
+
 Variants override a few explicit hooks, each a function of its arguments and of the
 algorithm's own declared state (risk state, per-env running statistics):
 
@@ -25,8 +30,9 @@ The loss itself is :func:`riskloco.rl.losses.ppo_loss` over a typed
 
 from __future__ import annotations
 
+import copy
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import TYPE_CHECKING, Any
 
 import torch
@@ -56,7 +62,20 @@ if TYPE_CHECKING:  # pragma: no cover
     from riskloco.envs.mdp.symmetry import Mirror
     from riskloco.rl.config import TrainConfig
 
-__all__ = ["PPO", "Processed"]
+__all__ = ["PPO", "Processed", "RolloutJob"]
+
+#: added to the run's seed for the update's own generator (ppo.overlap)
+_UPDATE_SEED_OFFSET = 0x5EED
+
+
+@dataclass
+class RolloutJob:
+    """A filled rollout handed to :meth:`PPO.update`: its storage and the GAE advantages and
+    return targets [T, N] computed when it was filled."""
+
+    storage: RolloutStorage
+    advantages: Tensor
+    returns: Tensor
 
 
 @dataclass
@@ -123,6 +142,14 @@ class PPO:
         self.storage = RolloutStorage(
             p.num_steps, self.num_envs, n_obs, n_cobs, num_actions, self.critic_outputs
         )
+        #: the policy and value normaliser that collect the rollouts: the model's own, or
+        #: with ppo.overlap a snapshot taken before the update that runs meanwhile
+        self.behaviour: ActorCritic = self.model
+        self.behaviour_value_norm: RunningNorm | None = self.value_norm
+        #: the update's own random stream (minibatch order, DPPO's SR(lambda) mixing) with
+        #: ppo.overlap, so the two threads never share a generator; None: torch's global one
+        self.update_rng: torch.Generator | None = None
+        self._spare: RolloutStorage | None = None
         self._t = 0
         self._adv: Tensor | None = None
         self._ret: Tensor | None = None
@@ -174,10 +201,12 @@ class PPO:
         self.mirrors = (obs.extended(self.obs_extra), critic_obs.extended(self.obs_extra), actions)
 
     def critic_units(self, critic_obs: Tensor) -> Tensor:
-        """Critic outputs [B, K] in return units for raw (augmented) critic obs [B, C]."""
+        """The behaviour critic's outputs [B, K] in return units for raw (augmented) critic
+        obs [B, C] (the rollout's bootstraps; the model's own critic unless ppo.overlap)."""
         c = critic_obs if self.critic_obs_norm is None else self.critic_obs_norm(critic_obs)
-        out = self.model.critic_out(c)
-        return out if self.value_norm is None else self.value_norm.denormalize(out)
+        out = self.behaviour.critic_out(c)
+        vn = self.behaviour_value_norm
+        return out if vn is None else vn.denormalize(out)
 
     def to_critic_units(self, x: Tensor) -> Tensor:
         """Return units -> the critic's (normalised) units."""
@@ -192,9 +221,10 @@ class PPO:
             self.begin_rollout()
         obs, critic_obs = self.augment_obs(obs.float(), critic_obs.float())
         o, c = self.normalize_obs(obs, critic_obs, update=True)
-        actions, logp, mean = self.model.sample(o)
-        vout = self.model.critic_out(c)
-        vout = vout if self.value_norm is None else self.value_norm.denormalize(vout)
+        actions, logp, mean = self.behaviour.sample(o)
+        vout = self.behaviour.critic_out(c)
+        vn = self.behaviour_value_norm
+        vout = vout if vn is None else vn.denormalize(vout)
         ro.obs[t].copy_(o)
         ro.critic_obs[t].copy_(c)
         ro.actions[t].copy_(actions)
@@ -241,9 +271,61 @@ class PPO:
         lvo = self.critic_units(cobs)
         ro.last_value_out.copy_(lvo)
         ro.last_values.copy_(self.value_from_output(lvo))
-        ro.log_std.copy_(self.model.log_std)
+        ro.log_std.copy_(self.behaviour.log_std)
         self.compute_advantages()
         self._t = 0
+
+    # -- overlap (ppo.overlap) ------------------------------------------------------------
+    @property
+    def overlapped(self) -> bool:
+        """Whether the rollouts are collected by a snapshot (:meth:`enable_overlap`)."""
+        return self.behaviour is not self.model
+
+    def enable_overlap(self, seed: int) -> None:
+        """Collect with a snapshot of the model and value normaliser (:attr:`behaviour`),
+        into a second buffer, so that :meth:`update` of one rollout can run in another thread
+        while the next is collected; the update draws from a generator of its own, seeded
+        from ``seed``. The observation normalisers stay shared: only the rollout fits and
+        reads them (the update learns from the normalised observations it stored)."""
+        if self.overlapped:
+            return
+        self.behaviour = copy.deepcopy(self.model).requires_grad_(False)
+        self.behaviour_value_norm = copy.deepcopy(self.value_norm)
+        self.update_rng = torch.Generator().manual_seed(int(seed) + _UPDATE_SEED_OFFSET)
+        d = self.storage.data
+        self._spare = RolloutStorage(
+            d.num_steps,
+            d.num_envs,
+            d.obs.shape[-1],
+            d.critic_obs.shape[-1],
+            d.actions.shape[-1],
+            d.value_out.shape[-1],
+        )
+
+    @torch.no_grad()
+    def sync_behaviour(self) -> None:
+        """The snapshot := the model and value normaliser as they are now (after an update,
+        and after a checkpoint is loaded); nothing without ppo.overlap."""
+        if not self.overlapped:
+            return
+        self.behaviour.load_state_dict(self.model.state_dict())
+        if self.value_norm is not None:
+            assert self.behaviour_value_norm is not None
+            self.behaviour_value_norm.load_state_dict(self.value_norm.state_dict())
+
+    def take_rollout(self) -> RolloutJob:
+        """The filled rollout, with its advantages and returns, for :meth:`update`; with
+        ppo.overlap the next rollout goes into the spare buffer, which the update of the
+        previous one returned (so it must have finished)."""
+        if self._adv is None or self._ret is None:
+            raise RuntimeError("update() before compute_returns()")
+        job = RolloutJob(self.storage, self._adv, self._ret)
+        self._adv = self._ret = None
+        if self.overlapped:
+            if self._spare is None:
+                raise RuntimeError("take_rollout() while the last update is still running")
+            self.storage, self._spare = self._spare, None
+        return job
 
     @torch.no_grad()
     def compute_advantages(self) -> None:
@@ -260,18 +342,22 @@ class PPO:
             cfg.gae_lambda,
         )
 
-    def update(self, iteration: int) -> dict[str, float]:
-        """Algorithm hooks -> epochs x minibatches of :func:`ppo_loss` -> risk-state updates."""
-        cfg, ro = self.cfg.ppo, self.storage.data
-        if self._adv is None or self._ret is None:
-            raise RuntimeError("update() before compute_returns()")
+    def update(self, iteration: int, job: RolloutJob | None = None) -> dict[str, float]:
+        """Algorithm hooks -> epochs x minibatches of :func:`ppo_loss` -> risk-state updates,
+        on ``job`` (default: :meth:`take_rollout`, the rollout just filled)."""
+        job = self.take_rollout() if job is None else job
+        cfg, ro = self.cfg.ppo, job.storage.data
         monitor = monitor_logs(self.monitor_dtilde(ro))
         mirrored = None if self.mirrors is None else self.mirrored_samples(ro)
-        pr = self.process_rollout(ro, self._adv, self._ret)
-        self._adv = self._ret = None
+        pr = self.process_rollout(ro, job.advantages, job.returns)
         batch = self.flat_batch(ro, pr)
         if mirrored is not None:
             batch = self.with_mirrored(batch, mirrored)
+        log_std_old = ro.log_std.clone()
+        if self.overlapped:  # the KL of the lr schedule: from where this update starts
+            with torch.no_grad():
+                batch = replace(batch, kl_means=self.model.actor(batch.obs))
+                log_std_old = self.model.log_std.detach().clone()
         spec = LossSpec(
             clip=cfg.clip_param,
             value_clip=cfg.value_clip,
@@ -280,12 +366,14 @@ class PPO:
             lagrangian=pr.lagrangian,
             **self.value_loss_spec(),
         )
-        logs = self.run_epochs(batch, spec, ro.log_std.clone(), iteration)
+        logs = self.run_epochs(batch, spec, log_std_old, iteration)
         logs["value/mean_return_target"] = pr.returns.mean().item()
         logs["value/mean_advantage_raw"] = pr.advantages.mean().item()
         logs.update(monitor)
         logs.update(pr.logs)
         logs.update(self.after_update(iteration, pr))
+        if self.overlapped:
+            self._spare = job.storage  # free for the rollout after next
         return logs
 
     # -- pieces of the update -----------------------------------------------------------
@@ -391,7 +479,7 @@ class PPO:
         t_fwd = t_bwd = t_opt = 0.0
         clock = time.perf_counter
         for _epoch in range(cfg.num_epochs):
-            perm = torch.randperm(B)
+            perm = torch.randperm(B, generator=self.update_rng)
             kl_sum = 0.0
             for i in range(cfg.num_minibatches):
                 t0 = clock()
@@ -539,12 +627,14 @@ class PPO:
 
 def gaussian_kl_mean(mb: Minibatch, log_std_old: Tensor, mean: Tensor, log_std: Tensor) -> float:
     """Mean KL(old || new) over the minibatch's collected samples (detached): how far the
-    update moved the policy from the behaviour policy. Mirrored copies are left out: their
+    update moved the policy from the behaviour policy (from ``mb.kl_means`` where set: the
+    policy the update started at, ppo.overlap). Mirrored copies are left out: their
     old policy is the behaviour policy's mirror image, whose distance to the current policy
     is the policy's asymmetry, not the step; counted, it keeps the KL above the schedule's
     target at any learning rate and drives the rate to its floor (a Go2 run: 1e-5 by
     iteration 140, and no walking at 4.9M steps)."""
-    kl = gaussian_kl(mb.old_means, log_std_old, mean.detach(), log_std.detach())
+    ref = mb.old_means if mb.kl_means is None else mb.kl_means
+    kl = gaussian_kl(ref, log_std_old, mean.detach(), log_std.detach())
     if mb.collected is not None:
         kl = kl[mb.collected]
     return kl.mean().item() if kl.numel() else 0.0

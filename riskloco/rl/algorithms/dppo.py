@@ -123,6 +123,7 @@ class DPPO(PPO):
             ro.last_value_out,
             self.cfg.ppo.gamma,
             self.cfg.dppo.sr_lambda,
+            generator=self.update_rng,
         )
         return Processed(
             adv,
