@@ -1641,7 +1641,7 @@ def run_risk_study(
         raise ValueError(f"--n-boot must be >= 100, got {study.n_boot}")
     proto = get_protocol(protocol or study.protocol)
     out = check_out_dir(study.out)
-    runs_dir = out / "runs"
+    runs_dir = out / "runs" if study.runs is None else Path(study.runs)
     if base is None:
         base = TrainConfig(env=Go2EnvConfig(num_envs=study.num_envs), total_steps=study.steps)
     base = replace(base, total_steps=study.steps)

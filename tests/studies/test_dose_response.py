@@ -342,3 +342,11 @@ def test_an_interim_report_skips_the_unfinished_runs_and_lists_them(tmp_path):
     with pytest.raises(ValueError, match="no run of the study is finished"):
         run_risk_study(_study(empty, unfinished="skip", **kw), base=base_cfg(), protocol=PROTO,
                        progress=False)  # fmt: skip
+    # a second study folder scores the same runs (--runs): its own report, the runs untouched
+    runs_before = sorted(p.relative_to(tmp_path) for p in (tmp_path / "runs").rglob("*"))
+    other = tmp_path / "other"
+    study = _study(other, unfinished="skip", runs=str(tmp_path / "runs"), **kw)
+    again = run_risk_study(study, base=base_cfg(), protocol=PROTO, progress=False)
+    assert again["report"].parent == other and not (other / "runs").exists()
+    assert list(pd.read_csv(again["runs"])["run"]) == ["ppo_s0"]
+    assert sorted(p.relative_to(tmp_path) for p in (tmp_path / "runs").rglob("*")) == runs_before

@@ -125,6 +125,9 @@ class RiskStudy(Checked):
 
     out: Annotated[str, Text()] = "runs/risk_study"
     """study folder: runs/<algo>_a<alpha>_s<seed>/ (PPO: runs/ppo_s<seed>/) and the report."""
+    runs: Annotated[str | None, Maybe(Text())] = None
+    """the folder of the study's runs (none: <out>/runs): another study folder scores the
+    same runs, e.g. under a second protocol with --no-train."""
     alphas: Annotated[tuple[float, ...], Each(Real(0.0, 1.0, lo_open=True, hi_open=True))] = (
         0.05,
         0.25,
