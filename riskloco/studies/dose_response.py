@@ -60,15 +60,17 @@ import numpy as np
 import pandas as pd
 
 from riskloco.domains import check_count
-from riskloco.io import atomic_write_json, check_output_dir, output_lock
+from riskloco.io import check_output_dir, output_lock
 from riskloco.progress import Progress
 from riskloco.studies.core.common import (
     atomic_write_csv,
     atomic_write_text,
     check_out_dir,
     family_order,
+    load_part,
     markdown_table,
     save_figure,
+    store_part,
 )
 from riskloco.studies.core.configs import RiskStudy
 from riskloco.studies.core.evaluate import (
@@ -669,8 +671,7 @@ def evaluate_runs(
         else:
             df = _evaluate_run(r, pol, src, conds, proto, bar)
             if key is not None:
-                atomic_write_csv(df, parts_dir / f"{r.run}.csv")
-                atomic_write_json(parts_dir / f"{r.run}.json", key)
+                store_part(parts_dir / f"{r.run}.csv", parts_dir / f"{r.run}.json", key, df)
         frames.append(df)
     return pd.concat(frames, ignore_index=True)
 
@@ -707,18 +708,8 @@ def eval_part_key(
 def _stored_part(parts_dir: Path, run: str, key: dict[str, Any]) -> pd.DataFrame | None:
     """The run's stored episodes when its key file matches ``key``; None otherwise (no
     part, another key, an unreadable file)."""
-    csv, kf = parts_dir / f"{run}.csv", parts_dir / f"{run}.json"
-    if not (csv.is_file() and kf.is_file()):
-        return None
-    try:
-        if json.loads(kf.read_text()) != key:
-            return None
-        df = pd.read_csv(csv)
-    except (OSError, ValueError):
-        return None
-    for col in ("policy", "algo", "checkpoint", "condition", "part", "run"):
-        df[col] = df[col].astype(str)
-    return df
+    cols = ("policy", "algo", "checkpoint", "condition", "part", "run")
+    return load_part(parts_dir / f"{run}.csv", parts_dir / f"{run}.json", key, cols)
 
 
 def _evaluate_run(

@@ -28,6 +28,8 @@ __all__ = [
     "family_order",
     "unique_labels",
     "markdown_table",
+    "load_part",
+    "store_part",
 ]
 
 
@@ -138,3 +140,39 @@ def store_key(ckpt: Any, settings: Any) -> str | None:
     h = hashlib.sha256(Path(ckpt).read_bytes())
     h.update(json.dumps(plain(settings), default=str).encode())
     return h.hexdigest()[:16]
+
+
+def _plain_json(x: Any) -> Any:
+    import json
+
+    return json.loads(json.dumps(x, default=repr))
+
+
+def load_part(
+    csv: Path, key_file: Path, key: dict[str, Any], text_columns: Sequence[str] = ()
+) -> pd.DataFrame | None:
+    """A stored part of an evaluation (one policy's episodes): ``csv`` when ``key_file``
+    holds ``key`` (compared as JSON: tuples and lists alike), with ``text_columns`` read as
+    str; None when either file is missing, the key differs or a file cannot be read."""
+    import json
+
+    if not (csv.is_file() and key_file.is_file()):
+        return None
+    try:
+        if json.loads(key_file.read_text()) != _plain_json(key):
+            return None
+        df = pd.read_csv(csv)
+    except (OSError, ValueError):
+        return None
+    for col in text_columns:
+        df[col] = df[col].astype(str)
+    return df
+
+
+def store_part(csv: Path, key_file: Path, key: dict[str, Any], frame: pd.DataFrame) -> None:
+    """Write a part and what it depends on (each atomically; the key last, so a kill between
+    the two leaves a part that :func:`load_part` does not reuse)."""
+    import json
+
+    atomic_write_csv(frame, csv)
+    atomic_write_text(key_file, json.dumps(_plain_json(key), indent=2))

@@ -565,21 +565,15 @@ def _reused_part(
 ) -> pd.DataFrame | None:
     """The i-th policy's stored episodes when ``reuse`` and its part matches what it depends
     on (counted on ``bar`` as skipped work); None otherwise."""
-    import json
+    from riskloco.studies.core.common import load_part
 
+    if not reuse:
+        return None
     part_csv, part_key = _part_paths(i, pol, out)
-    if not (reuse and part_csv.is_file() and part_key.is_file()):
+    key = _part_key(pol, source, proto, names, variant, seed)
+    part = load_part(part_csv, part_key, key, ("checkpoint",))
+    if part is None:
         return None
-    try:
-        same = json.loads(part_key.read_text()) == _part_key(
-            pol, source, proto, names, variant, seed
-        )
-    except (OSError, ValueError):
-        same = False
-    if not same:
-        return None
-    part = pd.read_csv(part_csv)
-    part["checkpoint"] = part["checkpoint"].astype(str)
     bar.skip(
         len(names) * proto.num_envs * proto.num_steps,
         f"{policy_label(pol)} seed {policy_seed(pol)}: reused {part_csv}",
@@ -589,14 +583,10 @@ def _reused_part(
 
 def _store_part(i: int, pol, source, out, proto, names, variant, seed, part) -> None:
     """Write the i-th policy's episodes and what they depend on (atomically)."""
-    import json
-
-    from riskloco.studies.core.common import atomic_write_csv, atomic_write_text
+    from riskloco.studies.core.common import store_part
 
     part_csv, part_key = _part_paths(i, pol, out)
-    key = _part_key(pol, source, proto, names, variant, seed)
-    atomic_write_csv(part, part_csv)
-    atomic_write_text(part_key, json.dumps(key, indent=2))
+    store_part(part_csv, part_key, _part_key(pol, source, proto, names, variant, seed), part)
 
 
 def _write_evaluation(
