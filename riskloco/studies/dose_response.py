@@ -873,6 +873,7 @@ def screen_scores(
     n_boot: int,
     spawn_steps: int,
     seed: int = 0,
+    world_reps: dict | None = None,
 ) -> tuple[pd.DataFrame, pd.DataFrame]:
     """The screen's score of every member against the PPO of its own training distribution
     (and of PPO on a perturbed distribution against PPO on the nominal one: what the
@@ -886,12 +887,15 @@ def screen_scores(
     fell within ``spawn_steps`` of a reset at most 0.01 above the reference's. ``eligible`` =
     both guards hold; the winner is the eligible member with the highest score.
 
-    Args: eps: :func:`evaluate_runs`' episodes; specs; n_boot; spawn_steps; seed.
+    Args: eps: :func:`evaluate_runs`' episodes; specs; n_boot; spawn_steps; seed;
+    world_reps: :func:`world_replicates` of ``eps`` (computed here when None).
     Returns: (scores: one row per member, best first; worlds: one row per member and world).
     """
     spec_of = {sp.label: sp for sp in specs}
     pairs = _screen_pairs(specs)
-    pw, reps_diff = _screen_world_differences(eps, pairs, n_boot, seed)
+    if world_reps is None:
+        world_reps = world_replicates(eps, n_boot, seed, spawn_steps)
+    pw, reps_diff = _screen_world_differences(world_reps, pairs)
     nom = eps[eps["condition"] == "nominal"]
     mean = nom.groupby("policy")["return"].mean()
     spawn = (
@@ -953,21 +957,34 @@ def _screen_pairs(specs: Sequence[RunSpec]) -> list[tuple[str, str]]:
     return pairs
 
 
+def world_replicates(eps: pd.DataFrame, n_boot: int, seed: int, spawn_steps: int) -> dict:
+    """``{(condition, part): Replicates}``: every world's bootstrap replicates of the
+    :data:`FRONTIER_METRICS` (which hold the score's :data:`SCREEN_METRIC`), drawn once for
+    the score and the frontier (the resampling does not depend on the metrics asked for, so
+    CVaR_0.1's replicates are those of a call that asks for it alone)."""
+    out = {}
+    for cond, part in eps[["condition", "part"]].drop_duplicates().itertuples(index=False):
+        g = eps[(eps["condition"] == cond) & (eps["part"] == part)]
+        out[(cond, part)] = replicate(
+            g.drop(columns=["condition"]),
+            FRONTIER_METRICS,
+            n_boot=n_boot,
+            seed=seed,
+            spawn_steps=spawn_steps,
+        )
+    return out
+
+
 def _screen_world_differences(
-    eps: pd.DataFrame, pairs: list[tuple[str, str]], n_boot: int, seed: int
+    world_reps: dict, pairs: list[tuple[str, str]]
 ) -> tuple[pd.DataFrame, dict[tuple[str, str], list[np.ndarray]]]:
     """Per world (every part of every condition but 'nominal'), each pair's paired
     difference of :data:`SCREEN_METRIC` (one row per pair and world) and its bootstrap
     replicates ``{pair: [[n_boot] per world]}``."""
-    worlds = [
-        (c, p)
-        for c, p in eps[["condition", "part"]].drop_duplicates().itertuples(index=False)
-        if c != "nominal"
-    ]
     per_world, reps_diff = [], {pair: [] for pair in pairs}
-    for cond, part in worlds:
-        g = eps[(eps["condition"] == cond) & (eps["part"] == part)]
-        reps = replicate(g.drop(columns=["condition"]), (SCREEN_METRIC,), n_boot=n_boot, seed=seed)
+    for (cond, part), reps in world_reps.items():
+        if cond == "nominal":
+            continue
         for a, b in pairs:
             if a not in reps.policies or b not in reps.policies:
                 continue
@@ -993,6 +1010,7 @@ def screen_frontier(
     n_boot: int,
     spawn_steps: int,
     seed: int = 0,
+    world_reps: dict | None = None,
 ) -> tuple[pd.DataFrame, pd.DataFrame]:
     """What each screened member costs at nominal and buys in the shifted worlds, against
     the PPO of its training distribution (the pairs of :func:`screen_scores`): the frontier
@@ -1007,20 +1025,15 @@ def screen_frontier(
     many of the paper's eight worlds and of the scenes the member is better / worse in,
     by CVaR_0.1 or fall rate beyond the interval.
 
+    ``world_reps``: :func:`world_replicates` of ``eps`` (computed here when None).
+
     Returns: (frontier: one row per member; per_world: one row per member, world, metric).
     """
     pairs = _screen_pairs(specs)
-    worlds = eps[["condition", "part"]].drop_duplicates().itertuples(index=False)
+    if world_reps is None:
+        world_reps = world_replicates(eps, n_boot, seed, spawn_steps)
     rows, reps_of = [], {(pair, m): [] for pair in pairs for m in _LOWER_BETTER}
-    for cond, part in worlds:
-        g = eps[(eps["condition"] == cond) & (eps["part"] == part)]
-        reps = replicate(
-            g.drop(columns=["condition"]),
-            FRONTIER_METRICS,
-            n_boot=n_boot,
-            seed=seed,
-            spawn_steps=spawn_steps,
-        )
+    for (cond, part), reps in world_reps.items():
         for a, b in pairs:
             if a not in reps.policies or b not in reps.policies:
                 continue
@@ -1724,10 +1737,15 @@ def _summarise_and_write(
     order = family_tail_order(comps, specs)
     screen = None
     if study.screen:
-        scores, pw = screen_scores(eps, specs, study.n_boot, study.spawn_steps)
+        world_reps = world_replicates(eps, study.n_boot, 0, study.spawn_steps)
+        scores, pw = screen_scores(
+            eps, specs, study.n_boot, study.spawn_steps, world_reps=world_reps
+        )
         paths["screen"] = atomic_write_csv(scores, out / "risk_screen.csv")
         paths["screen_worlds"] = atomic_write_csv(pw, out / "risk_screen_worlds.csv")
-        front, fpw = screen_frontier(eps, specs, study.n_boot, study.spawn_steps)
+        front, fpw = screen_frontier(
+            eps, specs, study.n_boot, study.spawn_steps, world_reps=world_reps
+        )
         paths["frontier"] = atomic_write_csv(front, out / "risk_screen_frontier.csv")
         paths["frontier_worlds"] = atomic_write_csv(fpw, out / "risk_screen_frontier_worlds.csv")
         if len(front):
