@@ -234,7 +234,7 @@ def _train_until_walks(
             "survival": m.survival,
             "eval_return": m.mean_return,
             "walks": m.walks,
-            "curriculum": runner.history[-1].get("env/curriculum/level", float("nan")),
+            "curriculum": runner.history[-1].get("curriculum/level", float("nan")),
         }
         run.history.append(row)
         print(

@@ -65,6 +65,7 @@ def _tiny_walk(tmp_path, **kw):
 def test_bench_walk_writes_its_figures(tmp_path):
     res = _tiny_walk(tmp_path)
     assert res["algo"] == "ppo" and res["alpha"] == 1.0 and res["history"]
+    assert 0 < res["history"][0]["curriculum"] <= 1  # the command curriculum's level, logged
     assert math.isfinite(res["train_steps_per_s"]) and res["train_steps_per_s"] > 0
     assert (tmp_path / "ppo_a1_s0" / "time_to_walk.json").is_file()
 
