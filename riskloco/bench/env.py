@@ -56,11 +56,8 @@ def bench_env(
         env = VelocityEnv(cfg)
         env.reset()
         nthread = env.sim.nthread
-        gen = torch.Generator().manual_seed(0)
-        acts = [torch.randn(n, 12, generator=gen) * 0.3 for _ in range(8)]
+        acts = _warmed_random_actions(env, n, seed=0)
         steps = max(20, int(seconds * 14000 / n))
-        for i in range(10):
-            env.step(acts[i % 8])
         env.sim.physics_seconds = 0.0
         t0 = time.perf_counter()
         for i in range(steps):
@@ -105,10 +102,7 @@ def env_alone_rate(num_envs: int = 1024, seconds: float = 30.0, seed: int = 0) -
     env = TrainConfig(env=Go2EnvConfig(num_envs=num_envs), seed=seed).make_env()
     try:
         env.reset(seed=seed)
-        gen = torch.Generator().manual_seed(seed)
-        acts = [torch.randn(num_envs, env.num_actions, generator=gen) * 0.3 for _ in range(8)]
-        for i in range(10):
-            env.step(acts[i % 8])
+        acts = _warmed_random_actions(env, num_envs, seed)
         steps, t0 = 0, time.perf_counter()
         while time.perf_counter() - t0 < seconds:
             env.step(acts[steps % 8])
@@ -118,3 +112,13 @@ def env_alone_rate(num_envs: int = 1024, seconds: float = 30.0, seed: int = 0) -
         if hasattr(env, "close"):
             env.close()
         torch.set_num_threads(before)
+
+
+def _warmed_random_actions(env, num_envs: int, seed: int) -> list[torch.Tensor]:
+    """The benchmarks' random actions: 8 batches [num_envs, A] (std 0.3, cycled), after 10
+    warm-up steps of ``env`` with them."""
+    gen = torch.Generator().manual_seed(seed)
+    acts = [torch.randn(num_envs, env.num_actions, generator=gen) * 0.3 for _ in range(8)]
+    for i in range(10):
+        env.step(acts[i % 8])
+    return acts

@@ -464,22 +464,21 @@ class Runner:
         the behaviour snapshot, hand rollout k+1 to the worker (or, with ``drain``, update it
         in line and write its row too)."""
         written = self.finish_update(log)
-        clock = time.perf_counter
-        t3 = clock()
         job = self.algo.take_rollout()
         update_of = self.iteration
         self.iteration += 1
         self.env_steps += self.cfg.ppo.num_steps * self.num_envs
-        row.update(self._timing(t0, t2, t3, row["perf/physics_s"], torch.get_num_threads()))
-        pending = _Row(self.iteration, self.env_steps, row, log.take_episodes())
-        if drain:
+        episodes = log.take_episodes()
+        threads = torch.get_num_threads()
+        if drain:  # the update in line, and this iteration's row now
             logs = self._timed_update(update_of, job)
             self.algo.sync_behaviour()
-            t4 = clock()
-            row.update(self._timing(t0, t2, t4, row["perf/physics_s"], torch.get_num_threads()))
-            return self._emit(log, replace(pending, logs={**logs, **row}))
+            row.update(self._timing(t0, t2, time.perf_counter(), row["perf/physics_s"], threads))
+            return self._emit(log, _Row(self.iteration, self.env_steps, {**logs, **row}, episodes))
+        row.update(self._timing(t0, t2, time.perf_counter(), row["perf/physics_s"], threads))
         if self._pool is None:
             self._pool = ThreadPoolExecutor(1, thread_name_prefix="riskloco-update")
+        pending = _Row(self.iteration, self.env_steps, row, episodes)
         self._inflight = (self._pool.submit(self._timed_update, update_of, job), pending)
         return written
 

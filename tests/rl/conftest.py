@@ -74,3 +74,16 @@ class SignalAt:
         if self.n == self.k:
             signal.raise_signal(self.sig)
         return self.env.step(a)
+
+
+def assert_learns_tiny_reach(cfg: TrainConfig) -> None:
+    """Train ``cfg`` on its tiny env: the random policy's first returns are low (~ -38) and
+    the last three iterations' mean return is above -12."""
+    from riskloco.rl.runner import Runner
+
+    r = Runner(tiny_env(cfg), cfg, None)
+    r.learn()
+    rets = [h["train/mean_episode_return"] for h in r.history if "train/mean_episode_return" in h]
+    first, last = rets[0], sum(rets[-3:]) / 3
+    assert first < -25.0  # the random policy wanders (~ -38)
+    assert last > -12.0, rets

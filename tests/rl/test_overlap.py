@@ -18,7 +18,7 @@ from riskloco.rl.losses import Minibatch
 from riskloco.rl.runner import Runner
 from riskloco.rl.storage import NonFiniteError
 
-from .conftest import SignalAt, params_vector, small_cfg, tiny_env
+from .conftest import SignalAt, assert_learns_tiny_reach, params_vector, small_cfg, tiny_env
 
 ON = {"overlap": True}
 
@@ -127,12 +127,7 @@ def test_ctrl_c_drains_the_update_in_flight_before_saving(tmp_path):
 
 def test_overlap_ppo_learns_the_tiny_reach():
     cfg = small_cfg("ppo", num_envs=64, iters=60, num_steps=16, ppo=ON)  # the lag: 60, not 40
-    r = Runner(tiny_env(cfg), cfg, None)
-    r.learn()
-    rets = [h["train/mean_episode_return"] for h in r.history if "train/mean_episode_return" in h]
-    first, last = rets[0], sum(rets[-3:]) / 3
-    assert first < -25.0  # the random policy wanders (~ -38)
-    assert last > -12.0, rets
+    assert_learns_tiny_reach(cfg)
 
 
 def test_the_lr_schedules_kl_is_measured_from_kl_means_where_set():

@@ -11,7 +11,7 @@ from riskloco.rl.config import TrainConfig, config_from_dict, config_to_dict
 from riskloco.rl.runner import Runner, train
 from riskloco.rl.storage import NonFiniteError
 
-from .conftest import SignalAt, params_vector, small_cfg, tiny_env
+from .conftest import SignalAt, assert_learns_tiny_reach, params_vector, small_cfg, tiny_env
 
 
 @pytest.mark.parametrize("algo", sorted(REGISTRY))
@@ -218,12 +218,7 @@ def test_ctrl_c_saves_then_exits(tmp_path):
 
 def test_learning_threshold_tiny_reach():
     cfg = small_cfg("ppo", num_envs=64, iters=40, num_steps=16)
-    r = Runner(tiny_env(cfg), cfg, None)
-    r.learn()
-    rets = [h["train/mean_episode_return"] for h in r.history if "train/mean_episode_return" in h]
-    first, last = rets[0], sum(rets[-3:]) / 3
-    assert first < -25.0  # the random policy wanders (~ -38)
-    assert last > -12.0, rets
+    assert_learns_tiny_reach(cfg)
 
 
 def test_metrics_csv_rows_and_history_that_cannot_be_rewritten(tmp_path):

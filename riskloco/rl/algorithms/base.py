@@ -292,15 +292,7 @@ class PPO:
         self.behaviour = copy.deepcopy(self.model).requires_grad_(False)
         self.behaviour_value_norm = copy.deepcopy(self.value_norm)
         self.update_rng = torch.Generator().manual_seed(int(seed) + _UPDATE_SEED_OFFSET)
-        d = self.storage.data
-        self._spare = RolloutStorage(
-            d.num_steps,
-            d.num_envs,
-            d.obs.shape[-1],
-            d.critic_obs.shape[-1],
-            d.actions.shape[-1],
-            d.value_out.shape[-1],
-        )
+        self._spare = copy.deepcopy(self.storage)
 
     @torch.no_grad()
     def sync_behaviour(self) -> None:
