@@ -12,6 +12,8 @@ runs. The ``benchmarks/`` scripts of a source checkout are one-line calls into t
 * ``peer``: riskloco's PPO beside rsl_rl's on the same env, time to walk and throughput
   (:mod:`.peer`; needs the extra ``riskloco[peers]``)
 * ``profile``: where a training iteration's time goes, rollout and update (:mod:`.profile`)
+* ``floor``: the bound on any trainer's throughput here: the env stepped alone plus the bare
+  matrix products of the nets and the update (:mod:`.floor`)
 * ``contacts``: fast against accurate contacts under a walking policy (:mod:`.contacts`)
 * ``deploy``: the deploy loop's latency and jitter over DDS (:mod:`riskloco.deploy.bench`;
   needs the robot extra)
@@ -33,6 +35,7 @@ BENCHMARKS: dict[str, str] = {
     "walk": "riskloco.bench.walk:bench_walk",
     "peer": "riskloco.bench.peer:bench_peer",
     "profile": "riskloco.bench.profile:bench_profile",
+    "floor": "riskloco.bench.floor:bench_floor",
     "contacts": "riskloco.bench.contacts:run_contacts",
     "deploy": "riskloco.deploy.bench:bench_deploy",
     "estimator": "riskloco.deploy.estimator_bench:bench_estimator",

@@ -317,6 +317,7 @@ def bench_peer(
     print(f"env stepping alone, apart from training: {alone:,.0f} env steps/s (N = {num_envs})")
     rows = []
     base = cfg or TrainConfig(algo="ppo")
+    bound = _floor_bound(base, num_envs, alone)
     for seed in seeds:
         ours = time_to_walk(
             "ppo",
@@ -341,8 +342,9 @@ def bench_peer(
         )  # fmt: skip
         peer = dict(peer, env_alone_steps_per_s=alone)
         rows.append({"seed": seed, "riskloco": ours, "rsl_rl": peer})
-        _print_table(seed, ours, peer)
-    atomic_write_json(Path(out) / "peer.json", {"versions": versions(), "rows": rows})
+        _print_table(seed, ours, peer, bound)
+    record = {"versions": versions(), "floor": bound, "rows": rows}
+    atomic_write_json(Path(out) / "peer.json", record)
     print(f"({versions_line()}; N = {num_envs}; records in {Path(out) / 'peer.json'})")
     return rows
 
@@ -360,7 +362,35 @@ def _check_peer_flags(
         raise ValueError(f"--alone-seconds must be > 0, got {alone_seconds}")
 
 
-def _print_table(seed: int, ours: dict, peer: dict) -> None:
+def _floor_bound(base: Any, num_envs: int, alone: float) -> dict[str, float]:
+    """riskloco's trainer's matrix-product floor (:func:`riskloco.bench.floor.trainer_floor`)
+    at N = num_envs, and the bound on its throughput with the env stepping ``alone``."""
+    from dataclasses import replace
+
+    from riskloco.bench.floor import best_throughput, trainer_floor
+
+    cfg = replace(base, env=replace(base.env, num_envs=num_envs))
+    fl, _ = trainer_floor(cfg)
+    samples = num_envs * cfg.ppo.num_steps
+    best = best_throughput(alone, fl.total_s, samples)
+    best_act = best_throughput(alone, fl.with_activations_s, samples)
+    print(
+        f"riskloco's floor (`riskloco bench floor`): matrix products {fl.total_s:.3f} s per "
+        f"iteration, with the activations {fl.with_activations_s:.3f} s; bound on any trainer of "
+        f"these nets and this update: {best:,.0f} env steps/s ({best / alone:.0%} of the env "
+        f"alone), {best_act:,.0f} ({best_act / alone:.0%}) with the activations"
+    )
+    return {
+        "update_s": fl.update_s,
+        "inference_s": fl.inference_s,
+        "update_act_s": fl.update_act_s,
+        "inference_act_s": fl.inference_act_s,
+        "best_steps_per_s": best,
+        "best_act_steps_per_s": best_act,
+    }
+
+
+def _print_table(seed: int, ours: dict, peer: dict, bound: dict | None = None) -> None:
     print(f"\nseed {seed}:")
     print(
         "| trainer | epochs x minibatches | torch threads (update) | walks after | training env steps/s | env stepping inside training | env stepping alone, apart | training / env alone |"
@@ -375,4 +405,10 @@ def _print_table(seed: int, ours: dict, peer: dict) -> None:
         )
     print(
         f"training throughput riskloco / rsl_rl: {ours['train_steps_per_s'] / peer['train_steps_per_s']:.2f}x"
+        + (
+            ""
+            if bound is None
+            else f" (the floor's bound: {bound['best_steps_per_s'] / peer['train_steps_per_s']:.2f}x,"
+            f" {bound['best_act_steps_per_s'] / peer['train_steps_per_s']:.2f}x with the activations)"
+        )
     )
