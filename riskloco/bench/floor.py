@@ -24,7 +24,7 @@ from __future__ import annotations
 import json
 import os
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -159,11 +159,9 @@ def matmul_floor(
     Raises:
         ValueError: a size below 1, more minibatches than samples, or an unknown activation.
     """
-    from riskloco.rl.networks import _ACTIVATIONS
+    from riskloco.rl.networks import make_activation
 
-    if activation not in _ACTIVATIONS:
-        raise ValueError(f"activation must be one of {sorted(_ACTIVATIONS)}, got {activation!r}")
-    act = _ACTIVATIONS[activation]()
+    make_activation(activation)  # the name is checked first
     sizes = dict(num_envs=num_envs, num_steps=num_steps, num_obs=num_obs,
                  num_critic_obs=num_critic_obs, num_actions=num_actions,
                  critic_outputs=critic_outputs, epochs=epochs, minibatches=minibatches,
@@ -180,6 +178,36 @@ def matmul_floor(
         layer_dims(num_critic_obs, hidden if critic_hidden is None else critic_hidden,
                    critic_outputs),
     ]  # fmt: skip
+    parts = _floor_parts(nets, mb, num_envs, num_steps, epochs * minibatches, activation)
+    counts = sorted({1, os.cpu_count() or 1} if threads is None else set(map(int, threads)))
+    best = _time_parts(parts, counts, repeats)
+    upd_flop = epochs * sum(_flop(net, samples, True) for net in nets)
+    inf_flop = sum(_flop(net, samples, False) for net in nets) + _flop(nets[1], num_envs, False)
+    return MatmulFloor(
+        update_s=best["update"][0],
+        inference_s=best["inference"][0],
+        update_gflop=upd_flop / 1e9,
+        inference_gflop=inf_flop / 1e9,
+        update_threads=best["update"][1],
+        inference_threads=best["inference"][1],
+        update_act_s=best["update_act"][0],
+        inference_act_s=best["inference_act"][0],
+    )
+
+
+def _floor_parts(
+    nets: list[list[tuple[int, int]]],
+    mb: int,
+    num_envs: int,
+    num_steps: int,
+    n_minibatches: int,
+    activation: str,
+) -> dict[str, Callable[[], None]]:
+    """The four timed parts of :func:`matmul_floor` on preallocated tensors: the update's
+    and the inference's matrix products, and the hidden activations of each."""
+    from riskloco.rl.networks import make_activation
+
+    act = make_activation(activation)
     gen = torch.Generator().manual_seed(0)
     upd_fwd = [op for net in nets for op in _forward_ops(net, mb, gen)]
     upd_bwd = [op for net in nets for op in _backward_ops(net, mb, gen)]
@@ -192,7 +220,7 @@ def matmul_floor(
     boot_act = [torch.randn(num_envs, d_out, generator=gen) for _, d_out in nets[1][:-1]]
 
     def update() -> None:
-        for _ in range(epochs * minibatches):
+        for _ in range(n_minibatches):
             for b, x, wt, out in upd_fwd:
                 torch.addmm(b, x, wt, out=out)
             for a, c, out in upd_bwd:
@@ -206,7 +234,7 @@ def matmul_floor(
             torch.addmm(b, x, wt, out=out)
 
     def update_act() -> None:
-        for _ in range(epochs * minibatches):
+        for _ in range(n_minibatches):
             for x, g in upd_act:
                 torch.autograd.grad(act(x), x, g)
 
@@ -218,10 +246,15 @@ def matmul_floor(
         for x in boot_act:
             act(x)
 
+    return {"update": update, "inference": inference, "update_act": update_act,
+            "inference_act": inference_act}  # fmt: skip
+
+
+def _time_parts(
+    parts: dict[str, Callable[[], None]], counts: Sequence[int], repeats: int
+) -> dict[str, tuple[float, int]]:
+    """name -> (fastest seconds, its torch thread count) over ``counts``."""
     before = torch.get_num_threads()
-    counts = sorted({1, os.cpu_count() or 1} if threads is None else set(map(int, threads)))
-    parts = {"update": update, "inference": inference, "update_act": update_act,
-             "inference_act": inference_act}  # fmt: skip
     best = {name: (float("inf"), 1) for name in parts}
     try:
         for n in counts:
@@ -232,18 +265,7 @@ def matmul_floor(
                     best[name] = (t, n)
     finally:
         torch.set_num_threads(before)
-    upd_flop = epochs * sum(_flop(net, samples, True) for net in nets)
-    inf_flop = sum(_flop(net, samples, False) for net in nets) + _flop(nets[1], num_envs, False)
-    return MatmulFloor(
-        update_s=best["update"][0],
-        inference_s=best["inference"][0],
-        update_gflop=upd_flop / 1e9,
-        inference_gflop=inf_flop / 1e9,
-        update_threads=best["update"][1],
-        inference_threads=best["inference"][1],
-        update_act_s=best["update_act"][0],
-        inference_act_s=best["inference_act"][0],
-    )
+    return best
 
 
 def trainer_floor(cfg: TrainConfig, repeats: int = 3) -> tuple[MatmulFloor, tuple[int, int, int]]:

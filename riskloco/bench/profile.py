@@ -1,8 +1,8 @@
 """Where a training iteration's time goes: ``riskloco bench profile``.
 
 Trains PPO on the Go2 env (flat ground) for a few iterations under each of two trainer
-settings, "before" (5 epochs, the update on 1 torch thread: rsl_rl's recipe) and "after"
-(riskloco's defaults), alternating blocks of iterations so a busy machine hurts both alike,
+settings, "before" (5 epochs, the update and the rollout on 1 torch thread: riskloco's
+trainer before issue #20) and "after" (riskloco's defaults), alternating blocks of iterations so a busy machine hurts both alike,
 and prints seconds per iteration:
 
 * rollout: MuJoCo's physics (inside ``mujoco.batch``), the env's torch side around it
@@ -49,6 +49,7 @@ def _split(h: dict[str, float]) -> dict[str, float]:
         "optimizer": opt,
         "total": h["perf/iteration_s"],
         "threads": h.get("perf/update_threads", 1),
+        "rollout_threads": h.get("perf/rollout_threads", 1),
     }
 
 
@@ -60,6 +61,7 @@ def bench_profile(
     before_epochs: int = 5,
     before_update_threads: int = 1,
     seed: int = 0,
+    before_rollout_threads: int = 1,
 ) -> dict[str, dict[str, float]]:
     """Seconds per training iteration, part by part, before and after.
 
@@ -70,16 +72,20 @@ def bench_profile(
         algo: training algorithm.
         before_epochs: epochs of the "before" setting.
         before_update_threads: torch threads of the "before" setting's update.
+        before_rollout_threads: torch threads of the "before" setting's rollout (0: measured,
+            the default's choice).
         seed: training seed.
     """
     from riskloco.doctor import versions_line
-    from riskloco.rl.runner import threads_label
+    from riskloco.rl.runner import rollout_threads_label, threads_label
 
     if iterations < 1 or block < 1 or num_envs < 1:
         raise ValueError(
             f"--iterations, --block and --num-envs must be >= 1, got {iterations}, {block}, {num_envs}"
         )
-    settings = _profile_settings(num_envs, algo, before_epochs, before_update_threads, seed)
+    settings = _profile_settings(
+        num_envs, algo, before_epochs, before_update_threads, seed, before_rollout_threads
+    )
     before, after = settings["before"], settings["after"]
     mean, t0 = _time_settings(settings, iterations, block)
     steps = after.ppo.num_steps * num_envs
@@ -91,8 +97,11 @@ def bench_profile(
     )
     b, a = before, after
     print(
-        f"| part | | before: {b.ppo.num_epochs} epochs, update on {threads_label(b.runner)} thread(s) "
-        f"| after: {a.ppo.num_epochs} epochs, update on {threads_label(a.runner)} thread(s), {mean['after']['threads']:.1f} on average |"
+        f"| part | | before: {b.ppo.num_epochs} epochs, update on {threads_label(b.runner)} thread(s), "
+        f"rollout on {rollout_threads_label(b.runner)} "
+        f"| after: {a.ppo.num_epochs} epochs, update on {threads_label(a.runner)} thread(s), "
+        f"{mean['after']['threads']:.1f} on average, rollout on {rollout_threads_label(a.runner)}, "
+        f"{mean['after']['rollout_threads']:.1f} on average |"
     )
     print("|---|---|---|---|")
     for group, label, key in ROWS:
@@ -104,11 +113,17 @@ def bench_profile(
 
 
 def _profile_settings(
-    num_envs: int, algo: str, before_epochs: int, before_update_threads: int, seed: int
+    num_envs: int,
+    algo: str,
+    before_epochs: int,
+    before_update_threads: int,
+    seed: int,
+    before_rollout_threads: int = 1,
 ) -> dict[str, Any]:
     """The two TrainConfigs, ``{"before": ..., "after": ...}``: "after" the defaults for
     ``algo`` on ``num_envs`` worlds (no progress bar, no TensorBoard), "before" the same with
-    ``before_epochs`` epochs and the update on ``before_update_threads`` threads."""
+    ``before_epochs`` epochs, the update on ``before_update_threads`` threads and the
+    rollout on ``before_rollout_threads``."""
     from riskloco.rl.config import Go2EnvConfig, RunnerConfig, TrainConfig
 
     after = TrainConfig(
@@ -120,7 +135,11 @@ def _profile_settings(
     before = replace(
         after,
         ppo=replace(after.ppo, num_epochs=before_epochs),
-        runner=replace(after.runner, update_threads=before_update_threads),
+        runner=replace(
+            after.runner,
+            update_threads=before_update_threads,
+            num_threads=before_rollout_threads,
+        ),
     )
     return {"before": before, "after": after}
 

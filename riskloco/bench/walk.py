@@ -29,7 +29,7 @@ from riskloco.rl.config import (
     TrainConfig,
     policy_alpha,
 )
-from riskloco.rl.runner import Runner, make_train_env, threads_label
+from riskloco.rl.runner import Runner, make_train_env, rollout_threads_label, threads_label
 from riskloco.studies.core.walk import walk_metrics
 from riskloco.sweep import Trial
 
@@ -148,7 +148,8 @@ def time_to_walk(
         f"time to walk: {name}, N={num_envs}, {cfg.ppo.num_epochs} epochs x "
         f"{cfg.ppo.num_minibatches} minibatches, symmetry {cfg.ppo.symmetry}, "
         f"{'overlapped update' if cfg.ppo.overlap else 'update'} on {update_threads_label(cfg)} torch "
-        f"threads, budget {max_minutes:.0f} min, check every {iters_per_eval} iterations"
+        f"threads, rollout on {rollout_threads_label(cfg.runner, cfg.ppo.overlap)}, "
+        f"budget {max_minutes:.0f} min, check every {iters_per_eval} iterations"
     )
     run = _train_until_walks(
         runner, iters_per_eval, start, max_minutes, check_worlds, check_seconds
@@ -268,7 +269,10 @@ def _walk_result(
         "history": run.history,
         "torch_threads": torch.get_num_threads(),
         "update_threads": update_threads_label(cfg),
+        "rollout_threads": rollout_threads_label(cfg.runner, cfg.ppo.overlap),
         "update_threads_mean": sum(h.get("perf/update_threads", 0) for h in runner.history)
+        / max(len(runner.history), 1),
+        "rollout_threads_mean": sum(h.get("perf/rollout_threads", 0) for h in runner.history)
         / max(len(runner.history), 1),
         "epochs": cfg.ppo.num_epochs,
         "minibatches": cfg.ppo.num_minibatches,

@@ -447,9 +447,12 @@ class RunnerConfig(Checked):
     """checkpoint to resume from: continues the run as it was configured (its config comes from
     the checkpoint; only flags given here override) and writes into the checkpoint's run folder
     unless --runner.run-name is given."""
-    num_threads: Annotated[int, Int(0, 1024)] = 1
-    """torch intra-op threads of the rollout (policy inference; 0 keeps torch's default). 1
-    by default: MuJoCo's own threads step the physics on the cores meanwhile."""
+    num_threads: Annotated[int, Int(0, 1024)] = 0
+    """torch intra-op threads of the rollout (policy inference and the env's torch side;
+    MuJoCo steps on its own threads); 0 (default) measures: 1 thread against every core on
+    the first two rollouts and again every 100, keeping the faster (the rollout's time
+    includes MuJoCo's, which a spinning OpenMP thread slows). With ppo.overlap 0 means 1.
+    Outside the rollout and the update torch runs on this many threads (0: 1)."""
     update_threads: Annotated[int, Int(0, 1024)] = 0
     """torch intra-op threads of the PPO update; 0 (default) measures: 1 thread against every
     core on the first two updates and again every 100, keeping the faster (the cores are

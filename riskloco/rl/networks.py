@@ -9,7 +9,7 @@ from collections.abc import Sequence
 import torch
 from torch import Tensor, nn
 
-__all__ = ["RunningNorm", "mlp", "ActorCritic", "quantile_taus", "gaussian_log_prob"]
+__all__ = ["RunningNorm", "make_activation", "mlp", "ActorCritic", "quantile_taus", "gaussian_log_prob"]
 
 _ACTIVATIONS = {"elu": nn.ELU, "relu": nn.ReLU, "tanh": nn.Tanh, "silu": nn.SiLU}
 _LOG_2PI = math.log(2.0 * math.pi)
@@ -63,14 +63,23 @@ class RunningNorm(nn.Module):
         return x * self.std().to(x.dtype) + self.mean.to(x.dtype)
 
 
+def make_activation(name: str) -> nn.Module:
+    """The hidden layers' activation module ``name`` (elu, relu, tanh, silu).
+
+    Raises:
+        ValueError: an unknown name, listing the allowed ones."""
+    if name not in _ACTIVATIONS:
+        raise ValueError(f"activation must be one of {sorted(_ACTIVATIONS)}, got {name!r}")
+    return _ACTIVATIONS[name]()
+
+
 def mlp(in_dim: int, hidden: Sequence[int], out_dim: int, activation: str = "elu") -> nn.Sequential:
     """in_dim -> hidden... (activation after each) -> out_dim (linear)."""
-    if activation not in _ACTIVATIONS:
-        raise ValueError(f"activation must be one of {sorted(_ACTIVATIONS)}, got {activation!r}")
+    make_activation(activation)  # the name is checked before any layer is built
     layers: list[nn.Module] = []
     d = in_dim
     for h in hidden:
-        layers += [nn.Linear(d, int(h)), _ACTIVATIONS[activation]()]
+        layers += [nn.Linear(d, int(h)), make_activation(activation)]
         d = int(h)
     layers.append(nn.Linear(d, out_dim))
     return nn.Sequential(*layers)

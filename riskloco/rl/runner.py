@@ -192,6 +192,15 @@ def threads_label(rc: Any) -> str:
     return str(n) if n > 0 else f"1 or {update_threads(rc)} (measured)"
 
 
+def rollout_threads_label(rc: Any, overlap: bool = False) -> str:
+    """How the rollout's torch threads are chosen (``rc.num_threads``; with ppo.overlap a
+    measured choice is 1 thread), for a benchmark's header."""
+    n = int(getattr(rc, "num_threads", 1) or 0)
+    if n > 0 or overlap:
+        return str(max(n, 1))
+    return f"1 or {max(1, os.cpu_count() or 1)} (measured)"
+
+
 #: set in a process forked after this module was imported: GNU OpenMP's thread pool does not
 #: survive a fork, and a multi-threaded torch op in the child can hang for good (seen: the
 #: SIGKILL test's forked trainer stopped in its first 2-thread update), so a forked child
@@ -207,15 +216,19 @@ def _mark_forked() -> None:
 os.register_at_fork(after_in_child=_mark_forked)
 
 
-class UpdateThreads:
-    """The update's torch thread count, fixed or measured.
+class ThreadChoice:
+    """The torch thread count of the update (``runner.update_threads``) or of the rollout
+    (``runner.num_threads``), fixed or measured.
 
-    ``update_threads > 0`` fixes it. ``0`` measures: the first two updates run on 1 thread and
-    on every core, the faster count is kept, and every ``reprobe`` updates one update runs on
-    the other count and takes over when it was faster. On an idle machine every core wins
-    (the cores are free while the update runs); on a machine busy with other processes,
-    OpenMP threads wait on each other and one thread can be several times faster, which
-    this catches within one update instead of leaving a fixed guess in place.
+    A count > 0 fixes it. ``0`` measures: the first two calls (updates, or rollouts) run on
+    1 thread and on every core, the faster count is kept, and every ``reprobe`` calls one runs
+    on the other count and takes over when it was faster. On an idle machine every core wins
+    for the update (the cores are free while it runs) and, with OpenMP's idle spin capped
+    (``GOMP_SPINCOUNT``, set by ``import riskloco``), for the rollout too; on a machine busy
+    with other processes, OpenMP threads wait on each other and one thread can be several
+    times faster, which this catches within one call instead of leaving a fixed guess in
+    place. A rollout's time counts MuJoCo's steps too, so a thread that spins on a core the
+    physics needs shows up in it.
     """
 
     def __init__(self, fixed: int, cores: int, reprobe: int = 100):
@@ -305,10 +318,15 @@ class Runner:
 
     def __init__(self, env: Any, cfg: TrainConfig, log_dir: str | Path | None = None):
         self.env, self.cfg = env, cfg
-        if cfg.runner.num_threads > 0:
-            torch.set_num_threads(cfg.runner.num_threads)
-        self._update_threads = UpdateThreads(
+        roll = cfg.runner.num_threads
+        # between rollouts and updates (checks, logging): 1 thread unless fixed
+        torch.set_num_threads(roll if roll > 0 else 1)
+        self._update_threads = ThreadChoice(
             getattr(cfg.runner, "update_threads", 0), update_threads(cfg.runner)
+        )
+        # with ppo.overlap the rollout shares the cores with the update: never measured
+        self._rollout_threads = ThreadChoice(
+            max(roll, 1) if cfg.ppo.overlap else roll, max(1, os.cpu_count() or 1)
         )
         seed_everything(cfg.seed)
         self.env_spec = env_spec_of(env, cfg)
@@ -394,23 +412,27 @@ class Runner:
         clock = time.perf_counter
         t0 = clock()
         t_env = t_act = t_store = 0.0
+        n_roll = self._rollout_threads.next()
         try:
-            for _ in range(self.cfg.ppo.num_steps):
-                ta = clock()
-                actions = algo.act(obs, cobs)
-                t1 = clock()
-                obs, cobs, rew, term, trunc, info = env.step(actions)
-                t2 = clock()
-                self._check_finite(obs, cobs, rew)
-                algo.process_env_step(rew, term, trunc, info)
-                log.process_env_step(info)
-                t_store += clock() - t2
-                t_env += t2 - t1
-                t_act += t1 - ta
-            algo.compute_returns(cobs)
+            with _torch_threads(n_roll):
+                for _ in range(self.cfg.ppo.num_steps):
+                    ta = clock()
+                    actions = algo.act(obs, cobs)
+                    t1 = clock()
+                    obs, cobs, rew, term, trunc, info = env.step(actions)
+                    t2 = clock()
+                    self._check_finite(obs, cobs, rew)
+                    algo.process_env_step(rew, term, trunc, info)
+                    log.process_env_step(info)
+                    t_store += clock() - t2
+                    t_env += t2 - t1
+                    t_act += t1 - ta
+                algo.compute_returns(cobs)
             self._obs, self._cobs = obs, cobs
             t2 = clock()
+            self._rollout_threads.record(n_roll, t2 - t0)
             row = {
+                "perf/rollout_threads": n_roll,
                 "train/mean_step_reward": algo.storage.data.raw_rewards.mean().item(),
                 "perf/physics_s": t_env,
                 "perf/collect_overhead_s": t2 - t0 - t_env,
@@ -689,8 +711,7 @@ def train(cfg: TrainConfig, env_factory: Callable[[TrainConfig], Any] | None = N
     before the env is built or anything is written.
     """
     cfg.validate()
-    if cfg.runner.num_threads > 0:
-        torch.set_num_threads(cfg.runner.num_threads)
+    torch.set_num_threads(cfg.runner.num_threads if cfg.runner.num_threads > 0 else 1)
     run_dir = _resolve_run_dir(cfg)
     if cfg.runner.run_name is None and not cfg.runner.resume:
         cfg = replace(cfg, runner=replace(cfg.runner, run_name=run_dir.name))
