@@ -9,7 +9,14 @@ from collections.abc import Sequence
 import torch
 from torch import Tensor, nn
 
-__all__ = ["RunningNorm", "make_activation", "mlp", "ActorCritic", "quantile_taus", "gaussian_log_prob"]
+__all__ = [
+    "RunningNorm",
+    "make_activation",
+    "mlp",
+    "ActorCritic",
+    "quantile_taus",
+    "gaussian_log_prob",
+]
 
 _ACTIVATIONS = {"elu": nn.ELU, "relu": nn.ReLU, "tanh": nn.Tanh, "silu": nn.SiLU}
 _LOG_2PI = math.log(2.0 * math.pi)
