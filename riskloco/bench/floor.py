@@ -7,14 +7,17 @@ gradients and the input gradients of every linear layer. This benchmark times (b
 bare ``addmm``/``mm`` calls on preallocated tensors of the trainer's shapes (no activation, no
 loss, no optimiser, no allocation), on 1 thread and on every core (the faster counts, as the
 trainer's own thread choice would), and (a) as the env stepped alone under random actions
-(:func:`riskloco.bench.env.env_alone_rate`). Their sum bounds any trainer's iteration from
-below, so
+(:func:`riskloco.bench.env.env_alone_rate`). Apart from them it times the hidden layers'
+activation at torch's own kernels (forward, and backward in the update) on the same shapes,
+which every eager-PyTorch trainer of these nets adds. Their sum bounds any trainer's
+iteration from below, so
 
     best throughput = N T / (N T / env_alone + floor_s)
 
 is an upper bound on the training throughput of *any* implementation of this update (these
-nets, epochs and minibatches) on this machine; divided by env_alone it bounds the share of the
-env stepping alone that training can keep. Given a peer's measured share of its env stepping
+nets, epochs and minibatches) on this machine, and with the activations added, of any eager
+PyTorch one; divided by env_alone it bounds the share of the env stepping alone that training
+can keep. Given a peer's measured share of its env stepping
 alone (``--peer-json``: a ``riskloco bench peer`` record, where both were measured in one
 session), it also bounds the throughput ratio to that peer.
 """

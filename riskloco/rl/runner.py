@@ -33,6 +33,7 @@ another folder is a branch that records its parent.
 
 from __future__ import annotations
 
+import collections
 import contextlib
 import os
 import random
@@ -220,45 +221,51 @@ class ThreadChoice:
     """The torch thread count of the update (``runner.update_threads``) or of the rollout
     (``runner.num_threads``), fixed or measured.
 
-    A count > 0 fixes it. ``0`` measures: the first two calls (updates, or rollouts) run on
-    1 thread and on every core, the faster count is kept, and every ``reprobe`` calls one runs
-    on the other count and takes over when it was faster. On an idle machine every core wins
-    for the update (the cores are free while it runs) and, with OpenMP's idle spin capped
-    (``GOMP_SPINCOUNT``, set by ``import riskloco``), for the rollout too; on a machine busy
-    with other processes, OpenMP threads wait on each other and one thread can be several
-    times faster, which this catches within one call instead of leaving a fixed guess in
-    place. A rollout's time counts MuJoCo's steps too, so a thread that spins on a core the
-    physics needs shows up in it.
+    A count > 0 fixes it. ``0`` measures: after ``skip`` unmeasured calls (warm-up), the next
+    ``2 probes`` calls (updates, or rollouts) alternate 1 thread and every core, the count
+    with the lower mean time is kept, and every ``reprobe`` calls one runs on the other count,
+    whose mean over its last ``probes`` calls takes over when it is lower. On an idle machine
+    every core wins for the update (the cores are free while it runs, about 2x) and, with
+    OpenMP's idle spin capped (``GOMP_SPINCOUNT``, set by ``import riskloco``), for the
+    rollout by a few percent, which one noisy rollout each cannot tell (hence its probes > 1);
+    on a machine busy with other processes, OpenMP threads wait on each other and one thread
+    can be several times faster, which this catches instead of leaving a fixed guess in place.
+    A rollout's time counts MuJoCo's steps too, so a thread that spins on a core the physics
+    needs shows up in it.
     """
 
-    def __init__(self, fixed: int, cores: int, reprobe: int = 100):
+    def __init__(self, fixed: int, cores: int, reprobe: int = 100, probes: int = 1, skip: int = 0):
         self.fixed = int(fixed)
         self.options = (1, max(1, int(cores)))
         self.reprobe = int(reprobe)
+        self.probes, self.skip = max(1, int(probes)), max(0, int(skip))
         self.best = self.options[-1] if self.fixed <= 0 else self.fixed
-        self.seconds: dict[int, float] = {}
+        self.seconds: dict[int, collections.deque[float]] = {}
         self._n = 0
 
     def next(self) -> int:
-        """The thread count for the coming update (1 in a forked child: see ``_FORKED``)."""
+        """The thread count for the coming call (1 in a forked child: see ``_FORKED``)."""
         if _FORKED and (self.fixed <= 0 or self.fixed > 1):
             return 1
         if self.fixed > 0 or self.options[0] == self.options[1]:
             return self.best
-        if self._n < 2:
-            return self.options[self._n]
+        k = self._n - self.skip
+        if k < 0:
+            return self.options[0]
+        if k < 2 * self.probes:
+            return self.options[k % 2]
         if self._n % self.reprobe == 0:
             return self.options[0] if self.best == self.options[1] else self.options[1]
         return self.best
 
     def record(self, threads: int, seconds: float) -> None:
-        """The update just run on ``threads`` took ``seconds``."""
-        self._n += 1
-        if self.fixed > 0:
+        """The call just run on ``threads`` took ``seconds``."""
+        n, self._n = self._n, self._n + 1
+        if self.fixed > 0 or n < self.skip:
             return
-        self.seconds[threads] = seconds
+        self.seconds.setdefault(threads, collections.deque(maxlen=self.probes)).append(seconds)
         if len(self.seconds) == 2:
-            self.best = min(self.seconds, key=self.seconds.__getitem__)
+            self.best = min(self.seconds, key=lambda t: sum(self.seconds[t]) / len(self.seconds[t]))
 
 
 @contextlib.contextmanager
@@ -326,7 +333,10 @@ class Runner:
         )
         # with ppo.overlap the rollout shares the cores with the update: never measured
         self._rollout_threads = ThreadChoice(
-            max(roll, 1) if cfg.ppo.overlap else roll, max(1, os.cpu_count() or 1)
+            max(roll, 1) if cfg.ppo.overlap else roll,
+            max(1, os.cpu_count() or 1),
+            probes=3,
+            skip=1,
         )
         seed_everything(cfg.seed)
         self.env_spec = env_spec_of(env, cfg)

@@ -36,6 +36,24 @@ def test_measured_choice_keeps_the_faster_and_reprobes():
     assert u.best == 2 and u.next() == 2
 
 
+def test_probes_decide_on_the_mean_not_one_noisy_call():
+    """The rollout's choice (probes = 3 after one warm-up call): every core is 3% faster on
+    average, but its first probe is the slowest call of all; one probe each would keep 1."""
+    u = ThreadChoice(fixed=0, cores=2, reprobe=100, probes=3, skip=1)
+    times = {1: iter([9.0, 1.00, 1.00, 1.00]), 2: iter([1.05, 0.92, 0.94])}
+    seen = []
+    for _ in range(7):
+        n = u.next()
+        seen.append(n)
+        u.record(n, next(times[n]))
+    assert seen == [1, 1, 2, 1, 2, 1, 2]  # the warm-up call (9 s) is not counted
+    assert u.best == 2 and u.next() == 2
+    one = ThreadChoice(fixed=0, cores=2)  # the update's: one probe each
+    one.record(one.next(), 1.00)
+    one.record(one.next(), 1.05)
+    assert one.best == 1
+
+
 def test_one_core_has_nothing_to_measure():
     u = ThreadChoice(fixed=0, cores=1)
     assert {u.next() for _ in range(3)} == {1}
@@ -101,12 +119,12 @@ def _rollout_threads_seen(runner_kw, ppo=None, iters=4):
 
 
 def test_measured_rollout_runs_on_one_thread_then_every_core(monkeypatch):
-    """runner.num_threads = 0 (the default): the first rollout on 1 thread, the second on
-    every core, each step of a rollout on its count, which the row logs; outside the
-    rollout (and the update) torch is back on 1 thread."""
+    """runner.num_threads = 0 (the default): a warm-up rollout on 1 thread, then three on 1
+    and three on every core, alternating; each step of a rollout runs on its count, which the
+    row logs; outside the rollout (and the update) torch is back on 1 thread."""
     monkeypatch.setattr(runner_mod.os, "cpu_count", lambda: 2)
-    per_rollout, logged, outside = _rollout_threads_seen({"num_threads": 0})
-    assert per_rollout[:2] == [{1}, {2}]
+    per_rollout, logged, outside = _rollout_threads_seen({"num_threads": 0}, iters=8)
+    assert per_rollout[:7] == [{1}, {1}, {2}, {1}, {2}, {1}, {2}]
     assert all(len(s) == 1 for s in per_rollout)
     assert logged == [next(iter(s)) for s in per_rollout]
     assert set(outside) == {1}
