@@ -43,7 +43,7 @@ def _fake_rollout(alg, T: int, N: int, n_obs: int, A: int, K: int, gen: torch.Ge
     return ro
 
 
-def _build(hidden, epochs, N, algo="ppo", T=24, n_obs=48, A=12):
+def _build(hidden, epochs, N, algo="ppo", T=24, n_obs=48, A=12, warm=True):
     cfg = TrainConfig(
         algo=algo,
         env=TinyEnvConfig(num_envs=N),
@@ -53,9 +53,25 @@ def _build(hidden, epochs, N, algo="ppo", T=24, n_obs=48, A=12):
     torch.manual_seed(0)
     alg = make_algorithm(cfg, n_obs, n_obs, A, N)
     ro = _fake_rollout(alg, T, N, n_obs, A, alg.critic_outputs, torch.Generator().manual_seed(0))
-    alg.compute_advantages()
-    alg.update(0)  # warm-up
+    if warm:
+        alg.compute_advantages()
+        alg.update(0)  # warm-up
     return alg, ro
+
+
+def _compiled(grid, algo: str) -> tuple[list, list[float]]:
+    """Each grid point built again with its loss compiled (``torch.compile``, static shapes),
+    and the seconds of its first update, which includes the compilation."""
+    runs, secs = [], []
+    for h, e, n in grid:
+        alg, ro = _build(h, e, n, algo, warm=False)
+        alg.loss_fn = torch.compile(alg.loss_fn, dynamic=False)
+        alg.compute_advantages()
+        t0 = time.perf_counter()
+        alg.update(0)  # compiles
+        secs.append(time.perf_counter() - t0)
+        runs.append((alg, ro))
+    return runs, secs
 
 
 def bench_update(
@@ -65,6 +81,7 @@ def bench_update(
     sizes: Sequence[int] = (1024, 2048),
     hidden: Sequence[int] = (128, 256),
     epochs: Sequence[int] = (5, 3),
+    compile: bool = False,
 ) -> list[tuple[tuple[int, ...], int, int, float]]:
     """Seconds per PPO update on synthetic Go2-sized rollouts (T = 24, obs 48, actions 12).
 
@@ -75,6 +92,8 @@ def bench_update(
         sizes: env counts N.
         hidden: widths W of the [W, W, W] networks.
         epochs: epoch counts.
+        compile: also time each point with the loss (forward and backward) compiled by
+            ``torch.compile``, side by side, and print the compile time (the first update).
 
     Returns:
         (hidden dims, epochs, N, seconds per update) per point.
@@ -92,14 +111,21 @@ def bench_update(
     )
     grid = [((w, w, w), e, n) for n in sizes for w in hidden for e in epochs]
     built = [_build(h, e, n, algo) for h, e, n in grid]
-    best = [float("inf")] * len(grid)
+    compiled, compile_s = ([], []) if not compile else _compiled(grid, algo)
+    runs = built + compiled
+    best = [float("inf")] * len(runs)
     for rep in range(repeats):  # interleaved, min over repeats: robust to shared cores
-        for i, (alg, _ro) in enumerate(built):
+        for i, (alg, _ro) in enumerate(runs):
             alg.compute_advantages()
             t0 = time.perf_counter()
             alg.update(rep + 1)
             best[i] = min(best[i], time.perf_counter() - t0)
-    print(f"{'hidden':>16} {'epochs':>6} {'N':>5} {'update s/iter':>14} {'ms per 1k steps':>16}")
-    for (h, e, n), t in zip(grid, best):
-        print(f"{str(list(h)):>16} {e:>6} {n:>5} {t:>14.3f} {1000 * t / (24 * n / 1000):>16.1f}")
+    head = f"{'hidden':>16} {'epochs':>6} {'N':>5} {'update s/iter':>14} {'ms per 1k steps':>16}"
+    print(head + (f" {'compiled s/iter':>15} {'speed-up':>8} {'compile s':>9}" if compile else ""))
+    for k, ((h, e, n), t) in enumerate(zip(grid, best)):
+        line = f"{str(list(h)):>16} {e:>6} {n:>5} {t:>14.3f} {1000 * t / (24 * n / 1000):>16.1f}"
+        if compile:
+            tc = best[len(grid) + k]
+            line += f" {tc:>15.3f} {t / tc:>7.2f}x {compile_s[k]:>9.1f}"
+        print(line)
     return [(h, e, n, t) for (h, e, n), t in zip(grid, best)]

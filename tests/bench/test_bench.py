@@ -37,6 +37,29 @@ def test_bench_update(capsys):
     assert "update s/iter" in capsys.readouterr().out
 
 
+def test_bench_update_compile_times_the_compiled_loss_beside_the_eager(capsys, monkeypatch):
+    """--compile builds each point again with ``torch.compile`` of the algorithm's loss, which
+    every minibatch of the update then calls (torch.compile replaced here by a wrapper that
+    counts calls, so the plumbing is checked without a C++ compiler)."""
+    import torch
+
+    wrapped: list[int] = []
+
+    def fake_compile(fn, dynamic=None):
+        def counted(*a, **k):
+            wrapped.append(1)
+            return fn(*a, **k)
+
+        return counted
+
+    monkeypatch.setattr(torch, "compile", fake_compile)
+    load("update")(repeats=2, sizes=(16,), hidden=(8,), epochs=(2,), compile=True)
+    out = capsys.readouterr().out
+    assert "compiled s/iter" in out and "compile s" in out
+    # 2 epochs x 4 minibatches per update: the compile-time update and the 2 timed ones
+    assert len(wrapped) == 3 * 2 * 4
+
+
 def test_bench_bandit(capsys):
     code = main(
         ["bench", "bandit", "--trials", "3", "--horizons", "20", "40", "--worlds", "4"]

@@ -155,6 +155,9 @@ class PPO:
         self._ret: Tensor | None = None
         #: (obs, critic obs, action) mirrors when ppo.symmetry = "augment" (set_mirrors)
         self.mirrors: tuple[Mirror, Mirror, Mirror] | None = None
+        #: the loss each minibatch calls, ``(model, minibatch, spec) -> (loss, terms)``; a
+        #: benchmark may swap in a compiled copy (``riskloco bench update --compile``)
+        self.loss_fn = ppo_loss
 
     def init_algorithm_state(self) -> None:
         """Set up the variant's own state (called before the networks are built)."""
@@ -476,7 +479,7 @@ class PPO:
             for i in range(cfg.num_minibatches):
                 t0 = clock()
                 mb = batch.select(perm[i * mb_size : (i + 1) * mb_size])
-                loss, terms = ppo_loss(self.model, mb, spec)
+                loss, terms = self.loss_fn(self.model, mb, spec)
                 t1 = clock()
                 if not torch.isfinite(loss):
                     lag = None if terms.lagrangian is None else terms.lagrangian.item()
