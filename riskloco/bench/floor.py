@@ -76,6 +76,14 @@ class MatmulFloor:
     def with_activations_s(self) -> float:
         return self.total_s + self.update_act_s + self.inference_act_s
 
+    def bounds(self, env_alone: float, samples: int) -> tuple[float, float]:
+        """:func:`best_throughput` with the matrix products alone and with the activations
+        added, env steps/s, for an env stepping ``env_alone`` and ``samples`` = N T."""
+        return (
+            best_throughput(env_alone, self.total_s, samples),
+            best_throughput(env_alone, self.with_activations_s, samples),
+        )
+
 
 def layer_dims(n_in: int, hidden: Sequence[int], n_out: int) -> list[tuple[int, int]]:
     """(in, out) of each linear layer of an MLP n_in -> hidden... -> n_out."""
@@ -162,9 +170,6 @@ def matmul_floor(
     Raises:
         ValueError: a size below 1, more minibatches than samples, or an unknown activation.
     """
-    from riskloco.rl.networks import make_activation
-
-    make_activation(activation)  # the name is checked first
     sizes = dict(num_envs=num_envs, num_steps=num_steps, num_obs=num_obs,
                  num_critic_obs=num_critic_obs, num_actions=num_actions,
                  critic_outputs=critic_outputs, epochs=epochs, minibatches=minibatches,
@@ -382,11 +387,12 @@ def bench_floor(
     print(f"targets: {target_share:.0%} of the env alone leaves the trainer {budget_share:.3f} s "
           f"per iteration" + ("" if rsl_share is None else
           f"; {target_ratio:g}x rsl_rl leaves it {out['budget_ratio_s']:.3f} s"))  # fmt: skip
-    for key, label, floor_s in (
-        ("best", "matrix products alone", fl.total_s),
-        ("best_act", f"matrix products + {pol.activation}", fl.with_activations_s),
+    for key, label, floor_s, best in zip(
+        ("best", "best_act"),
+        ("matrix products alone", f"matrix products + {pol.activation}"),
+        (fl.total_s, fl.with_activations_s),
+        fl.bounds(alone, samples),
     ):
-        best = best_throughput(alone, floor_s, samples)
         out[f"{key}_steps_per_s"], out[f"{key}_share"] = best, best / alone
         line = (f"bound, {label} ({floor_s:.3f} s): {best:,.0f} env steps/s = "
                 f"{best / alone:.0%} of the env alone")  # fmt: skip

@@ -367,13 +367,11 @@ def _floor_bound(base: Any, num_envs: int, alone: float) -> dict[str, float]:
     at N = num_envs, and the bound on its throughput with the env stepping ``alone``."""
     from dataclasses import replace
 
-    from riskloco.bench.floor import best_throughput, trainer_floor
+    from riskloco.bench.floor import trainer_floor
 
     cfg = replace(base, env=replace(base.env, num_envs=num_envs))
     fl, _ = trainer_floor(cfg)
-    samples = num_envs * cfg.ppo.num_steps
-    best = best_throughput(alone, fl.total_s, samples)
-    best_act = best_throughput(alone, fl.with_activations_s, samples)
+    best, best_act = fl.bounds(alone, num_envs * cfg.ppo.num_steps)
     print(
         f"riskloco's floor (`riskloco bench floor`): matrix products {fl.total_s:.3f} s per "
         f"iteration, with the activations {fl.with_activations_s:.3f} s; bound on any trainer of "

@@ -164,7 +164,7 @@ def update_threads_label(cfg: TrainConfig) -> str:
     """The update's torch threads as the tables print them: with ppo.overlap the update runs
     beside the rollout on the rollout's threads (``runner.num_threads``)."""
     if cfg.ppo.overlap:
-        return str(cfg.runner.num_threads or torch.get_num_threads())
+        return rollout_threads_label(cfg.runner, overlap=True)
     return threads_label(cfg.runner)
 
 

@@ -449,9 +449,10 @@ class RunnerConfig(Checked):
     unless --runner.run-name is given."""
     num_threads: Annotated[int, Int(0, 1024)] = 0
     """torch intra-op threads of the rollout (policy inference and the env's torch side;
-    MuJoCo steps on its own threads); 0 (default) measures: 1 thread against every core on
-    the first two rollouts and again every 100, keeping the faster (the rollout's time
-    includes MuJoCo's, which a spinning OpenMP thread slows). With ppo.overlap 0 means 1.
+    MuJoCo steps on its own threads); 0 (default) measures: after a warm-up rollout, 3 on 1
+    thread alternate with 3 on every core, the lower mean is kept, and every 100th rollout
+    the other count is tried again (the rollout's time includes MuJoCo's, which a spinning
+    OpenMP thread slows). With ppo.overlap 0 means 1.
     Outside the rollout and the update torch runs on this many threads (0: 1)."""
     update_threads: Annotated[int, Int(0, 1024)] = 0
     """torch intra-op threads of the PPO update; 0 (default) measures: 1 thread against every

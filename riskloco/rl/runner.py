@@ -180,11 +180,24 @@ def run_folder_lock(run_dir: Path) -> Iterator[None]:
         lock.__exit__(None, None, None)
 
 
+def _cores() -> int:
+    """Every core: the most threads a measured choice tries."""
+    return max(1, os.cpu_count() or 1)
+
+
 def update_threads(rc: Any) -> int:
     """torch threads of the PPO update when fixed (``rc.update_threads`` > 0), or the most the
     automatic choice tries (every core) when it is 0."""
     n = int(getattr(rc, "update_threads", 0) or 0)
-    return n if n > 0 else max(1, os.cpu_count() or 1)
+    return n if n > 0 else _cores()
+
+
+def rollout_threads(rc: Any, overlap: bool = False) -> int:
+    """The rollout's torch threads when fixed (``rc.num_threads`` > 0), 0 when measured; with
+    ppo.overlap the rollout shares the cores with the update and is never measured (0 means
+    1)."""
+    n = int(getattr(rc, "num_threads", 1) or 0)
+    return max(n, 1) if overlap else n
 
 
 def threads_label(rc: Any) -> str:
@@ -196,10 +209,8 @@ def threads_label(rc: Any) -> str:
 def rollout_threads_label(rc: Any, overlap: bool = False) -> str:
     """How the rollout's torch threads are chosen (``rc.num_threads``; with ppo.overlap a
     measured choice is 1 thread), for a benchmark's header."""
-    n = int(getattr(rc, "num_threads", 1) or 0)
-    if n > 0 or overlap:
-        return str(max(n, 1))
-    return f"1 or {max(1, os.cpu_count() or 1)} (measured)"
+    n = rollout_threads(rc, overlap)
+    return str(n) if n > 0 else f"1 or {_cores()} (measured)"
 
 
 #: set in a process forked after this module was imported: GNU OpenMP's thread pool does not
@@ -325,18 +336,13 @@ class Runner:
 
     def __init__(self, env: Any, cfg: TrainConfig, log_dir: str | Path | None = None):
         self.env, self.cfg = env, cfg
-        roll = cfg.runner.num_threads
         # between rollouts and updates (checks, logging): 1 thread unless fixed
-        torch.set_num_threads(roll if roll > 0 else 1)
+        torch.set_num_threads(max(cfg.runner.num_threads, 1))
         self._update_threads = ThreadChoice(
             getattr(cfg.runner, "update_threads", 0), update_threads(cfg.runner)
         )
-        # with ppo.overlap the rollout shares the cores with the update: never measured
         self._rollout_threads = ThreadChoice(
-            max(roll, 1) if cfg.ppo.overlap else roll,
-            max(1, os.cpu_count() or 1),
-            probes=3,
-            skip=1,
+            rollout_threads(cfg.runner, cfg.ppo.overlap), _cores(), probes=3, skip=1
         )
         seed_everything(cfg.seed)
         self.env_spec = env_spec_of(env, cfg)
@@ -721,7 +727,7 @@ def train(cfg: TrainConfig, env_factory: Callable[[TrainConfig], Any] | None = N
     before the env is built or anything is written.
     """
     cfg.validate()
-    torch.set_num_threads(cfg.runner.num_threads if cfg.runner.num_threads > 0 else 1)
+    torch.set_num_threads(max(cfg.runner.num_threads, 1))
     run_dir = _resolve_run_dir(cfg)
     if cfg.runner.run_name is None and not cfg.runner.resume:
         cfg = replace(cfg, runner=replace(cfg.runner, run_name=run_dir.name))
