@@ -185,12 +185,20 @@ class PerturbationConfig(Checked):
     """Brownian bias: it restarts from 0 every this many seconds."""
     # delay: joint commands applied ``action_delay_s`` late (exact to the physics step).
     action_delay_s: Annotated[float, Real(0.0, 1.0)] = 0.0
-    """joint commands applied this late (s, exact to the physics step)."""
+    """joint commands applied this late (s, exact to the physics step); with
+    ``action_delay_max_s`` the lower end of a per-episode range."""
+    action_delay_max_s: Annotated[float | None, Maybe(Real(0.0, 1.0))] = None
+    """each world's delay drawn at every episode reset in [action_delay_s, this] (s, whole
+    physics steps, uniform over them; None: every world delayed by action_delay_s)."""
     # push: a random xy base velocity U(-push_velocity, push_velocity) per axis, added to
     # MuJoCo's qvel first at a time U(push_first_s) into each episode (so every evaluation
     # episode longer than push_first_s[1] meets one), then every push_interval_s.
     push_interval_s: Annotated[float, Real(0.0, 1e6)] = 0.0
-    """seconds between pushes after the first (0: no pushes)."""
+    """seconds between pushes after the first (0: no pushes); with ``push_interval_max_s``
+    the lower end of a range."""
+    push_interval_max_s: Annotated[float | None, Maybe(Real(0.0, 1e6))] = None
+    """each interval after a push drawn in [push_interval_s, this] (s, whole control steps;
+    None: every push_interval_s)."""
     push_velocity: Annotated[float, Real(0.0, 10.0)] = 0.0
     """push: xy base velocity U(-v, v) per axis added to MuJoCo's qvel (m/s)."""
     push_first_s: Annotated[tuple[float, float], Pair(Real(0.0, 1e6))] = (0.25, 1.75)
@@ -230,6 +238,23 @@ class PerturbationConfig(Checked):
     ] = None
     """the feet's sliding friction drawn per world (None: off)."""
 
+    def cross_checks(self, flag) -> None:
+        """A range's upper end is not below its lower end (``flag(name)`` names a field)."""
+        for lo, hi in (
+            ("action_delay_s", "action_delay_max_s"),
+            ("push_interval_s", "push_interval_max_s"),
+        ):
+            top = getattr(self, hi)
+            if top is not None and top < getattr(self, lo):
+                raise ValueError(
+                    f"{flag(hi)} must be at least {flag(lo)} ({getattr(self, lo)}), got {top}"
+                )
+        if self.push_interval_max_s is not None and self.push_interval_s <= 0:
+            raise ValueError(
+                f"{flag('push_interval_max_s')} needs {flag('push_interval_s')} > 0 (the "
+                f"shortest interval), got {self.push_interval_s}"
+            )
+
 
 #: Training-time perturbations a policy can learn to prevent (docs/risk.md,
 #: 'Training under perturbations'), on top of the paper's randomisation. Each is strictly
@@ -245,6 +270,26 @@ TRAINING_PERTURBATIONS = PerturbationConfig(
     push_velocity=0.5,
     push_first_s=(1.0, 4.0),
     action_delay_s=0.02,
+    friction_range=(0.5, 1.0),
+)
+
+#: The training distribution of the alpha-conditioned study (issue 31, docs/risk.md), made
+#: to hold the nominal world, which TRAINING_PERTURBATIONS leaves out (its fixed 20 ms delay
+#: is in no evaluation world but the delay one): on top of the paper's randomisation, each
+#: episode's joint commands are delayed by a whole number of physics steps drawn uniformly
+#: in [0, 0.03] s (0 ms, the nominal worlds' delay, included; the delay world: 0.05 s); pushes
+#: of U(-0.75, 0.75) m/s per axis, the first 1-8 s into an episode (never in the spawn's first
+#: second), then every U(3, 8) s (the push world: U(-1, 1) every 5 s, the first at 0.25-1.75
+#: s); the sliding friction of every geom drawn per world in [0.5, 1.0] (the friction world:
+#: [0.3, 0.7]; nominal 0.8 at the feet). ``--env.scenario robust`` or ``study risk
+#: --train-dists robust``.
+ROBUST_TRAINING_PERTURBATIONS = PerturbationConfig(
+    action_delay_s=0.0,
+    action_delay_max_s=0.03,
+    push_interval_s=3.0,
+    push_interval_max_s=8.0,
+    push_velocity=0.75,
+    push_first_s=(1.0, 8.0),
     friction_range=(0.5, 1.0),
 )
 
@@ -332,6 +377,7 @@ __all__ = [
     "PerturbationConfig",
     "REWARD_TERM_NAMES",
     "RandomizationConfig",
+    "ROBUST_TRAINING_PERTURBATIONS",
     "RewardsConfig",
     "SceneConfig",
     "TRAINING_PERTURBATIONS",

@@ -134,20 +134,43 @@ class ObservationJitter(ObsTransform):
 
 
 class ActionDelay:
-    """Delays joint targets by ``delay_substeps`` physics steps (exact, not rounded to the
-    control period): returns per-substep targets ``[N, decimation, 12]`` from a queue.
+    """Delays joint targets by a whole number of physics steps per world (exact, not rounded
+    to the control period): returns per-substep targets ``[N, decimation, 12]`` from a queue.
 
-    At reset, the queue of the reset worlds is filled with the new episode's first target.
+    ``delay_substeps`` fixes every world's delay; with ``max_delay_substeps`` (and ``gen``)
+    each world's delay is drawn uniformly in [delay_substeps, max_delay_substeps] at each of
+    its resets (``delays[N]``). At reset, the queue of the reset worlds is filled with the new
+    episode's first target.
     """
 
-    def __init__(self, num_envs: int, num_joints: int, delay_substeps: int, decimation: int):
-        self.delay, self.decimation = delay_substeps, decimation
-        # queue of per-substep targets, oldest first; length delay + decimation
-        self.queue = torch.zeros(num_envs, delay_substeps + decimation, num_joints)
+    def __init__(
+        self,
+        num_envs: int,
+        num_joints: int,
+        delay_substeps: int,
+        decimation: int,
+        max_delay_substeps: int | None = None,
+        gen: torch.Generator | None = None,
+    ):
+        top = delay_substeps if max_delay_substeps is None else max_delay_substeps
+        if top < delay_substeps:
+            raise ValueError(f"max_delay_substeps {top} is below delay_substeps {delay_substeps}")
+        if top > delay_substeps and gen is None:
+            raise ValueError("a delay range needs a generator to draw each world's delay")
+        self.low, self.delay, self.decimation, self.gen = delay_substeps, top, decimation, gen
+        # queue of per-substep targets, oldest first; length max delay + decimation
+        self.queue = torch.zeros(num_envs, top + decimation, num_joints)
         self.needs_fill = torch.ones(num_envs, dtype=torch.bool)
+        self.delays = torch.full((num_envs,), top, dtype=torch.long)
+        """[N] each world's delay in physics steps (its episode's draw)."""
+        self._rows = torch.arange(num_envs)[:, None]
+        self._sub = torch.arange(decimation)[None, :]
 
     def reset(self, ids: torch.Tensor) -> None:
         self.needs_fill[ids] = True
+        if self.delay > self.low:
+            n = ids.numel()
+            self.delays[ids] = torch.randint(self.low, self.delay + 1, (n,), generator=self.gen)
 
     def __call__(self, targets: torch.Tensor) -> torch.Tensor:
         fill = self.needs_fill
@@ -157,7 +180,10 @@ class ActionDelay:
         d = self.decimation
         new = targets.unsqueeze(1).expand(-1, d, -1)
         self.queue = torch.cat([self.queue[:, d:], new], dim=1)
-        return self.queue[:, :d].clone()
+        if self.delay == self.low:
+            return self.queue[:, :d].clone()
+        # world i's substep j applies the target of (j - delays[i]) substeps ago
+        return self.queue[self._rows, (self.delay - self.delays)[:, None] + self._sub]
 
 
 def build_obs_transforms(

@@ -14,7 +14,11 @@ from __future__ import annotations
 from collections.abc import Callable
 from dataclasses import replace
 
-from riskloco.envs.config import PerturbationConfig, VelocityEnvConfig
+from riskloco.envs.config import (
+    ROBUST_TRAINING_PERTURBATIONS,
+    PerturbationConfig,
+    VelocityEnvConfig,
+)
 from riskloco.sim import SceneConfig
 
 
@@ -101,6 +105,23 @@ def foot_friction(cfg: VelocityEnvConfig) -> VelocityEnvConfig:
     return _perturb(cfg, foot_friction_range=(0.4, 1.2))
 
 
+def robust(cfg: VelocityEnvConfig) -> VelocityEnvConfig:
+    """Training distribution 'robust' (not an evaluation world): per-episode command delay
+    U{0..30 ms}, pushes U(-0.75, 0.75) m/s every U(3, 8) s (never in the first second),
+    friction U[0.5, 1.0] per world; it holds the nominal world (ROBUST_TRAINING_PERTURBATIONS)."""
+    r = ROBUST_TRAINING_PERTURBATIONS
+    return _perturb(
+        cfg,
+        action_delay_s=r.action_delay_s,
+        action_delay_max_s=r.action_delay_max_s,
+        push_interval_s=r.push_interval_s,
+        push_interval_max_s=r.push_interval_max_s,
+        push_velocity=r.push_velocity,
+        push_first_s=r.push_first_s,
+        friction_range=r.friction_range,
+    )
+
+
 def flat_scene(cfg: VelocityEnvConfig) -> VelocityEnvConfig:
     """Hardware study 'flat': flat ground, no disturbance."""
     return cfg
@@ -130,6 +151,7 @@ SCENARIOS: dict[str, Callable[[VelocityEnvConfig], VelocityEnvConfig]] = {
     "mass": mass,
     "motor": motor,
     "foot_friction": foot_friction,
+    "robust": robust,
     "flat": flat_scene,
     "ramp": ramp_scene,
     "grass": grass_scene,

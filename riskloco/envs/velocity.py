@@ -67,8 +67,13 @@ class VelocityEnv:
         self.kd = torch.full((n, 12), 0.5)
         self.obs_transforms = build_obs_transforms(p, n, self.num_obs, self.gen, self.control_dt)
         delay_sub = int(round(p.action_delay_s / cfg.sim.dt))
+        delay_top = delay_sub
+        if p.action_delay_max_s is not None:
+            delay_top = int(round(p.action_delay_max_s / cfg.sim.dt))
         self.action_delay = (
-            ActionDelay(n, 12, delay_sub, cfg.sim.decimation) if delay_sub > 0 else None
+            ActionDelay(n, 12, delay_sub, cfg.sim.decimation, delay_top, self.gen)
+            if delay_top > 0
+            else None
         )
         self.push_count = 0
         # per-world values the startup events draw (envs/mdp/events.py); None while the event

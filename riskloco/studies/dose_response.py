@@ -156,7 +156,7 @@ CANDIDATES: dict[str, Candidate] = {
     "dppo": Candidate("dppo", doc="DPPO: quantile critic, the CVaR_alpha of it as the value"),
 }
 #: the training distributions (``--train-dists``): 'nominal' is the paper's randomisation
-TRAIN_DISTS: tuple[str, ...] = ("nominal", "perturbed")
+TRAIN_DISTS: tuple[str, ...] = ("nominal", "perturbed", "robust")
 #: the tiny env's stand-in for the training perturbations: a weaker actuator, milder than
 #: the 'weak actuator' evaluation world (x 0.5)
 TINY_TRAINING_STEP = 0.8
@@ -167,14 +167,20 @@ def train_env(env_cfg: Any, dist: str) -> Any:
     'perturbed' adds :data:`riskloco.envs.config.TRAINING_PERTURBATIONS` on the Go2 (their
     own block replaces the config's, all off by default) and scales the tiny env's
     step_size by :data:`TINY_TRAINING_STEP`. Raises ValueError for other envs or dists."""
-    from riskloco.envs.config import TRAINING_PERTURBATIONS, VelocityEnvConfig
+    from riskloco.envs.config import (
+        ROBUST_TRAINING_PERTURBATIONS,
+        TRAINING_PERTURBATIONS,
+        VelocityEnvConfig,
+    )
     from riskloco.rl.config import TinyEnvConfig
 
     if dist == "nominal":
         return env_cfg
-    if dist != "perturbed":
+    if dist not in TRAIN_DISTS:
         raise ValueError(f"unknown training distribution {dist!r}; valid: {', '.join(TRAIN_DISTS)}")
     if isinstance(env_cfg, VelocityEnvConfig):
+        if dist == "robust":
+            return replace(env_cfg, perturbations=ROBUST_TRAINING_PERTURBATIONS)
         return replace(env_cfg, perturbations=TRAINING_PERTURBATIONS)
     if isinstance(env_cfg, TinyEnvConfig):
         return replace(env_cfg, step_size=env_cfg.step_size * TINY_TRAINING_STEP)
@@ -312,7 +318,7 @@ def _spec_mismatch(cfg: Any, spec: RunSpec) -> str | None:
     """What of the candidate, lam_max and training distribution a run's config contradicts
     (None: nothing). The training distribution is read from the perturbations a Go2 run
     trained with (other envs: from the folder name only)."""
-    from riskloco.envs.config import TRAINING_PERTURBATIONS, VelocityEnvConfig
+    from riskloco.envs.config import PerturbationConfig, VelocityEnvConfig
 
     if spec.algo == "cvar-ppo":
         cand = CANDIDATES[spec.candidate]
@@ -328,9 +334,10 @@ def _spec_mismatch(cfg: Any, spec: RunSpec) -> str | None:
             if not same:
                 return f"risk.lagrangian.{k}={got!r}"
     if isinstance(cfg.env, VelocityEnvConfig):
-        perturbed = cfg.env.perturbations == TRAINING_PERTURBATIONS
-        if perturbed != (spec.dist == "perturbed"):
-            return "the training perturbations " + ("on" if perturbed else "off")
+        bare = replace(cfg.env, perturbations=PerturbationConfig())
+        want_env = train_env(bare, spec.dist or "nominal")
+        if cfg.env.perturbations != want_env.perturbations:
+            return f"the training perturbations are not those of {spec.dist or 'nominal'!r}"
     return None
 
 

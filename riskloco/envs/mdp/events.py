@@ -161,6 +161,7 @@ def terms(cfg: VelocityEnvConfig) -> list[EventTerm]:
                 {"velocity": p.push_velocity},
                 interval_s=p.push_interval_s,
                 first_s=tuple(p.push_first_s),
+                interval_max_s=p.push_interval_max_s,
             )
         )
     return out

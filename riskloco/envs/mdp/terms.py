@@ -132,6 +132,8 @@ class EventTerm:
     params: Mapping[str, Any] = field(default_factory=dict)
     interval_s: float = 0.0
     first_s: tuple[float, float] | None = None
+    interval_max_s: float | None = None
+    """intervals drawn in [interval_s, interval_max_s] after each event (None: fixed)."""
 
     def __post_init__(self) -> None:
         if self.mode not in ("startup", "reset", "interval"):
@@ -156,6 +158,11 @@ class EventManager:
         self.intervals = [t for t in terms if t.mode == "interval"]
         self.period = {
             t.name: max(1, int(round(t.interval_s / control_dt))) for t in self.intervals
+        }
+        self.period_max = {
+            t.name: max(self.period[t.name], int(round(t.interval_max_s / control_dt)))
+            for t in self.intervals
+            if t.interval_max_s is not None
         }
         self.first = {
             t.name: tuple(max(1, int(round(s / control_dt))) for s in (t.first_s or (0.0, 0.0)))
@@ -186,7 +193,12 @@ class EventManager:
             ids = torch.nonzero(timer <= 0).squeeze(1)
             if ids.numel() == 0:
                 continue
-            timer[ids] = self.period[t.name]
+            top = self.period_max.get(t.name)
+            if top is None:
+                timer[ids] = self.period[t.name]
+            else:
+                lo = self.period[t.name]
+                timer[ids] = torch.randint(lo, top + 1, (ids.numel(),), generator=env.gen)
             t.func(env, ids, **t.params)
 
 
