@@ -415,13 +415,16 @@ def export(checkpoint: tyro.conf.Positional[str], out: str | None = None) -> Non
     onnxruntime on random inputs.
 
     Args:
-        checkpoint: a checkpoint file (.pt) written by `riskloco train` (any env).
+        checkpoint: a checkpoint file (.pt) written by `riskloco train` (any env); an
+            alpha-conditioned one (alpha-dppo) exports with alpha as a second input.
         out: the .onnx file to write (default: the checkpoint's path with .onnx).
     """
+    from riskloco.rl.checkpoint import split_alpha_spec
     from riskloco.rl.export import export_onnx
 
-    load_checkpoint(checkpoint)
-    target = out or str(Path(checkpoint).with_suffix(".onnx"))
+    path, _ = split_alpha_spec(checkpoint)  # export_onnx refuses an @ALPHA, naming why
+    load_checkpoint(path)
+    target = out or str(Path(path).with_suffix(".onnx"))
     check_output_file(target, "--out", suffixes=(".onnx",))
     check_not_input(target, [checkpoint])
     with output_lock(target, folder=False, label="riskloco export"):

@@ -249,14 +249,21 @@ def load_deploy_policy(
     given). Raises ValueError for a missing file, another suffix, or a policy that does not
     fit the Go2 env (:func:`riskloco.rl.checkpoint.check_policy_fits` with
     :func:`go2_policy_sizes`)."""
-    p = Path(path)
+    from riskloco.rl.checkpoint import split_alpha_spec
+
+    text, alpha = split_alpha_spec(path)
+    p = Path(text)
     if not p.is_file():
         raise ValueError(f"policy file not found: {p}")
     suffix = p.suffix.lower()
     if suffix == ".onnx":
+        if alpha is not None:
+            raise ValueError(
+                f"{path}: @ALPHA binds a .pt checkpoint's risk level, not an ONNX file's"
+            )
         pol, d, name = _load_onnx(p)
     elif suffix == ".pt":
-        pol, d, name = _load_checkpoint(p)
+        pol, d, name = _load_checkpoint(p, alpha)
     else:
         raise ValueError(f"policy must be an .onnx or .pt file, got {p.name!r}")
     if kp is not None:
@@ -286,11 +293,12 @@ def _load_onnx(p: Path) -> tuple[Any, dict[str, float], str]:
     return pol, d, p.stem
 
 
-def _load_checkpoint(p: Path) -> tuple[Any, dict[str, float], str]:
-    """A checkpoint's policy, with the gains, action scale and clip of its training env."""
+def _load_checkpoint(p: Path, alpha: float | None = None) -> tuple[Any, dict[str, float], str]:
+    """A checkpoint's policy (an alpha-conditioned one at ``alpha``), with the gains, action
+    scale and clip of its training env."""
     from riskloco.rl.checkpoint import check_policy_fits, load_policy
 
-    pol = load_policy(p)
+    pol = load_policy(p, alpha)
     check_policy_fits(pol, p, *go2_policy_sizes(), command="deploy")
     ec = pol.env_spec.get("env_config") or {}
     sim = ec.get("sim") or {}

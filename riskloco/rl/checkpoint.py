@@ -20,11 +20,14 @@ from torch import Tensor, nn
 
 from riskloco.io import atomic_torch_save
 from riskloco.rl.config import TrainConfig, config_from_dict
-from riskloco.rl.networks import RunningNorm, mlp
+from riskloco.rl.networks import FiLMMLP, RunningNorm, alpha_feature, mlp
 
 FORMAT = "riskloco-ckpt-v1"
 
 __all__ = [
+    "alpha_conditioned",
+    "expand_alpha_specs",
+    "split_alpha_spec",
     "FORMAT",
     "save_checkpoint",
     "load_checkpoint",
@@ -304,10 +307,58 @@ def obs_extra_of(ckpt: dict[str, Any]) -> int:
     return int(st.get("obs_extra", 0)) if isinstance(st, dict) else 0
 
 
+def alpha_conditioned(ckpt: dict[str, Any]) -> bool:
+    """Whether the checkpoint is one policy for every alpha (alpha-DPPO): a family that takes
+    its risk level where it is used (``CKPT@0.25``)."""
+    st = ckpt.get("algo_state")
+    return bool(st.get("alpha_conditioned", False)) if isinstance(st, dict) else False
+
+
+def split_alpha_spec(spec: str | Path) -> tuple[str, float | None]:
+    """``"run/last.pt@0.25"`` -> ``("run/last.pt", 0.25)``; a spec without ``@ALPHA`` (or a
+    file whose own name holds an '@') -> ``(spec, None)``.
+
+    Raises:
+        ValueError: the text after the last '@' is not one number in (0, 1]."""
+    text = str(spec)
+    head, sep, tail = text.rpartition("@")
+    if not sep or Path(text).exists():
+        return text, None
+    try:
+        alpha = float(tail)
+    except ValueError:
+        raise ValueError(
+            f"{text}: the risk level after '@' must be a number in (0, 1] (e.g. CKPT@0.25; "
+            f"several as CKPT@0.05,0.25,1), got {tail!r}"
+        ) from None
+    if not (0.0 < alpha <= 1.0):
+        raise ValueError(f"{text}: the risk level after '@' must be in (0, 1], got {tail}")
+    return head, alpha
+
+
+def expand_alpha_specs(items: list[Any]) -> list[Any]:
+    """Each ``CKPT@a1,a2,...`` becomes ``CKPT@a1``, ``CKPT@a2``, ... (other items unchanged),
+    so a conditioned checkpoint enters a study as one policy per alpha."""
+    out: list[Any] = []
+    for it in items:
+        text = str(it) if isinstance(it, str | Path) else None
+        if text is None or "@" not in text or Path(text).exists():
+            out.append(it)
+            continue
+        head, _, tail = text.rpartition("@")
+        out.extend(f"{head}@{a.strip()}" for a in tail.split(",") if a.strip())
+    return out
+
+
 def _actor_from(ckpt: dict[str, Any], cfg: TrainConfig) -> nn.Module:
     spec = ckpt["env_spec"]
     n_in = spec["num_obs"] + obs_extra_of(ckpt)
-    actor = mlp(n_in, cfg.policy.hidden_dims, spec["num_actions"], cfg.policy.activation)
+    if alpha_conditioned(ckpt):
+        actor = FiLMMLP(
+            spec["num_obs"], cfg.policy.hidden_dims, spec["num_actions"], cfg.policy.activation
+        )
+    else:
+        actor = mlp(n_in, cfg.policy.hidden_dims, spec["num_actions"], cfg.policy.activation)
     actor_sd = {k[len("actor.") :]: v for k, v in ckpt["model"].items() if k.startswith("actor.")}
     actor.load_state_dict(actor_sd)
     return actor
@@ -411,15 +462,40 @@ class Policy(nn.Module):
         return f"Policy(name={self.name!r}, algo={self.algo!r}, alpha={self.alpha})"
 
 
-def policy_from_checkpoint(ckpt: dict[str, Any]) -> Policy:
+def policy_from_checkpoint(
+    ckpt: dict[str, Any], alpha: float | None = None, source: str = "checkpoint"
+) -> Policy:
+    """The deterministic policy of a checkpoint; a conditioned one (:func:`alpha_conditioned`)
+    at risk level ``alpha``, which it needs, and a plain one refuses an ``alpha``.
+
+    Raises:
+        CheckpointError: an alpha for a plain policy, or none for a conditioned one (naming
+            ``source``)."""
     cfg = config_from_dict(ckpt["config"])
     spec = ckpt["env_spec"]
+    cond = alpha_conditioned(ckpt)
+    if cond and alpha is None:
+        raise CheckpointError(
+            f"{source} is one {ckpt['algo']} policy for every alpha: give its risk level as "
+            f"{source}@ALPHA (e.g. @0.25; several as @0.05,0.25,1)"
+        )
+    if not cond and alpha is not None:
+        raise CheckpointError(
+            f"{source}@{alpha:g}: {source} is a {ckpt['algo']} policy trained at alpha "
+            f"{cfg.alpha:g}; only an alpha-conditioned checkpoint (--algo alpha-dppo) takes @ALPHA"
+        )
     actor = _actor_from(ckpt, cfg)
     n_extra = obs_extra_of(ckpt)
     norm = None
     if ckpt.get("obs_normalizer") is not None:
         norm = RunningNorm(spec["num_obs"] + n_extra)
         norm.load_state_dict(ckpt["obs_normalizer"])
+    if cond:
+        assert alpha is not None
+        floor = float(ckpt["algo_state"].get("alpha_min", 0.05))
+        extra = alpha_feature(alpha, floor).reshape(1)
+        name = f"{ckpt.get('name', '')}@{alpha:g}"
+        return Policy(actor, norm, float(alpha), ckpt["algo"], name, spec, cfg, extra)
     extra = None
     if n_extra:  # capped PPO: the budget at an episode's start, C * obs_scale (0 without a cap)
         st = ckpt["algo_state"]
@@ -448,9 +524,12 @@ def reset_rewards(policy: Any) -> None:
         fn()
 
 
-def load_policy(path: str | Path) -> Policy:
-    """Deployable deterministic policy from a checkpoint file (see :class:`Policy`)."""
-    return policy_from_checkpoint(load_checkpoint(path))
+def load_policy(path: str | Path, alpha: float | None = None) -> Policy:
+    """Deployable deterministic policy from a checkpoint file (see :class:`Policy`); an
+    alpha-conditioned checkpoint at ``alpha`` or at the risk level of a ``PATH@ALPHA`` spec."""
+    if alpha is None:
+        path, alpha = split_alpha_spec(path)
+    return policy_from_checkpoint(load_checkpoint(path), alpha, str(path))
 
 
 # --------------------------------------------------------------------------- payload

@@ -28,6 +28,7 @@ from riskloco.domains import (
     FolderName,
     Int,
     Maybe,
+    Pair,
     Real,
     Text,
     check_tree,
@@ -61,8 +62,8 @@ __all__ = [
     "config_from_dict",
 ]
 
-ALGORITHMS = ("ppo", "cvar-ppo", "cppo", "capped-ppo", "dppo")
-AlgoName = Literal["ppo", "cvar-ppo", "cppo", "capped-ppo", "dppo"]
+ALGORITHMS = ("ppo", "cvar-ppo", "cppo", "capped-ppo", "dppo", "alpha-dppo")
+AlgoName = Literal["ppo", "cvar-ppo", "cppo", "capped-ppo", "dppo", "alpha-dppo"]
 #: the algorithms whose update reads nothing the next rollout writes (--ppo.overlap)
 OVERLAP_ALGORITHMS = ("ppo", "cvar-ppo", "dppo")
 
@@ -429,7 +430,44 @@ class DPPOConfig(Checked):
     sr_lambda: Annotated[float, Real(0.0, 1.0)] = 0.95
     """SR(lambda) mixing probability."""
     kappa: Annotated[float, POSITIVE] = 1.0
-    """quantile-Huber threshold."""
+    """quantile-Huber threshold (in the value normaliser's units)."""
+    loss: Literal["huber", "l1"] = "huber"
+    """the critic's loss: quantile-Huber with kappa, or the quantile L1 loss (no kappa)."""
+
+
+@dataclass(frozen=True)
+class AlphaDPPOConfig(Checked):
+    """alpha-DPPO: one policy pi(a | s, alpha) and one quantile critic Z(s, alpha) for every
+    risk level (docs/risk.md, 'One policy for every alpha')."""
+
+    sampling: Literal["log_uniform", "fixed"] = "log_uniform"
+    """each env's alpha: log_uniform (drawn at each reset, alpha = 1 with probability
+    p_neutral, else log-uniform on [alpha_min, 1]) or fixed (every env at --risk.alpha, the
+    nets unconditioned: DPPO with this block's critic settings)."""
+    alpha_min: Annotated[float, Real(0.001, 1.0, hi_open=True)] = 0.05
+    """the lowest risk level drawn (and the floor of the nets' alpha feature)."""
+    p_neutral: Annotated[float, Real(0.0, 1.0)] = 0.2
+    """probability that a reset draws alpha = 1 (risk neutral)."""
+    switch_share: Annotated[float, Real(0.0, 1.0)] = 0.1
+    """share of envs that also re-draw alpha mid-episode (a switch cuts the learner's
+    episode there: the old alpha's segment bootstraps with Z(s, old alpha))."""
+    switch_steps: Annotated[tuple[int, int], Pair(Int(1, 10**6))] = (100, 400)
+    """control steps between such re-draws, uniform (2-8 s at the Go2's 50 Hz)."""
+    alpha_bins: Annotated[int, Int(1, 64)] = 5
+    """log-alpha bins: advantages are normalised within each, and the logs are per bin."""
+    num_quantiles: Annotated[int, Int(2, 4096)] = 200
+    """quantiles of the critic (CVaR_0.05 then rests on 10 of them)."""
+    loss: Literal["huber", "l1"] = "l1"
+    """the critic's loss: the quantile L1 loss (default), or quantile-Huber with kappa."""
+    kappa: Annotated[float, POSITIVE] = 1.0
+    """quantile-Huber threshold (loss huber only)."""
+    sr_lambda: Annotated[float, Real(0.0, 1.0)] = 0.95
+    """SR(lambda) mixing probability of the quantile targets."""
+    advantage: Literal["premium", "cvar_gae"] = "premium"
+    """premium: GAE(lambda) on the mean of Z minus the one-step risk premium, A = GAE(mean)
+    - [gamma D(s') - D(s)] with D = mean - CVaR_alpha of Z (the premium at full strength);
+    cvar_gae: GAE(lambda) on CVaR_alpha of Z as DPPO does, where lambda telescopes the premium
+    away (only a (1 - lambda) share of it is left at lambda = 0.95: docs/risk.md)."""
 
 
 @dataclass(frozen=True)
@@ -476,7 +514,8 @@ class TrainConfig(Checked):
     """training algorithm: ppo (risk neutral); cvar-ppo (the paper's Algorithm 1); cppo (CPPO:
     --risk.cppo-variant paper = the paper's unclipped Lagrangian with Monte-Carlo returns, ying
     = Ying et al.'s penalty folded into the clipped advantage); capped-ppo (Mead et al.'s
-    return capping, budget in actor and critic obs); dppo (quantile critic)."""
+    return capping, budget in actor and critic obs); dppo (quantile critic); alpha-dppo (one
+    policy and quantile critic for every alpha: bind alpha where it is used, CKPT@0.25)."""
     seed: Annotated[int, SEED] = 0
     """the run's one seed (0 to 2^32 - 1): torch, numpy, python and the env's random stream."""
     total_steps: Annotated[int, tyro.conf.arg(aliases=("--steps",)), Int(1, MAX_TOTAL_STEPS)] = (
@@ -493,6 +532,7 @@ class TrainConfig(Checked):
     risk: RiskConfig = field(default_factory=RiskConfig)
     capped: CappedConfig = field(default_factory=CappedConfig)
     dppo: DPPOConfig = field(default_factory=DPPOConfig)
+    alpha_dppo: AlphaDPPOConfig = field(default_factory=AlphaDPPOConfig)
     runner: RunnerConfig = field(default_factory=RunnerConfig)
 
     def __post_init__(self) -> None:
@@ -580,6 +620,8 @@ STRUCTURAL_FIELDS: tuple[str, ...] = (
     "ppo.normalize_obs",
     "ppo.normalize_value",
     "dppo.num_quantiles",
+    "alpha_dppo.num_quantiles",
+    "alpha_dppo.sampling",
     "capped.augment_obs",
 )
 
@@ -637,7 +679,13 @@ def warmup_iters(cfg: TrainConfig) -> int:
 #: while a config holds that value the field is left out of :func:`shaping_dict`, so a run
 #: trained before the field existed keeps its hash (and a study's strict check still accepts
 #: it). A new field that changes nothing at its default goes here with that default.
-HASH_NEUTRAL: dict[str, Any] = {"ppo.symmetry": "none", "ppo.overlap": False}
+HASH_NEUTRAL: dict[str, Any] = {
+    "ppo.symmetry": "none",
+    "ppo.overlap": False,
+    "dppo.loss": "huber",
+    "env.perturbations.action_delay_max_s": None,
+    "env.perturbations.push_interval_max_s": None,
+}
 
 
 def _drop_neutral(d: dict[str, Any], neutral: dict[str, Any]) -> None:
@@ -669,6 +717,8 @@ def shaping_dict(cfg: TrainConfig) -> dict[str, Any]:
         d.pop("capped", None)
     if cfg.algo != "dppo":
         d.pop("dppo", None)
+    if cfg.algo != "alpha-dppo":
+        d.pop("alpha_dppo", None)
     _drop_neutral(d, HASH_NEUTRAL)
     return d
 

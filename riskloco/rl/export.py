@@ -18,7 +18,7 @@ import numpy as np
 import torch
 
 from riskloco.io import atomic_write_bytes
-from riskloco.rl.checkpoint import Policy, load_policy
+from riskloco.rl.checkpoint import Policy
 
 __all__ = ["export_onnx", "check_onnx", "onnx_matches", "ONNX_ATOL"]
 
@@ -37,19 +37,46 @@ class _Wrapped(torch.nn.Module):
         return self.actor(self.obs_norm(obs))
 
 
+class _Conditioned(torch.nn.Module):
+    """An alpha-conditioned policy with the risk level as a second input:
+    ``forward(obs[N, O], alpha[N, 1]) -> actions[N, A]`` (the feature log(alpha / floor) /
+    log(1 / floor) computed inside, as :func:`riskloco.rl.networks.alpha_feature`)."""
+
+    def __init__(self, policy: Policy, floor: float):
+        super().__init__()
+        self.actor, self.obs_norm, self.floor = policy.actor, policy.obs_norm, float(floor)
+
+    def forward(self, obs: torch.Tensor, alpha: torch.Tensor) -> torch.Tensor:
+        f = torch.log(alpha / self.floor) / float(np.log(1.0 / self.floor))
+        return self.actor(self.obs_norm(torch.cat([obs, f], -1)))
+
+
 def _outputs(
-    policy: Policy, model: str | Path | bytes, num_samples: int, seed: int
+    policy: Policy | _Conditioned,
+    model: str | Path | bytes,
+    num_samples: int,
+    seed: int,
+    num_obs: int | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """(onnxruntime's, PyTorch's) actions on random observations ([num_samples, O], N(0,
-    2^2)); ``model`` is an .onnx file or its bytes."""
+    2^2)) and, for a conditioned policy, random risk levels (log-uniform on [0.05, 1]);
+    ``model`` is an .onnx file or its bytes."""
     import onnxruntime as ort
 
     g = torch.Generator().manual_seed(seed)
-    obs = 2.0 * torch.randn(num_samples, policy.env_spec["num_obs"], generator=g)
-    ref = policy(obs).numpy()
+    n_obs = num_obs if num_obs is not None else policy.env_spec["num_obs"]
+    obs = 2.0 * torch.randn(num_samples, n_obs, generator=g)
     src = model if isinstance(model, bytes) else str(model)
     sess = ort.InferenceSession(src, providers=["CPUExecutionProvider"])
-    out = sess.run(None, {sess.get_inputs()[0].name: obs.numpy()})[0]
+    names = [i.name for i in sess.get_inputs()]
+    if isinstance(policy, _Conditioned):
+        alpha = torch.exp(np.log(0.05) * torch.rand(num_samples, 1, generator=g))
+        with torch.no_grad():
+            ref = policy(obs, alpha).numpy()
+        out = sess.run(None, {names[0]: obs.numpy(), names[1]: alpha.numpy()})[0]
+        return out, ref
+    ref = policy(obs).numpy()
+    out = sess.run(None, {names[0]: obs.numpy()})[0]
     return out, ref
 
 
@@ -88,10 +115,37 @@ def export_onnx(
     ``allclose`` within :data:`ONNX_ATOL` (a NaN fails), :class:`riskloco.io.WriteError` when
     the file cannot be written (the previous one is left as it was).
     """
-    policy = load_policy(checkpoint)
-    module = _Wrapped(policy).eval()
+    from riskloco.rl.checkpoint import (
+        alpha_conditioned,
+        load_checkpoint,
+        policy_from_checkpoint,
+        split_alpha_spec,
+    )
+
+    path, alpha = split_alpha_spec(checkpoint)
+    ckpt = load_checkpoint(path)
     out_path = Path(out_path)
-    dummy = torch.zeros(1, policy.env_spec["num_obs"])
+    n_obs = ckpt["env_spec"]["num_obs"]
+    names = ["obs"]
+    axes = {"obs": {0: "batch"}, "actions": {0: "batch"}}
+    if alpha_conditioned(ckpt):
+        if alpha is not None:
+            raise ValueError(
+                f"{checkpoint}: the ONNX model of an alpha-conditioned policy takes alpha as an "
+                f"input (obs[N, {n_obs}], alpha[N, 1]); export {path} without @ALPHA"
+            )
+        policy = policy_from_checkpoint(ckpt, 1.0, str(path))
+        module: torch.nn.Module = _Conditioned(policy, ckpt["algo_state"].get("alpha_min", 0.05))
+        dummy: tuple = (torch.zeros(1, n_obs), torch.ones(1, 1))
+        names.append("alpha")
+        axes["alpha"] = {0: "batch"}
+        ref: Policy | _Conditioned = module  # type: ignore[assignment]
+    else:
+        policy = policy_from_checkpoint(ckpt, alpha, str(path))
+        module = _Wrapped(policy)
+        dummy = (torch.zeros(1, n_obs),)
+        ref = policy
+    module.eval()
     buf = io.BytesIO()
     with torch.no_grad(), warnings.catch_warnings():
         warnings.simplefilter(
@@ -99,17 +153,20 @@ def export_onnx(
         )  # the TorchScript exporter (no onnxscript)
         torch.onnx.export(
             module,
-            (dummy,),
+            dummy,
             buf,
-            input_names=["obs"],
+            input_names=names,
             output_names=["actions"],
-            dynamic_axes={"obs": {0: "batch"}, "actions": {0: "batch"}},
+            dynamic_axes=axes,
             opset_version=opset,
             dynamo=False,
         )
     data = buf.getvalue()
-    diff = check_onnx(policy, data)
-    if not onnx_matches(policy, data):
+    out, want = _outputs(ref, data, 256, 0, n_obs)
+    ok = out.shape == want.shape and bool(np.allclose(out, want, rtol=0.0, atol=ONNX_ATOL))
+    finite = out.shape == want.shape and np.isfinite(out).all() and np.isfinite(want).all()
+    diff = float(np.max(np.abs(out - want))) if finite else float("nan")
+    if not ok:
         raise RuntimeError(
             f"ONNX export of {checkpoint} does not reproduce the policy (max abs difference "
             f"{diff:.3g}, allowed {ONNX_ATOL:g}); {out_path} not written"
@@ -117,7 +174,8 @@ def export_onnx(
     atomic_write_bytes(out_path, data)
     if verbose:
         print(
-            f"exported {out_path} ({policy.name}, algo={policy.algo}, alpha={policy.alpha}); "
-            f"max abs diff vs torch on random inputs: {diff:.3g}"
+            f"exported {out_path} ({policy.name}, algo={policy.algo}, "
+            + ("alpha: an input" if len(names) == 2 else f"alpha={policy.alpha}")
+            + f"); max abs diff vs torch on random inputs: {diff:.3g}"
         )
     return out_path

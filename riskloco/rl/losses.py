@@ -25,6 +25,7 @@ __all__ = [
     "clipped_surrogate",
     "clipped_value_loss",
     "quantile_huber_loss",
+    "quantile_l1_loss",
     "lagrangian_loss",
     "fold_penalty",
     "gaussian_kl",
@@ -101,8 +102,9 @@ class LossSpec:
     """Everything ``ppo_loss`` needs besides the parameters and the batch.
 
     value_loss: 'mse' (clipped around old_value_out[:, 0] with value_clip) or 'quantile'
-    (quantile-Huber against value_targets at taus with kappa; no clip). lagrangian: the extra
-    CVaR term, or None."""
+    (against value_targets at taus, no clip: quantile-Huber with kappa when quantile_loss is
+    'huber', the quantile L1 loss when it is 'l1'). lagrangian: the extra CVaR term, or
+    None."""
 
     clip: float = 0.2
     value_clip: float | None = 0.2
@@ -111,6 +113,7 @@ class LossSpec:
     value_loss: Literal["mse", "quantile"] = "mse"
     taus: Tensor | None = None
     kappa: float = 1.0
+    quantile_loss: Literal["huber", "l1"] = "huber"
     lagrangian: LagrangianTerm | None = None
 
     def with_lagrangian(self, term: LagrangianTerm | None) -> LossSpec:
@@ -205,6 +208,48 @@ def quantile_huber_loss(pred: Tensor, target: Tensor, taus: Tensor, kappa: float
     return _QuantileHuber.apply(pred, target.detach(), taus, float(kappa))
 
 
+class _QuantileL1(torch.autograd.Function):
+    """The quantile L1 loss from the sorted targets: O(B (K + M) log M) instead of the
+    pairwise O(B K M) (at K = M = 200 and B = 6144 the pairwise tensor is 1 GB)."""
+
+    @staticmethod
+    def forward(ctx, pred: Tensor, target: Tensor, taus: Tensor) -> Tensor:
+        B, M = pred.shape[0], target.shape[1]
+        ordered = bool((target[:, 1:] >= target[:, :-1]).all()) if M > 1 else True
+        t_sorted = target if ordered else torch.sort(target, dim=1).values  # [B, M]
+        # c[b, i] = #{j : target_j < pred_i} (ties count as not below, as 1{u < 0} does)
+        c = torch.searchsorted(t_sorted, pred.contiguous(), right=False)  # [B, K]
+        zero = torch.zeros(B, 1, dtype=target.dtype)
+        csum = torch.cat([zero, t_sorted.cumsum(1)], 1)  # [B, M + 1] prefix sums
+        below = torch.gather(csum, 1, c)  # sum of the targets below pred_i
+        total = csum[:, -1:]
+        tau = taus.view(1, -1).to(pred.dtype)
+        cf = c.to(pred.dtype)
+        # sum_j rho_tau(u_j), u_j = t_j - p: tau sum_j u_j - sum_{t_j < p} u_j
+        s = tau * (total - M * pred) - (below - cf * pred)
+        loss = s.sum() / (M * B)
+        ctx.save_for_backward((cf / M - tau) / B)  # dloss/dpred [B, K]
+        return loss
+
+    @staticmethod
+    def backward(ctx, g: Tensor):
+        (grad,) = ctx.saved_tensors
+        return grad * g, None, None
+
+
+def quantile_l1_loss(pred: Tensor, target: Tensor, taus: Tensor) -> Tensor:
+    """Quantile regression (L1) loss: rho_tau(u) = u (tau - 1{u < 0}), u = target_j - pred_i.
+
+    Unlike the quantile-Huber loss it has no quadratic zone, so its minimiser is the quantile
+    itself at any scale of the returns (the Huber loss learns expectile-like values where the
+    targets' spread is below kappa, which pulls a tail toward the mean).
+
+    Args: pred[B, K] at taus[K], target[B, M] target samples (treated as constants).
+    Returns: [] = mean_B sum_i mean_j rho_tau_i(u_ij); differentiable w.r.t. pred only.
+    """
+    return _QuantileL1.apply(pred, target.detach(), taus)
+
+
 def lagrangian_loss(ratio: Tensor, penalty: Tensor, term: LagrangianTerm) -> Tensor:
     """The CVaR Lagrangian term (to minimise). ratio[B], penalty[B] = P >= 0 -> [].
 
@@ -272,7 +317,10 @@ def ppo_loss(model: ActorCritic, mb: Minibatch, spec: LossSpec) -> tuple[Tensor,
     elif spec.value_loss == "quantile":
         if mb.value_targets is None or spec.taus is None:
             raise ValueError("value_loss='quantile' needs mb.value_targets and spec.taus")
-        v_loss = quantile_huber_loss(v_out, mb.value_targets, spec.taus, spec.kappa)
+        if spec.quantile_loss == "l1":
+            v_loss = quantile_l1_loss(v_out, mb.value_targets, spec.taus)
+        else:
+            v_loss = quantile_huber_loss(v_out, mb.value_targets, spec.taus, spec.kappa)
     else:
         raise ValueError(f"value_loss must be 'mse' or 'quantile', got {spec.value_loss!r}")
     ent = model.entropy()

@@ -14,6 +14,8 @@ __all__ = [
     "make_activation",
     "mlp",
     "ActorCritic",
+    "FiLMMLP",
+    "alpha_feature",
     "quantile_taus",
     "gaussian_log_prob",
 ]
@@ -92,6 +94,68 @@ def mlp(in_dim: int, hidden: Sequence[int], out_dim: int, activation: str = "elu
     return nn.Sequential(*layers)
 
 
+#: the risk level's feature spans [ALPHA_FLOOR, 1]: a = log(alpha / floor) / log(1 / floor)
+ALPHA_FLOOR = 0.05
+
+
+def alpha_feature(alpha: Tensor | float, floor: float = ALPHA_FLOOR) -> Tensor:
+    """The conditioning input of a risk level: a = log(alpha / floor) / log(1 / floor), 0 at
+    alpha = floor and 1 at alpha = 1 (below the floor it goes negative). alpha[...] -> [...]."""
+    a = torch.as_tensor(alpha, dtype=torch.float32)
+    return torch.log(a / floor) / math.log(1.0 / floor)
+
+
+class FiLMMLP(nn.Module):
+    """An MLP conditioned on a scalar c through FiLM on every hidden layer.
+
+    ``forward(x[B, D + 1])``: the last column is c; its features phi(c) = [c, cos(pi k c)]
+    for k = 1..n_fourier enter the first layer beside x[:, :D] and set, per hidden layer l, a
+    scale and a shift, h_l = act(W_l h_{l-1} + b_l) * (1 + g_l(phi)) + s_l(phi), with g and s
+    one linear map of phi. So no layer's output is independent of c unless the map learns
+    it. Returns [B, out_dim].
+    """
+
+    def __init__(
+        self,
+        in_dim: int,
+        hidden: Sequence[int],
+        out_dim: int,
+        activation: str = "elu",
+        n_fourier: int = 4,
+    ):
+        super().__init__()
+        make_activation(activation)
+        self.in_dim, self.hidden = int(in_dim), [int(h) for h in hidden]
+        self.register_buffer("freqs", math.pi * torch.arange(1, n_fourier + 1, dtype=torch.float32))
+        n_phi = 1 + n_fourier
+        dims = [self.in_dim + n_phi, *self.hidden]
+        self.layers = nn.ModuleList(nn.Linear(a, b) for a, b in zip(dims[:-1], dims[1:]))
+        self.acts = nn.ModuleList(make_activation(activation) for _ in self.hidden)
+        self.film = nn.Linear(n_phi, 2 * sum(self.hidden))
+        with torch.no_grad():  # start near the plain MLP, every scale and shift live
+            self.film.weight.mul_(0.1)
+            self.film.bias.zero_()
+        self.out = nn.Linear(dims[-1], out_dim)
+
+    def features(self, c: Tensor) -> Tensor:
+        """phi(c[B, 1]) -> [B, 1 + n_fourier]."""
+        return torch.cat([c, torch.cos(c * self.freqs)], -1)
+
+    def forward(self, x: Tensor) -> Tensor:
+        phi = self.features(x[..., -1:])
+        film = self.film(phi).split([h for h in self.hidden for _ in (0, 1)], -1)
+        h = torch.cat([x[..., :-1], phi], -1)
+        for i, (layer, act) in enumerate(zip(self.layers, self.acts)):
+            h = act(layer(h)) * (1.0 + film[2 * i]) + film[2 * i + 1]
+        return self.out(h)
+
+    def __getitem__(self, i: int) -> nn.Module:
+        """``net[-1]``: the output layer (as for the plain MLP's ``nn.Sequential``)."""
+        if i != -1:
+            raise IndexError("a FiLMMLP exposes its output layer only, as net[-1]")
+        return self.out
+
+
 def quantile_taus(n: int) -> Tensor:
     """Quantile midpoints tau_i = (2i + 1) / (2n), i = 0..n-1. Returns [n]."""
     return (2 * torch.arange(n, dtype=torch.float32) + 1) / (2 * n)
@@ -111,6 +175,8 @@ class ActorCritic(nn.Module):
     (normalised) critic_obs: asymmetric actor-critic.
 
     ``critic_outputs`` = 1 for a scalar value, K for a K-quantile critic (DPPO).
+    ``conditioned``: both nets are :class:`FiLMMLP` whose input's last column is the
+    condition (the risk level's feature, alpha-DPPO); num_obs and num_critic_obs count it.
     """
 
     def __init__(
@@ -123,12 +189,20 @@ class ActorCritic(nn.Module):
         activation: str = "elu",
         init_std: float = 1.0,
         critic_outputs: int = 1,
+        conditioned: bool = False,
     ):
         super().__init__()
         self.num_obs, self.num_critic_obs, self.num_actions = num_obs, num_critic_obs, num_actions
         self.critic_outputs = int(critic_outputs)
-        self.actor = mlp(num_obs, actor_hidden, num_actions, activation)
-        self.critic = mlp(num_critic_obs, critic_hidden, self.critic_outputs, activation)
+        self.conditioned = bool(conditioned)
+        if self.conditioned:
+            self.actor = FiLMMLP(num_obs - 1, actor_hidden, num_actions, activation)
+            self.critic = FiLMMLP(
+                num_critic_obs - 1, critic_hidden, self.critic_outputs, activation
+            )
+        else:
+            self.actor = mlp(num_obs, actor_hidden, num_actions, activation)
+            self.critic = mlp(num_critic_obs, critic_hidden, self.critic_outputs, activation)
         self.log_std = nn.Parameter(torch.full((num_actions,), math.log(init_std)))
         # small last actor layer: actions start near 0 with the exploration set by the std
         with torch.no_grad():

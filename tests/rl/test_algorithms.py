@@ -21,7 +21,9 @@ from .conftest import small_cfg, tiny_env
 
 
 def test_registry_names():
-    assert sorted(REGISTRY) == sorted(["ppo", "cvar-ppo", "cppo", "capped-ppo", "dppo"])
+    assert sorted(REGISTRY) == sorted(
+        ["ppo", "cvar-ppo", "cppo", "capped-ppo", "dppo", "alpha-dppo"]
+    )
     with pytest.raises(ValueError, match="unknown algo"):
         make_algorithm(SimpleNamespace(algo="nope"), 4, 4, 2, 2)
 

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from typing import TYPE_CHECKING
 
+from riskloco.rl.algorithms.alpha_dppo import AlphaDPPO
 from riskloco.rl.algorithms.base import PPO, Processed
 from riskloco.rl.algorithms.capped_ppo import CappedPPO
 from riskloco.rl.algorithms.cppo import CPPO
@@ -19,6 +20,7 @@ REGISTRY: dict[str, type[PPO]] = {
     "cppo": CPPO,
     "capped-ppo": CappedPPO,
     "dppo": DPPO,
+    "alpha-dppo": AlphaDPPO,
 }
 
 
@@ -40,6 +42,7 @@ __all__ = [
     "CPPO",
     "CappedPPO",
     "DPPO",
+    "AlphaDPPO",
     "REGISTRY",
     "make_algorithm",
 ]

@@ -110,6 +110,8 @@ class PPO:
     name = "ppo"
     #: observation dims the algorithm appends to obs and critic obs (augment_obs)
     obs_extra: int = 0
+    #: the nets read the last appended dim as a condition (FiLM, alpha-DPPO)
+    conditioned: bool = False
 
     def __init__(
         self, cfg: TrainConfig, num_obs: int, num_critic_obs: int, num_actions: int, num_envs: int
@@ -130,6 +132,7 @@ class PPO:
             pol.activation,
             pol.init_std,
             self.critic_outputs,
+            self.conditioned,
         )
         if p.num_minibatches < 1 or (p.num_steps * self.num_envs) // p.num_minibatches < 1:
             raise ValueError("num_minibatches must be >= 1 and at most num_steps * num_envs")

@@ -111,7 +111,13 @@ class DPPO(PPO):
         return ro.value_out.mean(-1), ro.final_value_out.mean(-1), ro.last_value_out.mean(-1)
 
     def value_loss_spec(self):
-        return {"value_loss": "quantile", "taus": self.taus, "kappa": self.cfg.dppo.kappa}
+        d = self.cfg.dppo
+        return {
+            "value_loss": "quantile",
+            "taus": self.taus,
+            "kappa": d.kappa,
+            "quantile_loss": d.loss,
+        }
 
     def process_rollout(self, ro, adv, ret):
         targets = sr_lambda_targets(

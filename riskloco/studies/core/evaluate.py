@@ -275,9 +275,10 @@ def load_policy_item(item) -> tuple[Any, str]:
     if isinstance(item, str | os.PathLike):
         from pathlib import Path
 
-        from riskloco.rl.checkpoint import load_policy
+        from riskloco.rl.checkpoint import load_policy, split_alpha_spec
 
-        path = Path(item)
+        text, alpha = split_alpha_spec(item)
+        path = Path(text)
         if path.is_dir():
             raise ValueError(
                 f"checkpoint {item} is a folder; give a .pt file (e.g. {path}/checkpoints/last.pt)"
@@ -285,7 +286,7 @@ def load_policy_item(item) -> tuple[Any, str]:
         if not path.is_file():
             raise ValueError(f"checkpoint not found: {item}")
         try:
-            return load_policy(path), str(item)
+            return load_policy(path, alpha), str(item)
         except ValueError:  # CheckpointError: names the file and the reason already
             raise
         except Exception as e:  # noqa: BLE001  (torch/pickle raise many kinds)
@@ -307,7 +308,9 @@ def load_policies(items: Sequence[Any], *, check_go2: bool = True) -> list[tuple
         raise ValueError(
             "no checkpoint given; pass one or more .pt files written by `riskloco train`"
         )
-    loaded = [load_policy_item(it) for it in items]
+    from riskloco.rl.checkpoint import expand_alpha_specs
+
+    loaded = [load_policy_item(it) for it in expand_alpha_specs(list(items))]
     if check_go2 and any(isinstance(getattr(p, "env_spec", None), dict) for p, _ in loaded):
         from riskloco.envs import GO2_ENV_ID
 
@@ -323,8 +326,11 @@ def checked_family(checkpoints: Sequence[str]) -> list[str]:
     from riskloco.policies import shipped_family
 
     if checkpoints:
-        load_policies(list(checkpoints))
-        return list(checkpoints)
+        from riskloco.rl.checkpoint import expand_alpha_specs
+
+        family = expand_alpha_specs(list(checkpoints))
+        load_policies(family)
+        return family
     return shipped_family()
 
 
