@@ -12,7 +12,9 @@ from pathlib import Path
 from typing import Any
 
 from riskloco.studies.core.configs import (
+    AlphaStudy,
     BanditStudy,
+    ConvergenceStudy,
     HardwareStudy,
     RiskStudy,
     RobustnessStudy,
@@ -42,4 +44,6 @@ STUDIES: dict[str, Study] = {
     "hardware": Study(HardwareStudy, "riskloco.studies.hardware:run"),
     "bandit": Study(BanditStudy, "riskloco.studies.bandit_study:run"),
     "risk": Study(RiskStudy, "riskloco.studies.dose_response:run"),
+    "alpha": Study(AlphaStudy, "riskloco.studies.alpha_study:run"),
+    "convergence": Study(ConvergenceStudy, "riskloco.studies.alpha_study:convergence"),
 }

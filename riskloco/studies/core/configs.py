@@ -177,3 +177,73 @@ class RiskStudy(Checked):
     """folder that receives each finished run's small records (config.json, metrics.csv, DONE,
     WARM_START) as <records>/<run>/ as soon as the run is finished, for committing while a long
     study goes on (checkpoints stay out); none: no copies."""
+
+
+@dataclass(frozen=True)
+class AlphaStudy(Checked):
+    """The alpha study (issue 31, docs/risk.md): PPO and alpha-DPPO on the 'robust'
+    distribution, paired by seed; the knob (alpha 0.05 against 1 within each run) and
+    alpha-DPPO at 0.25 against PPO, on the fall rate over the ten shifted worlds."""
+
+    out: Annotated[str, Text()] = "runs/alpha_study"
+    """study folder: runs/, eval_parts/ (one cached part per policy), the CSVs and alpha.md."""
+    seeds: Annotated[int, Int(1, 10_000)] = 5
+    """seeds per arm (runs 0 .. seeds-1), paired by seed (>= 2 for the tests)."""
+    steps: Annotated[int, Int(1, 10**13)] = 25_000_000
+    """env steps of every run (the pilot's plateau, at least 20M: docs/risk.md)."""
+    num_envs: Annotated[int, Int(1, 1 << 16)] = 1024
+    """parallel Go2 worlds per training run."""
+    alphas: Annotated[tuple[float, ...], Each(Real(0.0, 1.0, lo_open=True))] = (0.05, 0.25, 1.0)
+    """risk levels at which every alpha-DPPO run is evaluated (the tests need 0.05, 0.25, 1)."""
+    nominal_worlds: Annotated[int, Int(1, 1 << 16)] = 512
+    """nominal evaluation worlds (one 20 s episode each)."""
+    shifted_worlds: Annotated[int, Int(1, 1 << 16)] = 128
+    """worlds in each of the ten shifted worlds (one 20 s episode each)."""
+    variant: Literal["fast", "accurate"] = "fast"
+    """contact model of the evaluation."""
+    eval_seed: Annotated[int, SEED] = 0
+    """seed of the evaluation worlds (the same worlds for every policy)."""
+    train: bool = True
+    """train missing or unfinished runs; with --no-train only finished runs are evaluated."""
+    records: Annotated[str | None, Maybe(Text())] = None
+    """folder that receives each finished run's config.json, metrics.csv, DONE and policy.pt
+    (weights and normalisers, no optimiser) as <records>/<run>/, for committing."""
+    spawn_steps: Annotated[int, Int(1, 10**6)] = 50
+    """control steps after the spawn in which a fall is a spawn fall (1 s)."""
+    noninferiority: Annotated[float, Real(0.0, 1.0)] = 0.05
+    """the nominal-return margin, a share of PPO's nominal mean."""
+    walk_metrics: bool = True
+    """also measure speed and tracking error of every policy (64 worlds, 20 s)."""
+    progress: bool = True
+    """progress lines while training and evaluating."""
+
+    def cross_checks(self, flag) -> None:
+        missing = [a for a in (0.05, 0.25, 1.0) if not any(abs(a - b) < 1e-9 for b in self.alphas)]
+        if missing:
+            raise ValueError(
+                f"{flag('alphas')} must hold 0.05, 0.25 and 1 (the pre-registered tests); "
+                f"missing {missing}"
+            )
+
+
+@dataclass(frozen=True)
+class ConvergenceStudy(Checked):
+    """A run's numbered checkpoints on the nominal worlds: where does its return stop rising
+    (the alpha study's budget, docs/risk.md)?"""
+
+    run: Annotated[str, Text()] = "runs/pilot/ppo_robust_s0"
+    """the run folder (its checkpoints/ckpt_*.pt)."""
+    out: Annotated[str, Text()] = "results/alpha_study/pilot"
+    """folder of convergence.csv, convergence.png, convergence.md and the cached parts."""
+    every: Annotated[int, Int(1, 10_000)] = 1
+    """evaluate every k-th numbered checkpoint."""
+    worlds: Annotated[int, Int(1, 1 << 16)] = 256
+    """nominal worlds per checkpoint (one 20 s episode each)."""
+    window: Annotated[float, Real(1e5, 1e12)] = 5_000_000.0
+    """env steps over which the slope is fitted."""
+    threshold: Annotated[float, Real(0.0, 1.0)] = 0.005
+    """plateau: the slope below this share of the return per million steps."""
+    alpha: Annotated[float | None, Maybe(Real(0.0, 1.0, lo_open=True))] = None
+    """risk level of an alpha-conditioned run (None for any other)."""
+    eval_seed: Annotated[int, SEED] = 0
+    """seed of the evaluation worlds."""

@@ -1,0 +1,610 @@
+"""The alpha study (issue 31; written before it runs in docs/risk.md, 'The alpha study'): is the
+risk knob of one alpha-conditioned policy visible, and does it beat PPO?
+
+Runs: PPO and alpha-DPPO, ``seeds`` seeds each, on the training distribution 'robust'
+(:data:`riskloco.envs.config.ROBUST_TRAINING_PERTURBATIONS`, which holds the nominal world),
+the same budget; each a resumable :func:`riskloco.sweep.run_trial` under ``<out>/runs/``,
+trained in seed order, PPO then alpha-DPPO, so that every finished seed is a complete pair.
+
+Evaluation (protocol ``long``: one episode per world of up to 1000 control steps, 20 s,
+deterministic actions, the same worlds for every policy): ``nominal_worlds`` nominal worlds
+and ``shifted_worlds`` worlds in each of the ten shifted worlds (the paper's eight, the ramp
+and the grass scenes). PPO once per run; the alpha-DPPO run at each of ``alphas``
+(``last.pt@ALPHA``). Each policy's episodes are cached under ``<out>/eval_parts/`` keyed by
+the checkpoint's bytes, the alpha and the worlds, so a rerun evaluates only what is new.
+
+Analysis (pure functions below, on the episode table):
+
+* primary 1, the knob: within each alpha-DPPO run, the fall rate averaged over the ten
+  shifted worlds at alpha 0.05 minus at alpha 1; paired t over seeds;
+* primary 2, against PPO: the same metric, alpha-DPPO at 0.25 minus PPO of the same seed;
+* Holm over the two primaries (family-wise 5%), and nominal return non-inferiority of
+  alpha-DPPO at 0.25 against PPO at -5% (one-sided 95%: the lower bound of the paired
+  difference above -5% of PPO's nominal mean);
+* secondary: restricted mean survival time (RMST, seconds of the 20 s), spawn falls (within
+  ``spawn_steps``) with an interval, CVaR_0.1 of Monte-Carlo return pooled over seeds per world,
+  nominal mean, tracking error and speed at each alpha; every seed's value in the table.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from riskloco.studies.core.configs import AlphaStudy, ConvergenceStudy
+from riskloco.studies.core.stats import t95
+
+__all__ = [
+    "SHIFTED_WORLDS",
+    "convergence",
+    "detectable_effect",
+    "holm",
+    "paired_t",
+    "per_policy_metrics",
+    "plateau_step",
+    "primary_tests",
+    "run",
+    "run_specs",
+]
+
+#: the ten shifted worlds of the primary metric: the paper's eight and two scenes
+SHIFTED_WORLDS: tuple[str, ...] = (
+    "brownian",
+    "delay",
+    "rough",
+    "push",
+    "friction",
+    "jitter",
+    "gain",
+    "incline",
+    "ramp",
+    "grass",
+)
+ARMS = ("ppo", "alpha-dppo")
+EPISODE_SECONDS = 20.0
+
+
+# ------------------------------------------------------------------------------ statistics
+
+
+def _t_cdf(x: float, dof: int) -> float:
+    """Student t CDF by Simpson integration of its density (dof >= 1; |error| < 1e-7)."""
+    if x < 0:
+        return 1.0 - _t_cdf(-x, dof)
+    c = math.exp(math.lgamma((dof + 1) / 2) - math.lgamma(dof / 2)) / math.sqrt(dof * math.pi)
+    n = 2000
+    h = x / n
+    s = sum(
+        (1 if i in (0, n) else 4 if i % 2 else 2) * (1 + (i * h) ** 2 / dof) ** (-(dof + 1) / 2)
+        for i in range(n + 1)
+    )
+    return 0.5 + c * s * h / 3
+
+
+def _t_quantile(q: float, dof: int) -> float:
+    """The q-quantile of Student's t (bisection on :func:`_t_cdf`)."""
+    lo, hi = -50.0, 50.0
+    for _ in range(80):
+        mid = (lo + hi) / 2
+        lo, hi = (mid, hi) if _t_cdf(mid, dof) < q else (lo, mid)
+    return (lo + hi) / 2
+
+
+def paired_t(diffs: Sequence[float]) -> dict[str, float]:
+    """Paired t over per-seed differences d[k]: ``mean``, ``lo``/``hi`` (two-sided 95%), ``sd``,
+    ``n``, two-sided ``p`` and one-sided ``lo_one`` (95% lower bound). NaN where n < 2."""
+    d = np.asarray(list(diffs), dtype=np.float64)
+    n = int(d.size)
+    out = {"mean": float(d.mean()) if n else math.nan, "n": float(n)}
+    if n < 2:
+        return {**out, "lo": math.nan, "hi": math.nan, "sd": math.nan, "p": math.nan,
+                "lo_one": math.nan}  # fmt: skip
+    sd = float(d.std(ddof=1))
+    se = sd / math.sqrt(n)
+    h = t95(n - 1) * se
+    if se == 0:
+        p = 1.0 if out["mean"] == 0 else 0.0
+    else:
+        p = 2 * (1 - _t_cdf(abs(out["mean"]) / se, n - 1))
+    lo_one = out["mean"] - _t_quantile(0.95, n - 1) * se
+    return {**out, "lo": out["mean"] - h, "hi": out["mean"] + h, "sd": sd, "p": p,
+            "lo_one": lo_one}  # fmt: skip
+
+
+def holm(pvalues: dict[str, float], level: float = 0.05) -> dict[str, bool]:
+    """Holm's step-down rejections at family-wise ``level``: ``{name: rejected}``."""
+    order = sorted(pvalues, key=lambda k: (math.isnan(pvalues[k]), pvalues[k]))
+    m = len(order)
+    out = {k: False for k in order}
+    for i, k in enumerate(order):
+        p = pvalues[k]
+        if math.isnan(p) or p > level / (m - i):
+            break
+        out[k] = True
+    return out
+
+
+def detectable_effect(sd: float, n: int, level: float = 0.05, power: float = 0.8) -> float:
+    """The smallest true mean difference a two-sided paired t over ``n`` pairs detects with
+    ``power`` when the per-pair differences have standard deviation ``sd`` (the
+    (t_{1-level/2} + t_power) sd / sqrt(n) approximation to the noncentral t)."""
+    dof = n - 1
+    return (_t_quantile(1 - level / 2, dof) + _t_quantile(power, dof)) * sd / math.sqrt(n)
+
+
+# ------------------------------------------------------------------------------ metrics
+
+
+def per_policy_metrics(eps: pd.DataFrame, spawn_steps: int = 50, dt: float = 0.02) -> pd.DataFrame:
+    """One row per (policy, run, seed, part): ``episodes``, ``fall_rate``, ``spawn_fall_rate``
+    (a fall within ``spawn_steps``), ``rmst_s`` (mean seconds survived of the episode),
+    ``mean`` return. ``eps`` holds ``policy``, ``run``, ``seed``, ``part``, ``return``,
+    ``length``, ``terminated``."""
+    g = eps.assign(
+        spawn=eps["terminated"] & (eps["length"] <= spawn_steps),
+        alive_s=eps["length"] * dt,
+    ).groupby(["policy", "run", "seed", "part"], sort=False)
+    return g.agg(
+        episodes=("return", "size"),
+        fall_rate=("terminated", "mean"),
+        spawn_fall_rate=("spawn", "mean"),
+        rmst_s=("alive_s", "mean"),
+        mean=("return", "mean"),
+    ).reset_index()
+
+
+def shifted_fall_rate(metrics: pd.DataFrame) -> pd.DataFrame:
+    """Per (policy, seed): the fall rate averaged over the ten shifted worlds (each world
+    weighs the same), with ``worlds`` counted (10 when every world was evaluated)."""
+    sh = metrics[metrics["part"].isin(SHIFTED_WORLDS)]
+    return (
+        sh.groupby(["policy", "seed"], sort=False)
+        .agg(fall_rate=("fall_rate", "mean"), worlds=("part", "nunique"))
+        .reset_index()
+    )
+
+
+def _paired(table: pd.DataFrame, a: str, b: str, col: str) -> tuple[list[int], np.ndarray]:
+    """Seeds where both policies have ``col``, and the differences a - b on them."""
+    wide = table.pivot(index="seed", columns="policy", values=col)
+    if a not in wide or b not in wide:
+        return [], np.zeros(0)
+    both = wide[[a, b]].dropna()
+    return [int(s) for s in both.index], (both[a] - both[b]).to_numpy()
+
+
+def primary_tests(metrics: pd.DataFrame, noninferiority: float = 0.05) -> pd.DataFrame:
+    """The pre-registered tests (module docstring) as rows: ``test``, ``a``, ``b``,
+    ``metric``, ``seeds``, paired-t columns, ``holm_reject`` (primaries only) and, for the
+    non-inferiority row, ``margin`` and ``noninferior``."""
+    fall = shifted_fall_rate(metrics)
+    rows = []
+    for name, a, b in (
+        ("primary 1: knob", "alpha-dppo@0.05", "alpha-dppo@1"),
+        ("primary 2: vs PPO", "alpha-dppo@0.25", "ppo"),
+    ):
+        seeds, d = _paired(fall, a, b, "fall_rate")
+        rows.append({"test": name, "a": a, "b": b, "metric": "shifted fall rate",
+                     "seeds": " ".join(map(str, seeds)), **paired_t(d)})  # fmt: skip
+    rej = holm({r["test"]: r["p"] for r in rows})
+    for r in rows:
+        r["holm_reject"] = rej[r["test"]]
+    nom = metrics[metrics["part"] == "nominal"]
+    seeds, d = _paired(nom, "alpha-dppo@0.25", "ppo", "mean")
+    ref = nom[nom["policy"] == "ppo"]["mean"].mean() if len(nom) else math.nan
+    res = paired_t(d)
+    margin = -noninferiority * abs(ref) if np.isfinite(ref) else math.nan
+    rows.append({"test": "non-inferiority: nominal return", "a": "alpha-dppo@0.25", "b": "ppo",
+                 "metric": "nominal mean return", "seeds": " ".join(map(str, seeds)), **res,
+                 "margin": margin, "noninferior": bool(res["lo_one"] > margin)})  # fmt: skip
+    return pd.DataFrame(rows)
+
+
+def pooled_cvar(eps: pd.DataFrame, alpha: float = 0.1) -> pd.DataFrame:
+    """CVaR_alpha of the Monte-Carlo returns pooled over seeds, per (policy, part), with the
+    episode count (the mean of the ceil(alpha n) lowest)."""
+    rows = []
+    for (pol, part), g in eps.groupby(["policy", "part"], sort=False):
+        r = np.sort(g["return"].to_numpy())
+        k = max(1, math.ceil(round(alpha * len(r), 9)))
+        rows.append({"policy": pol, "part": part, "episodes": len(r),
+                     f"cvar_{alpha:g}": float(r[:k].mean())})  # fmt: skip
+    return pd.DataFrame(rows)
+
+
+# ------------------------------------------------------------------------------ runs
+
+
+def run_name(arm: str, seed: int) -> str:
+    return f"{arm}_robust_s{seed}"
+
+
+def run_specs(cfg: AlphaStudy) -> list[tuple[str, str, int]]:
+    """``(run, arm, seed)`` in training order: seed by seed, PPO then alpha-DPPO."""
+    return [(run_name(a, s), a, s) for s in range(cfg.seeds) for a in ARMS]
+
+
+def train_config(cfg: AlphaStudy, arm: str, seed: int, runs_dir: Path) -> Any:
+    """The run's TrainConfig: the Go2 on 'robust', cfg's budget and env count."""
+    from riskloco.envs.config import ROBUST_TRAINING_PERTURBATIONS
+    from riskloco.rl.config import Go2EnvConfig, RunnerConfig, TrainConfig
+
+    env = Go2EnvConfig(num_envs=cfg.num_envs, perturbations=ROBUST_TRAINING_PERTURBATIONS)
+    runner = RunnerConfig(
+        log_dir=str(runs_dir), run_name=run_name(arm, seed), progress=cfg.progress
+    )
+    return TrainConfig(algo=arm, seed=seed, total_steps=cfg.steps, env=env, runner=runner)
+
+
+def _finished(run_dir: Path, steps: int) -> bool:
+    done = run_dir / "DONE"
+    if not done.is_file():
+        return False
+    try:
+        return int(json.loads(done.read_text()).get("env_steps", 0)) >= steps
+    except (ValueError, OSError):
+        return False
+
+
+def train_all(cfg: AlphaStudy, runs_dir: Path, records: Path | None) -> list[str]:
+    """Train (or resume) every run not finished at ``cfg.steps``; returns the finished runs.
+    With ``records`` each finished run's small records and its final policy (weights and
+    normalisers, no optimiser state) are copied there as soon as it finishes."""
+    from riskloco.sweep import run_trial
+
+    finished = []
+    for name, arm, seed in run_specs(cfg):
+        run_dir = runs_dir / name
+        if not _finished(run_dir, cfg.steps):
+            if not cfg.train:
+                continue
+            print(f"alpha study: training {name} to {cfg.steps:,} env steps", flush=True)
+            run_trial(train_config(cfg, arm, seed, runs_dir))
+        finished.append(name)
+        if records is not None:
+            save_records(run_dir, records / name)
+    return finished
+
+
+def save_records(run_dir: Path, dst: Path) -> list[Path]:
+    """A finished run's config.json, metrics.csv and DONE, and ``policy.pt``: its last
+    checkpoint without the optimiser and resume state (what an evaluation needs), each
+    written atomically."""
+    import torch
+
+    from riskloco.io import atomic_torch_save, atomic_write_bytes
+    from riskloco.rl.checkpoint import load_checkpoint
+
+    out = [
+        atomic_write_bytes(dst / f, (run_dir / f).read_bytes())
+        for f in ("config.json", "metrics.csv", "DONE")
+        if (run_dir / f).is_file()
+    ]
+    ck = load_checkpoint(run_dir / "checkpoints" / "last.pt")
+    slim = {k: v for k, v in ck.items() if k not in ("optimizer", "runner_state", "rng")}
+    slim["model"] = {k: v.to(torch.float32) for k, v in slim["model"].items()}
+    out.append(atomic_torch_save(slim, dst / "policy.pt"))
+    return out
+
+
+# ------------------------------------------------------------------------------ evaluation
+
+
+def _policies(cfg: AlphaStudy, runs_dir: Path, finished: Sequence[str]) -> list[dict[str, Any]]:
+    """The policies to evaluate: ``{run, arm, seed, policy, spec}`` (alpha-DPPO once per
+    alpha of cfg.alphas)."""
+    out = []
+    for name, arm, seed in run_specs(cfg):
+        if name not in finished:
+            continue
+        last = runs_dir / name / "checkpoints" / "last.pt"
+        if arm == "ppo":
+            out.append({"run": name, "arm": arm, "seed": seed, "policy": "ppo",
+                        "spec": str(last), "alpha": 1.0})  # fmt: skip
+        else:
+            for a in cfg.alphas:
+                out.append({"run": name, "arm": arm, "seed": seed, "policy": f"{arm}@{a:g}",
+                            "spec": f"{last}@{a:g}", "alpha": float(a)})  # fmt: skip
+    return out
+
+
+def worlds(cfg: AlphaStudy) -> list[tuple[str, int]]:
+    """``(part, worlds)``: nominal, then the ten shifted worlds."""
+    return [("nominal", cfg.nominal_worlds), *((w, cfg.shifted_worlds) for w in SHIFTED_WORLDS)]
+
+
+def _part_key(cfg: AlphaStudy, spec: str) -> dict[str, Any]:
+    import hashlib
+
+    from riskloco.rl.checkpoint import split_alpha_spec
+
+    path, alpha = split_alpha_spec(spec)
+    return {
+        "format": 1,
+        "checkpoint_sha256": hashlib.sha256(Path(path).read_bytes()).hexdigest(),
+        "alpha": alpha,
+        "protocol": "long",
+        "variant": cfg.variant,
+        "eval_seed": cfg.eval_seed,
+        "worlds": [[p, k] for p, k in worlds(cfg)],
+    }
+
+
+def evaluate_policy(
+    cfg: AlphaStudy, spec: str, on_step: Callable[[int], None] | None = None
+) -> pd.DataFrame:
+    """One policy in every world of the study (protocol long): rows ``part``, ``world``,
+    ``return``, ``length``, ``terminated``."""
+    from riskloco.envs.velocity import VelocityEnv
+    from riskloco.rl.checkpoint import load_policy
+    from riskloco.studies.core.evaluate import PROTOCOLS, eval_env_config, rollout_returns
+
+    pol = load_policy(spec)
+    long = PROTOCOLS["long"]
+    frames = []
+    for part, n in worlds(cfg):
+        scen = "nominal" if part == "nominal" else part
+        env = VelocityEnv(eval_env_config(scen, long.per_part(n), cfg.variant, cfg.eval_seed))
+        try:
+            df = rollout_returns(pol, env, long.num_steps, on_step=on_step, first_only=True)
+        finally:
+            env.close()
+        df.insert(0, "part", part)
+        frames.append(df)
+    return pd.concat(frames, ignore_index=True)
+
+
+def evaluate_all(cfg: AlphaStudy, pols: list[dict[str, Any]], parts_dir: Path) -> pd.DataFrame:
+    """Every policy's episodes, each cached in ``parts_dir`` (keyed by :func:`_part_key`)."""
+    from riskloco.progress import Progress
+    from riskloco.studies.core.common import load_part, store_part
+
+    per_policy = sum(k for _, k in worlds(cfg)) * 1000
+    bar = Progress(max(1, len(pols) * per_policy), "alpha study: evaluation",
+                   enabled=cfg.progress)  # fmt: skip
+    frames = []
+    for p in pols:
+        stem = f"{p['run']}__{p['policy'].replace('@', '_a')}"
+        key = _part_key(cfg, p["spec"])
+        df = load_part(parts_dir / f"{stem}.csv", parts_dir / f"{stem}.json", key, ("part",))
+        if df is None:
+            df = evaluate_policy(cfg, p["spec"], on_step=lambda k, w=stem: bar.advance(k, w))
+            store_part(parts_dir / f"{stem}.csv", parts_dir / f"{stem}.json", key, df)
+        else:
+            bar.skip(per_policy, f"{stem}: reused")
+        for c in ("run", "arm", "seed", "policy", "alpha"):
+            df[c] = p[c]
+        frames.append(df)
+    return pd.concat(frames, ignore_index=True) if frames else pd.DataFrame()
+
+
+def walking(cfg: AlphaStudy, pols: list[dict[str, Any]]) -> pd.DataFrame:
+    """Speed and tracking error of every policy on the nominal task (64 worlds, 20 s)."""
+    from dataclasses import asdict
+
+    from riskloco.rl.checkpoint import load_policy
+    from riskloco.studies.core.walk import walk_metrics
+
+    rows = []
+    for p in pols:
+        m = walk_metrics(load_policy(p["spec"]), num_worlds=64, seconds=20.0)
+        rows.append({"policy": p["policy"], "seed": p["seed"], **asdict(m)})
+    return pd.DataFrame(rows)
+
+
+# ------------------------------------------------------------------------------ report
+
+
+def _fmt(r: pd.Series, scale: float = 1.0, unit: str = "") -> str:
+    if not np.isfinite(r["lo"]):
+        return f"{r['mean'] * scale:+.2f}{unit} (n = {int(r['n'])}: no interval)"
+    return (
+        f"{r['mean'] * scale:+.2f}{unit} [{r['lo'] * scale:+.2f}, {r['hi'] * scale:+.2f}], "
+        f"p = {r['p']:.3g}, n = {int(r['n'])}"
+    )
+
+
+def report(cfg: AlphaStudy, tests: pd.DataFrame, metrics: pd.DataFrame, cvar: pd.DataFrame,
+           walk: pd.DataFrame | None, finished: Sequence[str]) -> str:  # fmt: skip
+    """The Markdown report: the decision, the tests, every seed's values."""
+    lines = [
+        "# The alpha study (issue 31)",
+        "",
+        f"Runs finished: {len(finished)} of {len(run_specs(cfg))} ({', '.join(finished) or '-'});"
+        f" budget {cfg.steps:,} env steps each; protocol long, {cfg.nominal_worlds} nominal "
+        f"worlds and {cfg.shifted_worlds} per shifted world. Rebuilt by "
+        f"`riskloco study alpha --out {cfg.out} --seeds {cfg.seeds} --steps {cfg.steps}"
+        + (f" --records {cfg.records}" if cfg.records else "")
+        + "`.",
+        "",
+        "## Pre-registered tests",
+        "",
+        "| test | a - b | metric | estimate [95%] | Holm / non-inferior |",
+        "|---|---|---|---|---|",
+    ]
+    for r in tests.itertuples():
+        s = pd.Series(r._asdict())
+        last = (
+            ("rejects 0" if r.holm_reject else "does not reject")
+            if r.test.startswith("primary")
+            else (f"{'yes' if r.noninferior else 'no'} (margin {r.margin:+.2f})")
+        )
+        scale, unit = (100.0, " pts") if "fall" in r.metric else (1.0, "")
+        lines.append(f"| {r.test} | {r.a} - {r.b} | {r.metric} | {_fmt(s, scale, unit)} | {last} |")
+    lines += ["", "## Every seed: fall rate over the ten shifted worlds, nominal return", ""]
+    fall = shifted_fall_rate(metrics)
+    nom = metrics[metrics["part"] == "nominal"].set_index(["policy", "seed"])
+    lines += ["| policy | seed | shifted falls % | worlds | nominal mean | nominal falls % | "
+              "spawn falls % | RMST s (shifted) |", "|---|---|---|---|---|---|---|---|"]  # fmt: skip
+    rm = metrics[metrics["part"].isin(SHIFTED_WORLDS)].groupby(["policy", "seed"])["rmst_s"].mean()
+    for r in fall.itertuples():
+        n = nom.loc[(r.policy, r.seed)] if (r.policy, r.seed) in nom.index else None
+        lines.append(
+            f"| {r.policy} | {r.seed} | {100 * r.fall_rate:.1f} | {r.worlds} | "
+            + (
+                f"{n['mean']:.2f} | {100 * n['fall_rate']:.1f} | {100 * n['spawn_fall_rate']:.2f}"
+                if n is not None
+                else "- | - | -"
+            )  # fmt: skip
+            + f" | {rm.get((r.policy, r.seed), float('nan')):.2f} |"
+        )
+    if not cvar.empty:
+        lines += ["", "## CVaR_0.1 of Monte-Carlo return, pooled over seeds, per world", "",
+                  "| world | " + " | ".join(sorted(cvar["policy"].unique())) + " |",
+                  "|---|" + "---|" * cvar["policy"].nunique()]  # fmt: skip
+        wide = cvar.pivot(index="part", columns="policy", values="cvar_0.1")
+        for part, row in wide.iterrows():
+            lines.append(f"| {part} | " + " | ".join(f"{v:.2f}" for v in row.to_numpy()) + " |")
+    if walk is not None and not walk.empty:
+        lines += ["", "## Walking on the nominal task (64 worlds, 20 s), mean over seeds", ""]
+        cols = [c for c in walk.columns if c not in ("policy", "seed")]
+        g = walk.groupby("policy")[cols].mean()
+        lines += ["| policy | " + " | ".join(cols) + " |", "|---|" + "---|" * len(cols)]
+        for pol, row in g.iterrows():
+            lines.append(f"| {pol} | " + " | ".join(f"{v:.3g}" for v in row.to_numpy()) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def run(cfg: AlphaStudy) -> dict[str, Path]:
+    """The alpha study: PPO and alpha-DPPO paired by seed on 'robust'; is the knob visible?
+
+    Train, evaluate, test and report (module docstring); every step resumable."""
+    from riskloco.io import atomic_write_csv, atomic_write_text
+
+    out = Path(cfg.out)
+    runs_dir = out / "runs"
+    records = Path(cfg.records) if cfg.records else None
+    finished = train_all(cfg, runs_dir, records)
+    pols = _policies(cfg, runs_dir, finished)
+    paths: dict[str, Path] = {}
+    if not pols:
+        print("alpha study: no run finished yet; nothing to evaluate")
+        return paths
+    eps = evaluate_all(cfg, pols, out / "eval_parts")
+    metrics = per_policy_metrics(eps, cfg.spawn_steps)
+    tests = primary_tests(metrics, cfg.noninferiority)
+    cvar = pooled_cvar(eps)
+    walk = walking(cfg, pols) if cfg.walk_metrics else None
+    paths["episodes"] = atomic_write_csv(eps, out / "alpha_episodes.csv.gz")
+    paths["metrics"] = atomic_write_csv(metrics, out / "alpha_metrics.csv")
+    paths["tests"] = atomic_write_csv(tests, out / "alpha_tests.csv")
+    paths["cvar"] = atomic_write_csv(cvar, out / "alpha_cvar.csv")
+    if walk is not None:
+        paths["walk"] = atomic_write_csv(walk, out / "alpha_walk.csv")
+    paths["report"] = atomic_write_text(
+        out / "alpha.md", report(cfg, tests, metrics, cvar, walk, finished)
+    )
+    for k, v in paths.items():
+        print(f"alpha study: {k}: {v}")
+    return paths
+
+
+# ------------------------------------------------------------------------------ convergence
+
+
+def plateau_step(steps: Sequence[float], values: Sequence[float], window: float,
+                 threshold: float) -> float:  # fmt: skip
+    """The first env step s at which the least-squares slope of ``values`` over the window
+    [s - window, s] is below ``threshold`` x |value| per million steps (relative), judged on
+    windows of at least 3 points; NaN when it never is. steps[n], values[n], sorted by step."""
+    x = np.asarray(steps, dtype=np.float64)
+    y = np.asarray(values, dtype=np.float64)
+    for i in range(len(x)):
+        m = (x >= x[i] - window) & (x <= x[i])
+        if m.sum() < 3 or x[i] - x[m].min() < 0.99 * window:
+            continue
+        slope = np.polyfit(x[m] / 1e6, y[m], 1)[0]  # per million steps
+        if slope < threshold * abs(y[m].mean()):
+            return float(x[i])
+    return math.nan
+
+
+def convergence(cfg: ConvergenceStudy) -> dict[str, Path]:
+    """Where a run's nominal return stops rising (the alpha study's budget).
+
+    Every ``every``-th numbered checkpoint of a run on the nominal worlds (protocol long):
+    mean return and fall rate against env steps, the slope of the last window, and the plateau
+    step (:func:`plateau_step`); CSV, PNG and Markdown in ``out``. Checkpoints already
+    evaluated (same bytes) are reused from ``out/parts``."""
+    import hashlib
+
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from riskloco.envs.velocity import VelocityEnv
+    from riskloco.io import atomic_write_csv, atomic_write_text
+    from riskloco.rl.checkpoint import load_checkpoint, load_policy
+    from riskloco.studies.core.common import load_part, store_part
+    from riskloco.studies.core.evaluate import PROTOCOLS, eval_env_config, rollout_returns
+
+    run_dir, out = Path(cfg.run), Path(cfg.out)
+    ckpts = sorted((run_dir / "checkpoints").glob("ckpt_*.pt"))[:: cfg.every]
+    if not ckpts:
+        raise ValueError(f"--run {run_dir}: no numbered checkpoints in {run_dir}/checkpoints")
+    proto = PROTOCOLS["long"].per_part(cfg.worlds)
+    rows = []
+    for ck in ckpts:
+        key = {"sha256": hashlib.sha256(ck.read_bytes()).hexdigest(), "worlds": cfg.worlds,
+               "alpha": cfg.alpha, "eval_seed": cfg.eval_seed}  # fmt: skip
+        part = out / "parts" / ck.stem
+        df = load_part(part.with_suffix(".csv"), part.with_suffix(".json"), key)
+        if df is None:
+            pol = load_policy(ck, cfg.alpha)
+            env = VelocityEnv(eval_env_config("nominal", proto, "fast", cfg.eval_seed))
+            try:
+                df = rollout_returns(pol, env, proto.num_steps, first_only=True)
+            finally:
+                env.close()
+            store_part(part.with_suffix(".csv"), part.with_suffix(".json"), key, df)
+        steps = int(load_checkpoint(ck)["env_steps"])
+        rows.append({"env_steps": steps, "mean": df["return"].mean(),
+                     "fall_rate": df["terminated"].mean(), "checkpoint": ck.name})  # fmt: skip
+        print(f"convergence: {ck.name} at {steps:,} steps: nominal mean {rows[-1]['mean']:.2f}")
+    table = pd.DataFrame(rows).sort_values("env_steps")
+    plat = plateau_step(table["env_steps"], table["mean"], cfg.window, cfg.threshold)
+    paths = {"csv": atomic_write_csv(table, out / "convergence.csv")}
+    fig, ax = plt.subplots(1, 2, figsize=(9, 3.4))
+    ax[0].plot(table["env_steps"] / 1e6, table["mean"], "o-")
+    ax[0].set(xlabel="env steps (M)", ylabel="nominal mean return (20 s)")
+    ax[1].plot(table["env_steps"] / 1e6, 100 * table["fall_rate"], "o-", color="C3")
+    ax[1].set(xlabel="env steps (M)", ylabel="nominal falls (%)")
+    if np.isfinite(plat):
+        for a in ax:
+            a.axvline(plat / 1e6, color="k", ls="--", lw=0.8)
+    fig.suptitle(f"{run_dir.name}: {cfg.worlds} nominal worlds per checkpoint")
+    fig.tight_layout()
+    png = out / "convergence.png"
+    out.mkdir(parents=True, exist_ok=True)
+    tmp = png.with_name(png.name + ".tmp.png")
+    fig.savefig(tmp, dpi=110)
+    plt.close(fig)
+    tmp.replace(png)
+    paths["png"] = png
+    last = table.tail(max(3, int(cfg.window // max(1.0, table["env_steps"].diff().median()))))
+    slope = np.polyfit(last["env_steps"] / 1e6, last["mean"], 1)[0] if len(last) >= 2 else math.nan
+    md = [
+        f"# Convergence of {run_dir.name}",
+        "",
+        f"{len(table)} checkpoints, {cfg.worlds} nominal worlds each (protocol long). Plateau "
+        f"(slope over {cfg.window / 1e6:g}M steps below {100 * cfg.threshold:g}% of the return "
+        f"per million steps): "
+        + (f"**{plat / 1e6:.1f}M steps**" if np.isfinite(plat) else "**not reached**")
+        + f". Slope over the last window: {slope:+.3f} per million steps.",
+        "",
+        "| env steps | nominal mean | falls % |",
+        "|---|---|---|",
+        *(
+            f"| {r.env_steps:,} | {r.mean:.2f} | {100 * r.fall_rate:.1f} |"
+            for r in table.itertuples()
+        ),  # fmt: skip
+    ]
+    paths["report"] = atomic_write_text(out / "convergence.md", "\n".join(md) + "\n")
+    return paths

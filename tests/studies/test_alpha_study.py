@@ -1,0 +1,188 @@
+"""The alpha study (riskloco.studies.alpha_study): its statistics against closed forms and
+known values, its metrics on hand-made episodes, and one pass of run() over finished runs."""
+
+from __future__ import annotations
+
+import json
+import math
+import shutil
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from riskloco.studies import alpha_study as A
+from riskloco.studies.core.configs import AlphaStudy, ConvergenceStudy
+
+# -- statistics -------------------------------------------------------------------------------
+
+
+def test_t_cdf_and_quantiles_match_tabulated_values():
+    assert A._t_cdf(0.0, 3) == pytest.approx(0.5)
+    assert A._t_cdf(3.182446, 3) == pytest.approx(0.975, abs=1e-6)
+    assert A._t_cdf(2.776445, 4) == pytest.approx(0.975, abs=1e-6)
+    assert A._t_quantile(0.95, 4) == pytest.approx(2.131847, abs=1e-5)
+    assert A._t_quantile(0.8, 9) == pytest.approx(0.883404, abs=1e-5)
+
+
+def test_paired_t_by_hand():
+    d = [1.0, 2.0, 3.0, 6.0]
+    r = A.paired_t(d)
+    sd = float(np.std(d, ddof=1))
+    h = 3.182446 * sd / 2
+    assert r["mean"] == pytest.approx(3.0) and r["sd"] == pytest.approx(sd)
+    assert (r["lo"], r["hi"]) == pytest.approx((3 - h, 3 + h), abs=1e-3)  # t95 is tabulated
+    # p: two-sided, t = 3 / (sd / 2) on 3 dof
+    t = 3.0 / (sd / 2)
+    assert r["p"] == pytest.approx(2 * (1 - A._t_cdf(t, 3)))
+    assert r["p"] == pytest.approx(0.0691, abs=5e-4) and r["lo"] < 0  # p > 0.05: 0 inside
+    one = A.paired_t([0.5])
+    assert one["mean"] == 0.5 and math.isnan(one["lo"]) and math.isnan(one["p"])
+
+
+def test_holm_steps_down():
+    assert A.holm({"a": 0.01, "b": 0.04}) == {"a": True, "b": True}
+    assert A.holm({"a": 0.03, "b": 0.04}) == {"a": False, "b": False}  # 0.03 > 0.05 / 2
+    assert A.holm({"a": 0.02, "b": 0.2}) == {"a": True, "b": False}
+    assert A.holm({"a": float("nan"), "b": 0.001}) == {"a": False, "b": True}
+
+
+def test_detectable_effect_reproduces_the_reviews_power_figures():
+    """docs/risk.md's power table: sd 4.4 points per seed pair, 80% power, two-sided 5%."""
+    assert A.detectable_effect(4.4, 4) == pytest.approx(9.15, abs=0.05)
+    assert A.detectable_effect(4.4, 5) == pytest.approx(7.3, abs=0.1)
+    assert A.detectable_effect(4.4, 10) == pytest.approx(4.38, abs=0.05)
+    assert A.detectable_effect(4.4, 10) < A.detectable_effect(4.4, 5)
+
+
+# -- metrics on hand-made episodes -------------------------------------------------------------
+
+
+def _episodes(falls: dict[tuple[str, int], float], worlds: int = 20) -> pd.DataFrame:
+    """For each (policy, seed): every shifted world with the given fall share (falls at step
+    10, the rest time out at 1000), and nominal worlds with return 30 (seed-dependent)."""
+    rows = []
+    for (pol, seed), share in falls.items():
+        for part in ("nominal", *A.SHIFTED_WORLDS):
+            for w in range(worlds):
+                fell = part != "nominal" and w < round(share * worlds)
+                rows.append({"policy": pol, "run": f"{pol}_{seed}", "seed": seed, "part": part,
+                             "world": w, "return": 5.0 if fell else 30.0 + seed,
+                             "length": 10 if fell else 1000, "terminated": fell})  # fmt: skip
+    return pd.DataFrame(rows)
+
+
+def test_metrics_and_primary_tests_on_known_fall_rates():
+    falls = {}
+    for s in range(4):
+        falls[("ppo", s)] = 0.30 + 0.05 * s
+        falls[("alpha-dppo@1", s)] = 0.30 + 0.05 * s
+        falls[("alpha-dppo@0.25", s)] = 0.25 + 0.05 * s
+        falls[("alpha-dppo@0.05", s)] = 0.10 + 0.05 * s + (0.05 if s == 3 else 0.0)
+    eps = _episodes(falls)
+    m = A.per_policy_metrics(eps)
+    row = m[(m.policy == "ppo") & (m.seed == 1) & (m.part == "push")].iloc[0]
+    assert row.fall_rate == pytest.approx(0.35) and row.spawn_fall_rate == pytest.approx(0.35)
+    assert row.rmst_s == pytest.approx(0.65 * 20.0 + 0.35 * 0.2)
+    fall = A.shifted_fall_rate(m)
+    assert (fall["worlds"] == 10).all()
+    t = A.primary_tests(m).set_index("test")
+    k = t.loc["primary 1: knob"]
+    assert k["mean"] == pytest.approx(-0.1875) and k["seeds"] == "0 1 2 3"
+    assert k["holm_reject"]
+    p2 = t.loc["primary 2: vs PPO"]
+    assert p2["mean"] == pytest.approx(-0.05) and p2["sd"] == pytest.approx(0.0, abs=1e-12)
+    ni = t.loc["non-inferiority: nominal return"]
+    assert ni["mean"] == pytest.approx(0.0) and ni["noninferior"]
+    assert ni["margin"] == pytest.approx(-0.05 * 31.5)
+
+
+def test_pooled_cvar_is_the_mean_of_the_lowest_tenth():
+    eps = pd.DataFrame({"policy": "p", "part": "push", "return": np.arange(20, dtype=float)})
+    c = A.pooled_cvar(eps)
+    assert c["cvar_0.1"].iloc[0] == pytest.approx(0.5) and c["episodes"].iloc[0] == 20
+
+
+def test_plateau_step_finds_where_the_slope_falls_below_the_threshold():
+    steps = np.arange(1, 41) * 1e6
+    values = np.where(steps < 20e6, steps / 1e6, 20.0)  # +1 per M until 20M, then flat
+    p = A.plateau_step(steps, values, window=5e6, threshold=0.005)
+    assert 24e6 <= p <= 26e6  # the first window wholly on the flat part
+    assert math.isnan(A.plateau_step(steps, steps / 1e6, window=5e6, threshold=0.005))
+
+
+def test_the_config_asks_for_the_tested_alphas():
+    with pytest.raises(ValueError, match="must hold 0.05, 0.25 and 1"):
+        AlphaStudy(alphas=(0.05, 0.5))
+    assert [r for r, _, _ in A.run_specs(AlphaStudy(seeds=2))] == [
+        "ppo_robust_s0", "alpha-dppo_robust_s0", "ppo_robust_s1", "alpha-dppo_robust_s1"
+    ]  # fmt: skip
+    cfg = A.train_config(AlphaStudy(), "alpha-dppo", 3, Path("runs"))
+    from riskloco.envs.config import ROBUST_TRAINING_PERTURBATIONS
+
+    assert cfg.env.perturbations == ROBUST_TRAINING_PERTURBATIONS and cfg.seed == 3
+
+
+# -- one pass over finished runs (tiny worlds) --------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def finished_runs(tmp_path_factory):
+    """runs/ppo_robust_s0 (the shipped PPO policy) and runs/alpha-dppo_robust_s0 (one
+    iteration of alpha-DPPO on 8 Go2 worlds), each with a DONE marker at 1000 env steps."""
+    from riskloco.policies import shipped_family
+    from riskloco.rl.config import Go2EnvConfig, RunnerConfig, TrainConfig
+    from riskloco.rl.runner import Runner
+
+    root = tmp_path_factory.mktemp("alpha_study")
+    runs = root / "runs"
+    ppo = runs / "ppo_robust_s0" / "checkpoints"
+    ppo.mkdir(parents=True)
+    src = next(p for p in shipped_family() if Path(p).name == "ppo.pt")
+    shutil.copy(src, ppo / "last.pt")
+    cfg = TrainConfig(algo="alpha-dppo", total_steps=8 * 24, env=Go2EnvConfig(num_envs=8),
+                      runner=RunnerConfig(progress=False, tensorboard=False))  # fmt: skip
+    cfg = replace(cfg, alpha_dppo=replace(cfg.alpha_dppo, num_quantiles=16))
+    Runner(cfg.make_env(), cfg, runs / "alpha-dppo_robust_s0").learn()
+    for r in ("ppo_robust_s0", "alpha-dppo_robust_s0"):
+        (runs / r / "DONE").write_text(json.dumps({"env_steps": 1000}))
+        (runs / r / "config.json").write_text("{}")
+    return root
+
+
+def test_run_evaluates_every_alpha_and_writes_the_report(finished_runs, monkeypatch):
+    from riskloco.studies.core import evaluate as E
+
+    # protocol long cut to 1 s episodes: the wiring is the same, the run 20x shorter
+    monkeypatch.setitem(E.PROTOCOLS, "long", E.EvalProtocol("long", 256, 50, 50, first_only=True))
+    cfg = AlphaStudy(out=str(finished_runs), seeds=1, steps=1000, nominal_worlds=2,
+                     shifted_worlds=1, train=False, walk_metrics=False, progress=False,
+                     records=str(finished_runs / "records"))  # fmt: skip
+    paths = A.run(cfg)
+    eps = pd.read_csv(paths["episodes"])
+    assert sorted(eps["policy"].unique()) == [
+        "alpha-dppo@0.05", "alpha-dppo@0.25", "alpha-dppo@1", "ppo"
+    ]  # fmt: skip
+    per = eps.groupby("policy")["part"].value_counts().unstack()
+    assert (per["nominal"] == 2).all() and (per[list(A.SHIFTED_WORLDS)] == 1).all().all()
+    text = Path(paths["report"]).read_text()
+    assert "primary 1: knob" in text and "n = 1: no interval" in text
+    # the final policy is committed without its optimiser, and loads at an alpha
+    from riskloco.rl.checkpoint import load_checkpoint, load_policy
+
+    slim = finished_runs / "records" / "alpha-dppo_robust_s0" / "policy.pt"
+    assert "optimizer" not in load_checkpoint(slim)
+    assert load_policy(f"{slim}@0.25").alpha == 0.25
+    # a second pass reuses every cached part (same rows, nothing evaluated again)
+    before = {p.name: p.stat().st_mtime_ns for p in (finished_runs / "eval_parts").glob("*.csv")}
+    A.run(cfg)
+    after = {p.name: p.stat().st_mtime_ns for p in (finished_runs / "eval_parts").glob("*.csv")}
+    assert before == after and len(before) == 4
+
+
+def test_convergence_needs_numbered_checkpoints(tmp_path):
+    (tmp_path / "run" / "checkpoints").mkdir(parents=True)
+    with pytest.raises(ValueError, match="no numbered checkpoints"):
+        A.convergence(ConvergenceStudy(run=str(tmp_path / "run"), out=str(tmp_path / "o")))
