@@ -45,6 +45,7 @@ class _Conditioned(torch.nn.Module):
     def __init__(self, policy: Policy, floor: float):
         super().__init__()
         self.actor, self.obs_norm, self.floor = policy.actor, policy.obs_norm, float(floor)
+        self.env_spec = policy.env_spec
 
     def forward(self, obs: torch.Tensor, alpha: torch.Tensor) -> torch.Tensor:
         f = torch.log(alpha / self.floor) / float(np.log(1.0 / self.floor))
@@ -162,11 +163,8 @@ def export_onnx(
             dynamo=False,
         )
     data = buf.getvalue()
-    out, want = _outputs(ref, data, 256, 0, n_obs)
-    ok = out.shape == want.shape and bool(np.allclose(out, want, rtol=0.0, atol=ONNX_ATOL))
-    finite = out.shape == want.shape and np.isfinite(out).all() and np.isfinite(want).all()
-    diff = float(np.max(np.abs(out - want))) if finite else float("nan")
-    if not ok:
+    diff = check_onnx(ref, data)  # type: ignore[arg-type]
+    if not onnx_matches(ref, data):  # type: ignore[arg-type]
         raise RuntimeError(
             f"ONNX export of {checkpoint} does not reproduce the policy (max abs difference "
             f"{diff:.3g}, allowed {ONNX_ATOL:g}); {out_path} not written"

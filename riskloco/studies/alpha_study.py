@@ -37,7 +37,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from riskloco.studies.core.configs import AlphaStudy, ConvergenceStudy
+from riskloco.studies.core.configs import AlphaStudy, ConvergenceStudy, ScreenReread
 from riskloco.studies.core.stats import t95
 
 __all__ = [
@@ -51,6 +51,8 @@ __all__ = [
     "primary_tests",
     "run",
     "run_specs",
+    "screen_pairs",
+    "screen_reread",
 ]
 
 #: the ten shifted worlds of the primary metric: the paper's eight and two scenes
@@ -607,4 +609,112 @@ def convergence(cfg: ConvergenceStudy) -> dict[str, Path]:
         ),  # fmt: skip
     ]
     paths["report"] = atomic_write_text(out / "convergence.md", "\n".join(md) + "\n")
+    return paths
+
+
+# ------------------------------------------------------------------------------ the screen, re-read
+
+
+def _reference(run: str) -> tuple[str, str, int] | None:
+    """``member_s<k>`` -> (member, its PPO's run name for seed k, k); None for a PPO run."""
+    stem, _, seed = run.rpartition("_s")
+    if not seed.isdigit() or stem.startswith("ppo"):
+        return None
+    dist = "_perturbed" if stem.endswith("_perturbed") else ""
+    return stem, f"ppo{dist}_s{seed}", int(seed)
+
+
+def screen_pairs(per_seed: pd.DataFrame) -> pd.DataFrame:
+    """Per member and seed, the ten-world fall rate (the eight paper worlds and the two scenes,
+    each world weighing the same) and nominal mean, minus those of the PPO of its training
+    distribution with the same seed (and, for a [perturbed] member, of nominal PPO too).
+    ``per_seed``: the screen's risk_per_seed.csv rows (condition, run, episodes, mean,
+    fall_rate) with 'perturbed' the eight worlds pooled and 'scenes' the two."""
+    w = per_seed.pivot_table(index="run", columns="condition", values=["fall_rate", "mean"])
+    ten = (8 * w[("fall_rate", "perturbed")] + 2 * w[("fall_rate", "scenes")]) / 10
+    nom = w[("mean", "nominal")]
+    rows = []
+    for run in w.index:
+        ref = _reference(run)
+        if ref is None:
+            continue
+        member, ppo, seed = ref
+        refs = [("own", ppo)]
+        if ppo.startswith("ppo_perturbed"):
+            refs.append(("nominal PPO", f"ppo_s{seed}"))
+        for kind, r in refs:
+            if r in w.index:
+                rows.append({"member": member, "reference": kind, "seed": seed,
+                             "d_falls": float(ten[run] - ten[r]),
+                             "d_nominal_mean": float(nom[run] - nom[r])})  # fmt: skip
+    return pd.DataFrame(rows)
+
+
+def screen_reread(cfg: ScreenReread) -> dict[str, Path]:
+    """The screen re-read with paired statistics: every member minus its PPO, paired by seed.
+
+    From committed per-seed CSVs only (nothing evaluated): per member and reference, the paired
+    t of the ten-world fall rate and of the nominal mean over its seeds, and the same with the
+    standard deviation pooled over every pair (more degrees of freedom, the review's reading);
+    Holm over the members against their own PPO."""
+    from riskloco.io import atomic_write_csv, atomic_write_text
+
+    frames = [pd.read_csv(p) for p in cfg.per_seed]
+    pairs = screen_pairs(pd.concat(frames, ignore_index=True).drop_duplicates(["condition", "run"]))
+    if pairs.empty:
+        raise ValueError(f"--per-seed {', '.join(cfg.per_seed)}: no member with a PPO to pair")
+    g = pairs.groupby(["member", "reference"], sort=False)
+    own_pairs = pairs[pairs["reference"] == "own"]  # each member's data once in the pool
+    resid = own_pairs["d_falls"] - own_pairs.groupby("member")["d_falls"].transform("mean")
+    n_pairs, n_groups = len(own_pairs), own_pairs["member"].nunique()
+    pooled_dof = n_pairs - n_groups
+    pooled_sd = float(np.sqrt((resid**2).sum() / pooled_dof)) if pooled_dof > 0 else math.nan
+    rows = []
+    for (member, ref), d in g:
+        f = paired_t(d["d_falls"])
+        m = paired_t(d["d_nominal_mean"])
+        n = len(d)
+        se = pooled_sd / math.sqrt(n)
+        tp = abs(f["mean"]) / se if se > 0 else math.nan
+        rows.append({
+            "member": member, "reference": ref, "seeds": n,
+            "falls_pts": 100 * f["mean"], "falls_lo": 100 * f["lo"], "falls_hi": 100 * f["hi"],
+            "falls_p": f["p"],
+            "falls_pooled_lo": 100 * (f["mean"] - t95(pooled_dof) * se),
+            "falls_pooled_hi": 100 * (f["mean"] + t95(pooled_dof) * se),
+            "falls_pooled_p": 2 * (1 - _t_cdf(tp, pooled_dof)) if np.isfinite(tp) else math.nan,
+            "nominal_mean": m["mean"], "nominal_lo": m["lo"], "nominal_hi": m["hi"],
+        })  # fmt: skip
+    table = pd.DataFrame(rows)
+    own = table["reference"] == "own"
+    rej = holm(dict(zip(table.loc[own, "member"], table.loc[own, "falls_pooled_p"])))
+    table["holm_pooled"] = [rej.get(m, False) if r == "own" else False
+                            for m, r in zip(table["member"], table["reference"])]  # fmt: skip
+    out = Path(cfg.out)
+    paths = {"csv": atomic_write_csv(table, out / "screen_reread.csv")}
+    lines = [
+        "# The risk screen re-read with paired statistics",
+        "",
+        f"From {', '.join(cfg.per_seed)} (nothing evaluated again): each member minus the PPO of "
+        "its training distribution with the same seed (and [perturbed] members minus nominal "
+        "PPO), the fall rate over the ten shifted worlds (points) and the nominal mean. "
+        f"Paired t over the member's seeds; 'pooled': the per-pair SD pooled over all "
+        f"{n_pairs} pairs with their own PPO ({pooled_sd * 100:.2f} points, {pooled_dof} dof); "
+        "Holm over the "
+        f"members against their own PPO. Rebuilt by `riskloco study reread --per-seed "
+        f"{' '.join(cfg.per_seed)} --out {cfg.out}`.",
+        "",
+        "| member | vs | seeds | falls (pts) [paired 95%] | p | pooled [95%] | pooled p | Holm | "
+        "nominal mean [95%] |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    for r in table.itertuples():
+        lines.append(
+            f"| {r.member} | {r.reference} | {r.seeds} | {r.falls_pts:+.1f} [{r.falls_lo:+.1f}, "
+            f"{r.falls_hi:+.1f}] | {r.falls_p:.2g} | [{r.falls_pooled_lo:+.1f}, "
+            f"{r.falls_pooled_hi:+.1f}] | {r.falls_pooled_p:.2g} | "
+            f"{'rejects 0' if r.holm_pooled else '-'} | {r.nominal_mean:+.2f} "
+            f"[{r.nominal_lo:+.2f}, {r.nominal_hi:+.2f}] |"
+        )
+    paths["report"] = atomic_write_text(out / "screen_reread.md", "\n".join(lines) + "\n")
     return paths

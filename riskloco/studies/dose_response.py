@@ -968,15 +968,19 @@ def world_replicates(eps: pd.DataFrame, n_boot: int, seed: int, spawn_steps: int
     """``{(condition, part): Replicates}``: every world's bootstrap replicates of the
     :data:`FRONTIER_METRICS` (which hold the score's :data:`SCREEN_METRIC`), drawn once for
     the score and the frontier (the resampling does not depend on the metrics asked for, so
-    CVaR_0.1's replicates are those of a call that asks for it alone)."""
+    CVaR_0.1's replicates are those of a call that asks for it alone). Each world draws from a
+    stream of its own (``seed`` + its index): with one stream for all, every world got the
+    same multinomial weights and seed-term draws, and the score's interval summed correlated
+    terms (issue 31; the screen's committed intervals predate this)."""
     out = {}
-    for cond, part in eps[["condition", "part"]].drop_duplicates().itertuples(index=False):
+    parts = eps[["condition", "part"]].drop_duplicates().itertuples(index=False)
+    for i, (cond, part) in enumerate(parts):
         g = eps[(eps["condition"] == cond) & (eps["part"] == part)]
         out[(cond, part)] = replicate(
             g.drop(columns=["condition"]),
             FRONTIER_METRICS,
             n_boot=n_boot,
-            seed=seed,
+            seed=seed + i,
             spawn_steps=spawn_steps,
         )
     return out

@@ -18,6 +18,7 @@ from riskloco.studies.core.configs import (
     HardwareStudy,
     RiskStudy,
     RobustnessStudy,
+    ScreenReread,
     TrainingStudy,
 )
 
@@ -46,4 +47,5 @@ STUDIES: dict[str, Study] = {
     "risk": Study(RiskStudy, "riskloco.studies.dose_response:run"),
     "alpha": Study(AlphaStudy, "riskloco.studies.alpha_study:run"),
     "convergence": Study(ConvergenceStudy, "riskloco.studies.alpha_study:convergence"),
+    "reread": Study(ScreenReread, "riskloco.studies.alpha_study:screen_reread"),
 }

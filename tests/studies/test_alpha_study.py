@@ -186,3 +186,42 @@ def test_convergence_needs_numbered_checkpoints(tmp_path):
     (tmp_path / "run" / "checkpoints").mkdir(parents=True)
     with pytest.raises(ValueError, match="no numbered checkpoints"):
         A.convergence(ConvergenceStudy(run=str(tmp_path / "run"), out=str(tmp_path / "o")))
+
+
+# -- the screen re-read ------------------------------------------------------------------------
+
+
+def test_screen_reread_gives_the_followups_paired_interval(tmp_path):
+    """From the committed CSVs: DPPO alpha 0.25 [perturbed] minus PPO [perturbed] over four
+    seeds is -4.5 points [-11.3, +2.4] (the screen's bootstrap had reported [-20.3, +12.9])."""
+    from riskloco.studies.core.configs import ScreenReread
+
+    root = Path(__file__).resolve().parents[2] / "results/risk_study"
+    cfg = ScreenReread(
+        per_seed=(str(root / "screen/risk_per_seed.csv"),
+                  str(root / "dppo_followup/risk_per_seed.csv")),
+        out=str(tmp_path),
+    )  # fmt: skip
+    t = pd.read_csv(A.screen_reread(cfg)["csv"]).set_index(["member", "reference"])
+    r = t.loc[("dppo_a0.25_perturbed", "own")]
+    assert r["seeds"] == 4
+    assert (r["falls_pts"], r["falls_lo"], r["falls_hi"]) == pytest.approx(
+        (-4.45, -11.3, 2.4), abs=0.1
+    )
+    assert ("cvar-ppo_a0.05", "own") in t.index and ("cvar-ppo_a0.05", "nominal PPO") not in t.index
+
+
+def test_every_world_draws_its_own_bootstrap():
+    from riskloco.studies.dose_response import world_replicates
+
+    rows = []
+    for part in ("push", "delay"):
+        for pol in ("a", "b"):
+            for w in range(30):
+                rows.append({"condition": "perturbed", "part": part, "policy": pol, "seed": 0,
+                             "world": w, "return": float(w % 7), "length": 1000,
+                             "terminated": w % 5 == 0})  # fmt: skip
+    reps = world_replicates(pd.DataFrame(rows), n_boot=50, seed=0, spawn_steps=50)
+    a, b = reps[("perturbed", "push")], reps[("perturbed", "delay")]
+    assert np.array_equal(a.point["mean"], b.point["mean"])  # the same episodes...
+    assert not np.array_equal(a.reps["mean"], b.reps["mean"])  # ...resampled independently

@@ -247,3 +247,16 @@ class ConvergenceStudy(Checked):
     """risk level of an alpha-conditioned run (None for any other)."""
     eval_seed: Annotated[int, SEED] = 0
     """seed of the evaluation worlds."""
+
+
+@dataclass(frozen=True)
+class ScreenReread(Checked):
+    """The risk screen re-read with paired statistics from its committed per-seed CSVs."""
+
+    per_seed: Annotated[tuple[str, ...], Each(Text())] = (
+        "results/risk_study/screen/risk_per_seed.csv",
+        "results/risk_study/dppo_followup/risk_per_seed.csv",
+    )
+    """the studies' risk_per_seed.csv files (a run in several is read once)."""
+    out: Annotated[str, Text()] = "results/risk_study/reread"
+    """folder of screen_reread.csv and screen_reread.md."""
