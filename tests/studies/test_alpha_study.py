@@ -225,3 +225,13 @@ def test_every_world_draws_its_own_bootstrap():
     a, b = reps[("perturbed", "push")], reps[("perturbed", "delay")]
     assert np.array_equal(a.point["mean"], b.point["mean"])  # the same episodes...
     assert not np.array_equal(a.reps["mean"], b.reps["mean"])  # ...resampled independently
+
+
+def test_the_bandits_arms_can_be_alphas_of_one_checkpoint(finished_runs, tmp_path):
+    from riskloco.studies.bandit_study import run_select
+
+    ck = finished_runs / "runs" / "alpha-dppo_robust_s0" / "checkpoints" / "last.pt"
+    res = run_select([f"{ck}@0.05,1"], worlds=2, block_steps=5, total_steps=20,
+                     reward_range=1.0, out=tmp_path, progress=False)  # fmt: skip
+    # two arms, one network: alpha 1 is labelled as the plain algorithm
+    assert set(res["history"]["policy"]) == {"alpha-dppo", "alpha-dppo alpha=0.05"}
