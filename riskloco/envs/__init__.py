@@ -1,7 +1,9 @@
-"""Environments: the Go2 velocity-tracking MDP, its scenarios, and small synthetic envs.
+"""Environments: the velocity-tracking MDP of the robots, its scenarios, small synthetic envs,
+and the task registry (:mod:`riskloco.envs.tasks`) that names them all.
 
 ``make_env(id, num_envs, seed, **kwargs)`` builds any batched env the trainer can drive:
-the riskloco ids below, or any gymnasium id with Box spaces (wrapped as a vector env).
+a registered task id (``riskloco tasks`` lists them), or any gymnasium id with Box spaces
+(wrapped as a vector env).
 """
 
 from __future__ import annotations
@@ -9,59 +11,46 @@ from __future__ import annotations
 from collections.abc import Callable
 from typing import Any
 
-from riskloco.domains import check_count
+from riskloco.envs.tasks import (
+    GO1_ENV_ID,
+    GO2_ENV_ID,
+    get_task,
+    make_env,
+    register_task,
+    task_ids,
+    tasks,
+)
 
-GO2_ENV_ID = "riskloco/Go2Velocity-v0"
-
-_BATCHED: dict[str, Callable[..., Any]] = {}
+__all__ = [
+    "GO1_ENV_ID",
+    "GO2_ENV_ID",
+    "get_task",
+    "make_env",
+    "register_task",
+    "task_ids",
+    "tasks",
+    "register_batched",
+    "batched_ids",
+    "is_registered",
+    "registered_ids",
+    "make_batched",
+    "register_gymnasium",
+]
 
 
 def register_batched(env_id: str, ctor: Callable[..., Any]) -> None:
-    """Register a batched-env constructor ``ctor(num_envs=..., seed=..., **kwargs)``."""
-    _BATCHED[env_id] = ctor
-
-
-def _make_go2(num_envs: int, seed: int = 0, variant: str = "fast", **kwargs):
-    """The Go2 env; ``variant`` picks the contact model, other keywords are
-    :class:`~riskloco.envs.config.VelocityEnvConfig` fields (``scenario="push"``, ...)."""
-    from dataclasses import replace
-
-    from riskloco.envs.config import VelocityEnvConfig
-    from riskloco.envs.velocity import VelocityEnv
-
-    cfg = kwargs.pop("cfg", None) or VelocityEnvConfig()
-    cfg = replace(cfg, sim=replace(cfg.sim, variant=variant))
-    return VelocityEnv(cfg, num_envs=num_envs, seed=seed, **kwargs)
-
-
-def _make_tiny_reach(**kwargs):
-    """riskloco/Tiny-v0 (:class:`~riskloco.envs.tiny.TinyReachEnv`)."""
-    from riskloco.envs.tiny import TinyReachEnv
-
-    return TinyReachEnv(**kwargs)
-
-
-def _make_risk_choice(**kwargs):
-    """riskloco/RiskChoice-v0 (:class:`~riskloco.envs.tiny.RiskChoiceEnv`)."""
-    from riskloco.envs.tiny import RiskChoiceEnv
-
-    return RiskChoiceEnv(**kwargs)
-
-
-# the registry is filled here, not by the env modules (which then need not import this
-# package: no import cycle); each constructor imports its module when first used
-register_batched(GO2_ENV_ID, _make_go2)
-register_batched("riskloco/Tiny-v0", _make_tiny_reach)
-register_batched("riskloco/RiskChoice-v0", _make_risk_choice)
+    """Register a batched-env constructor ``ctor(num_envs=..., seed=..., **kwargs)`` as a
+    task with no env config (``make_env`` builds it; ``riskloco train`` cannot name it)."""
+    register_task(env_id, env_cfg=None, build=ctor, name=env_id)
 
 
 def batched_ids() -> list[str]:
-    return sorted(_BATCHED)
+    return sorted(task_ids())
 
 
 def is_registered(env_id: str) -> bool:
-    """Whether ``env_id`` is in the batched-env registry."""
-    return env_id in _BATCHED
+    """Whether ``env_id`` is a registered task."""
+    return env_id in task_ids()
 
 
 def registered_ids() -> list[str]:
@@ -76,26 +65,14 @@ def make_batched(env_id: str, num_envs: int, seed: int = 0, **kwargs: Any) -> An
     return make_env(env_id, num_envs=num_envs, seed=seed, **kwargs)
 
 
-def make_env(env_id: str = GO2_ENV_ID, num_envs: int = 1, seed: int = 0, **kwargs):
-    """Make a batched env (see docs/CONTRACTS.md) by id."""
-    check_count("num_envs", num_envs)
-    if env_id in _BATCHED:
-        return _BATCHED[env_id](num_envs=num_envs, seed=seed, **kwargs)
-    if env_id.startswith("riskloco/"):
-        raise ValueError(f"unknown riskloco env {env_id!r}; known: {', '.join(sorted(_BATCHED))}")
-    from riskloco.envs.gym_compat import make_gym_batched
-
-    return make_gym_batched(env_id, num_envs=num_envs, seed=seed, **kwargs)
-
-
 def register_gymnasium() -> None:
-    """Register ``riskloco/Go2Velocity-v0`` with gymnasium's vector API (``make_vec``)."""
+    """Register every task that has a gymnasium vector entry point (the robots' velocity
+    tasks: ``gymnasium.make_vec("riskloco/Go2Velocity-v0", num_envs=N)``)."""
     import gymnasium
 
-    if GO2_ENV_ID in gymnasium.registry:
-        return
-    gymnasium.register(
-        id=GO2_ENV_ID,
-        vector_entry_point="riskloco.envs.gym_vec:Go2VectorEnv",
-        max_episode_steps=None,
-    )
+    for t in tasks():
+        if t.gym_entry is None or t.id in gymnasium.registry:
+            continue
+        gymnasium.register(
+            id=t.id, vector_entry_point=t.gym_entry, max_episode_steps=None, kwargs={"task": t.id}
+        )

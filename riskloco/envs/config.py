@@ -8,11 +8,16 @@ variant with :func:`dataclasses.replace`, never by mutation.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
-from typing import Annotated
+from dataclasses import dataclass, field, replace
+from functools import cache
+from typing import Annotated, Any, ClassVar
+
+import tyro
 
 from riskloco.domains import SEED, Checked, Int, Maybe, Pair, Real, Text, check_tree
 from riskloco.envs.mdp.terms import reward, reward_fields
+from riskloco.envs.tasks import GO2_ENV_ID, get_task
+from riskloco.robots import get_robot
 from riskloco.robots.go2 import INIT_BASE_HEIGHT
 from riskloco.sim import SceneConfig, SimConfig
 
@@ -251,8 +256,14 @@ TRAINING_PERTURBATIONS = PerturbationConfig(
 
 @dataclass(frozen=True)
 class VelocityEnvConfig(Checked):
-    """The Go2 velocity-tracking task (the paper's Problem Statement and Training Setup)."""
+    """The Go2 velocity-tracking task (the paper's Problem Statement and Training Setup).
 
+    ``id`` and ``robot`` are the task's (class attributes, not settings): a subclass per task
+    (:class:`Go2EnvConfig`, :func:`robot_env_config`) names its robot, whose spec the env
+    hands to the simulator."""
+
+    id: ClassVar[str] = GO2_ENV_ID
+    robot: ClassVar[str] = "go2"
     num_envs: Annotated[int, Int(1, 1 << 16)] = 1024
     """parallel MuJoCo worlds."""
     seed: Annotated[int, SEED] = 0
@@ -287,6 +298,60 @@ class VelocityEnvConfig(Checked):
         """Raise ``ValueError`` naming the offending value and what is allowed: every field
         of the tree against the domain it declares (named ``prefix`` + its dotted path)."""
         check_tree(self, prefix)
+
+
+#: parallel worlds of a robot task's training env
+_NUM_ENVS = Int(1, 1 << 16)
+
+
+@dataclass(frozen=True)
+class RobotEnvConfig(VelocityEnvConfig):
+    """A robot's velocity-tracking task as ``riskloco train`` takes it: the MDP of
+    :class:`VelocityEnvConfig` with the training defaults (2048 worlds) and the seed set from
+    the run's one seed."""
+
+    num_envs: Annotated[int, _NUM_ENVS] = 2048
+    """parallel MuJoCo worlds (the paper trains with 2048)."""
+    seed: Annotated[tyro.conf.Suppress[int], SEED] = 0
+    """not a flag: set from the run's one seed (--seed) by TrainConfig."""
+
+    def make(self, seed: int) -> Any:
+        """Build the env (seeded with ``seed``), as its task builds it."""
+        cfg = replace(self, seed=int(seed))
+        return get_task(self.id).make(self.num_envs, int(seed), cfg=cfg, variant=None)
+
+
+@dataclass(frozen=True)
+class Go2EnvConfig(RobotEnvConfig):
+    """riskloco/Go2Velocity-v0: the Go2 velocity-tracking task on MuJoCo (every field of
+    riskloco.envs.config.VelocityEnvConfig: --env.scenario, --env.sim.variant, rewards, ...)."""
+
+    id: ClassVar[str] = GO2_ENV_ID
+    robot: ClassVar[str] = "go2"
+
+
+@cache
+def robot_env_config(task_id: str, robot: str) -> type:
+    """The env config class of robot ``robot``'s velocity task ``task_id``: a
+    :class:`RobotEnvConfig` whose simulator defaults are the robot's (its motor model, foot
+    friction and fast-variant iterations, from its :class:`~riskloco.robots.spec.RobotSpec`).
+    One class per task (cached), named after the robot (``Go1EnvConfig``)."""
+    spec = get_robot(robot)
+    sim = SimConfig(
+        motor=spec.motor, foot_friction=spec.foot_friction, fast_iterations=spec.fast_iterations
+    )
+    name = f"{robot[:1].upper()}{robot[1:]}EnvConfig"
+    ns = {
+        "__module__": __name__,
+        "__qualname__": name,
+        "__doc__": f"{task_id}: the {robot} velocity-tracking task on MuJoCo (every field of "
+        "riskloco.envs.config.VelocityEnvConfig; the simulator's defaults are the robot's).",
+        "__annotations__": {"sim": SimConfig},
+        "id": task_id,
+        "robot": robot,
+        "sim": field(default_factory=lambda: sim),
+    }
+    return dataclass(frozen=True)(type(name, (RobotEnvConfig,), ns))
 
 
 def evaluation_config(
@@ -328,6 +393,9 @@ def evaluation_config(
 
 __all__ = [
     "CommandsConfig",
+    "Go2EnvConfig",
+    "RobotEnvConfig",
+    "robot_env_config",
     "ObservationNoiseConfig",
     "PerturbationConfig",
     "REWARD_TERM_NAMES",

@@ -1,7 +1,7 @@
 """A ``gymnasium.vector.VectorEnv`` over :class:`VelocityEnv`, so other libraries can drive it.
 
 ``gymnasium.make_vec("riskloco/Go2Velocity-v0", num_envs=N, scenario="push", ...)`` works once
-``riskloco`` is imported. Arrays are float32 numpy; autoreset happens in the same step
+``riskloco`` is imported (every robot task is registered, ``task`` naming it). Arrays are float32 numpy; autoreset happens in the same step
 (gymnasium's ``SAME_STEP`` mode): the returned observation of a world that ended is the first
 of its next episode and the final one is in ``infos["final_obs"]``.
 """
@@ -14,10 +14,14 @@ from gymnasium import spaces
 from gymnasium.vector import AutoresetMode, VectorEnv
 
 from riskloco.envs.config import VelocityEnvConfig
+from riskloco.envs.tasks import GO2_ENV_ID, get_task
 from riskloco.envs.velocity import VelocityEnv
 
 
-class Go2VectorEnv(VectorEnv):
+class VelocityVectorEnv(VectorEnv):
+    """A robot task's :class:`VelocityEnv` (``task``, default the Go2's) as a gymnasium
+    vector env; ``cfg`` replaces the task's default env config."""
+
     metadata = {"autoreset_mode": AutoresetMode.SAME_STEP, "render_modes": []}
 
     def __init__(
@@ -27,11 +31,12 @@ class Go2VectorEnv(VectorEnv):
         variant: str = "fast",
         seed: int = 0,
         cfg: VelocityEnvConfig | None = None,
+        task: str = GO2_ENV_ID,
         **kwargs,
     ):
         from dataclasses import replace
 
-        base = cfg or VelocityEnvConfig()
+        base = cfg or get_task(task).config_class()
         base = replace(base, sim=replace(base.sim, variant=variant))
         self.env = VelocityEnv(base, num_envs=num_envs, seed=seed, scenario=scenario, **kwargs)
         self.num_envs = num_envs
@@ -57,3 +62,7 @@ class Go2VectorEnv(VectorEnv):
 
     def close(self, **kwargs):
         self.env.close()
+
+
+Go2VectorEnv = VelocityVectorEnv
+"""The Go2 task's vector env (the name it had before the task registry)."""

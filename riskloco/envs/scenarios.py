@@ -190,12 +190,34 @@ def apply_scenario(cfg: VelocityEnvConfig) -> VelocityEnvConfig:
     return out
 
 
+def world_config(cfg: VelocityEnvConfig, name: str) -> VelocityEnvConfig:
+    """The evaluation world ``name`` (a scenario) of a robot's velocity task: ``cfg`` with
+    that scenario named, resolved when the env is built (the robot tasks' ``world``)."""
+    check_scenario(name)
+    return replace(cfg, scenario=name)
+
+
+def train_config(cfg: VelocityEnvConfig, dist: str) -> VelocityEnvConfig:
+    """Training distribution ``dist`` of a robot's velocity task (the robot tasks'
+    ``train_dist``): 'perturbed' adds :data:`riskloco.envs.config.TRAINING_PERTURBATIONS`
+    (their own block replaces the config's, all off by default); 'nominal' is ``cfg``."""
+    from riskloco.envs.config import TRAINING_PERTURBATIONS
+
+    if dist == "nominal":
+        return cfg
+    if dist != "perturbed":
+        raise ValueError(f"unknown training distribution {dist!r}; valid: nominal, perturbed")
+    return replace(cfg, perturbations=TRAINING_PERTURBATIONS)
+
+
 def describe(name: str) -> str:
     check_scenario(name)
     return " + ".join((SCENARIOS[p].__doc__ or "").strip().split("\n")[0] for p in name.split("+"))
 
 
 __all__ = [
+    "world_config",
+    "train_config",
     "HARDWARE_SCENES",
     "MISMATCH_SCENARIOS",
     "PAPER_SCENARIOS",

@@ -21,12 +21,25 @@ Both keep their full state in ``state_dict()`` (``supports_exact_resume = True``
 
 from __future__ import annotations
 
+import dataclasses
+from dataclasses import dataclass, replace
+from typing import Annotated, Any, ClassVar
+
 import torch
+
+from riskloco.domains import Checked, Int, Real, check_tree
 
 __all__ = [
     "EpisodeTracker",
     "TinyReachEnv",
     "RiskChoiceEnv",
+    "TinyEnvConfig",
+    "RiskChoiceEnvConfig",
+    "TINY_WORLDS",
+    "TINY_WORLD_NAMES",
+    "TINY_TRAINING_STEP",
+    "tiny_world",
+    "tiny_train_dist",
 ]
 
 
@@ -255,3 +268,102 @@ class RiskChoiceEnv(_TinyBase):
         self.phase, self.c = s["phase"].clone(), s["c"].clone()
         self.gen.set_state(s["gen"])
         self.tracker.ret, self.tracker.len = s["ep_ret"].clone(), s["ep_len"].clone()
+
+
+# -- the tasks' configs, evaluation worlds and training distributions -------------------------
+
+#: parallel worlds of a synthetic env
+_NUM_ENVS = Int(1, 1 << 16)
+
+
+@dataclass(frozen=True)
+class TinyEnvConfig(Checked):
+    """riskloco/Tiny-v0: a 2-D point mass steered to a random goal; learns in seconds (tests,
+    smoke runs)."""
+
+    id: ClassVar[str] = "riskloco/Tiny-v0"
+    num_envs: Annotated[int, _NUM_ENVS] = 64
+    """parallel worlds."""
+    max_steps: Annotated[int, Int(1, 10**6)] = 40
+    """episode time-out in steps (a truncation)."""
+    step_size: Annotated[float, Real(0.0, 100.0, lo_open=True)] = 0.1
+    """position change per unit of action."""
+    arena: Annotated[float, Real(0.0, 1000.0, lo_open=True)] = 2.0
+    """half-width of the arena; leaving it terminates the episode."""
+
+    def make(self, seed: int) -> Any:
+        """Build the env (seeded with ``seed``)."""
+        return TinyReachEnv(seed=int(seed), **dataclasses.asdict(self))
+
+    def validate(self) -> None:
+        """Raise ValueError naming the bad value (every field against its domain)."""
+        check_tree(self, "--env.")
+
+
+_PAYOFF = Real(-1e6, 1e6)
+
+
+@dataclass(frozen=True)
+class RiskChoiceEnvConfig(Checked):
+    """riskloco/RiskChoice-v0: a few-step safe-versus-risky choice (risky: higher mean, worse
+    CVaR); only a risk-neutral learner should pick the risky branch."""
+
+    id: ClassVar[str] = "riskloco/RiskChoice-v0"
+    num_envs: Annotated[int, _NUM_ENVS] = 64
+    """parallel worlds."""
+    safe: Annotated[float, _PAYOFF] = 1.0
+    """pay-off of the safe branch."""
+    win: Annotated[float, _PAYOFF] = 8.0
+    """pay-off of the risky branch when it does not lose."""
+    p_loss: Annotated[float, Real(0.0, 1.0)] = 0.2
+    """probability that the risky branch loses."""
+    loss_low: Annotated[float, _PAYOFF] = -40.0
+    """a loss is uniform on [loss_low, loss_high]."""
+    loss_high: Annotated[float, _PAYOFF] = 0.0
+    """see loss_low."""
+    wait_steps: Annotated[int, Int(0, 10**4)] = 6
+    """zero-reward steps between the choice and its pay-off."""
+
+    def cross_checks(self, flag: Any) -> None:
+        """The rules between fields (``flag(name)`` names a field)."""
+        if not self.loss_low <= self.loss_high:
+            raise ValueError(
+                f"{flag('loss_low')} must be <= {flag('loss_high')}, got "
+                f"{self.loss_low} > {self.loss_high}"
+            )
+
+    def make(self, seed: int) -> Any:
+        """Build the env (seeded with ``seed``)."""
+        return RiskChoiceEnv(seed=int(seed), **dataclasses.asdict(self))
+
+    def validate(self) -> None:
+        """Raise ValueError naming the bad value (every field against its domain)."""
+        check_tree(self, "--env.")
+
+
+#: the tiny env's stand-ins for the perturbation scenarios: (name, field, factor)
+TINY_WORLDS: tuple[tuple[str, str, float], ...] = (
+    ("weak actuator", "step_size", 0.5),
+    ("strong actuator", "step_size", 1.5),
+    ("small arena", "arena", 0.75),
+)
+TINY_WORLD_NAMES: tuple[str, ...] = tuple(w[0] for w in TINY_WORLDS)
+#: the tiny env's stand-in for the training perturbations: a weaker actuator, milder than
+#: the 'weak actuator' evaluation world (x 0.5)
+TINY_TRAINING_STEP = 0.8
+
+
+def tiny_world(cfg: TinyEnvConfig, name: str) -> TinyEnvConfig:
+    """Evaluation world ``name`` of :data:`TINY_WORLDS`: ``cfg`` with that field scaled."""
+    fld, factor = {w[0]: w[1:] for w in TINY_WORLDS}[name]
+    return replace(cfg, **{fld: getattr(cfg, fld) * factor})
+
+
+def tiny_train_dist(cfg: TinyEnvConfig, dist: str) -> TinyEnvConfig:
+    """Training distribution ``dist``: 'perturbed' scales the step size by
+    :data:`TINY_TRAINING_STEP`; 'nominal' is ``cfg``."""
+    if dist == "nominal":
+        return cfg
+    if dist != "perturbed":
+        raise ValueError(f"unknown training distribution {dist!r}; valid: nominal, perturbed")
+    return replace(cfg, step_size=cfg.step_size * TINY_TRAINING_STEP)

@@ -22,7 +22,6 @@ from __future__ import annotations
 
 from dataclasses import asdict, replace
 
-import numpy as np
 import torch
 
 from riskloco.envs.config import VelocityEnvConfig
@@ -31,12 +30,13 @@ from riskloco.envs.mdp import observations as obs_terms
 from riskloco.envs.mdp.commands import CommandManager, curriculum_terms
 from riskloco.envs.mdp.terms import EventManager, TerminationManager, reward_terms
 from riskloco.envs.perturbations import ActionDelay, build_obs_transforms
-from riskloco.robots.go2 import DEFAULT_JOINT_POS, JOINT_RANGES
+from riskloco.robots import get_robot
 from riskloco.sim import BatchSim
 
 
 class VelocityEnv:
-    """N Go2 worlds tracking random velocity commands. See the module docstring."""
+    """N worlds of a robot (the config's ``robot``: the Go2 by default) tracking random
+    velocity commands. See the module docstring."""
 
     num_actions = 12
     num_obs = obs_terms.OBS_DIM
@@ -54,13 +54,14 @@ class VelocityEnv:
         self.cfg = cfg
         self.num_envs = cfg.num_envs
         self.gen = torch.Generator().manual_seed(int(cfg.seed))
-        self.sim = BatchSim(cfg.sim, num_worlds=cfg.num_envs, seed=int(cfg.seed))
+        self.robot = get_robot(cfg.robot)
+        self.sim = BatchSim(cfg.sim, num_worlds=cfg.num_envs, seed=int(cfg.seed), robot=self.robot)
         self.control_dt = self.sim.control_dt
         self.flat_ground = cfg.sim.scene.kind == "plane"
         self.max_episode_steps = cfg.max_episode_steps
         n = self.num_envs
-        self.default_joint_pos = torch.as_tensor(DEFAULT_JOINT_POS, dtype=torch.float32)
-        self.joint_ranges = torch.as_tensor(np.asarray(JOINT_RANGES), dtype=torch.float32)
+        self.default_joint_pos = torch.as_tensor(self.robot.default_joint_pos, dtype=torch.float32)
+        self.joint_ranges = torch.as_tensor(self.robot.joint_range_array, dtype=torch.float32)
         self.commands_mgr = CommandManager(cfg.commands, n, self.control_dt, self.gen)
         p = cfg.perturbations
         self.kp = torch.full((n, 12), 25.0)
@@ -231,7 +232,7 @@ class VelocityEnv:
 
     def spec(self) -> dict:
         return {
-            "env_id": "riskloco/Go2Velocity-v0",
+            "env_id": self.cfg.id,
             "num_obs": self.num_obs,
             "num_critic_obs": self.num_critic_obs,
             "num_actions": self.num_actions,
@@ -243,7 +244,7 @@ class VelocityEnv:
         (:mod:`riskloco.envs.mdp.symmetry`), for ``ppo.symmetry = "augment"``."""
         from riskloco.envs.mdp.symmetry import task_mirrors
 
-        return task_mirrors()
+        return task_mirrors(self.robot.joint_names)
 
     # -- internals ----------------------------------------------------------------------------
     def _noisy(self, clean: torch.Tensor) -> torch.Tensor:
@@ -329,3 +330,16 @@ class VelocityEnv:
         if self.action_delay is not None:
             self.action_delay.reset(ids)
         self.events.reset_timers(ids, self.gen)
+
+
+def make_robot_env(
+    num_envs: int, seed: int = 0, variant: str | None = "fast", *, cls: type, cfg=None, **kwargs
+) -> VelocityEnv:
+    """A robot task's env (the builder of the registry's robot tasks): ``cfg`` (default
+    ``cls()``, the task's config) on the ``variant`` contacts (None: ``cfg``'s); other
+    keywords are :class:`~riskloco.envs.config.VelocityEnvConfig` fields
+    (``scenario="push"``, ...)."""
+    cfg = cfg or cls()
+    if variant is not None:
+        cfg = replace(cfg, sim=replace(cfg.sim, variant=variant))
+    return VelocityEnv(cfg, num_envs=num_envs, seed=seed, **kwargs)

@@ -16,7 +16,7 @@ import math
 import types
 import typing
 from dataclasses import dataclass, field, replace
-from typing import Annotated, Any, ClassVar, Literal, Union
+from typing import Annotated, Any, Literal, Union
 
 import tyro
 
@@ -32,8 +32,10 @@ from riskloco.domains import (
     Text,
     check_tree,
 )
-from riskloco.envs import GO2_ENV_ID
-from riskloco.envs.config import VelocityEnvConfig
+from riskloco.envs.config import Go2EnvConfig, RobotEnvConfig
+from riskloco.envs.gym_config import GymEnvConfig
+from riskloco.envs.tasks import GO2_ENV_ID, get_task, tasks
+from riskloco.envs.tiny import RiskChoiceEnvConfig, TinyEnvConfig
 from riskloco.rl.risk import ALPHA, LagrangianConfig
 
 __all__ = [
@@ -81,200 +83,49 @@ def policy_alpha(algo: str, alpha: float) -> float:
     return 1.0 if algo == "ppo" else float(alpha)
 
 
-# -- the env to train on: a tagged union, one typed config per env family ----------------------
+# -- the env to train on: a tagged union, one typed config per task ---------------------------
+# The configs live beside their envs (riskloco.envs); the task registry (riskloco.envs.tasks)
+# names them, and every table below is derived from it.
 
 
-@dataclass(frozen=True)
-class Go2EnvConfig(VelocityEnvConfig):
-    """riskloco/Go2Velocity-v0: the Go2 velocity-tracking task on MuJoCo (every field of
-    riskloco.envs.config.VelocityEnvConfig: --env.scenario, --env.sim.variant, rewards, ...)."""
-
-    id: ClassVar[str] = GO2_ENV_ID
-    num_envs: Annotated[int, NUM_ENVS] = 2048
-    """parallel MuJoCo worlds (the paper trains with 2048)."""
-    seed: Annotated[tyro.conf.Suppress[int], SEED] = 0
-    """not a flag: set from the run's one seed (--seed) by TrainConfig."""
-
-    def make(self, seed: int) -> Any:
-        """Build the env (seeded with ``seed``)."""
-        from riskloco.envs.velocity import VelocityEnv
-
-        return VelocityEnv(replace(self, seed=int(seed)))
+def _env_union() -> Any:
+    members = [
+        Annotated[t.config_class, tyro.conf.subcommand(t.name)]
+        for t in tasks()
+        if t.config_class is not None
+    ]
+    members.append(Annotated[GymEnvConfig, tyro.conf.subcommand("gym")])
+    return Union[tuple(members)]  # noqa: UP007  (tyro reads the subcommand names from it)
 
 
-@dataclass(frozen=True)
-class TinyEnvConfig(Checked):
-    """riskloco/Tiny-v0: a 2-D point mass steered to a random goal; learns in seconds (tests,
-    smoke runs)."""
-
-    id: ClassVar[str] = "riskloco/Tiny-v0"
-    num_envs: Annotated[int, NUM_ENVS] = 64
-    """parallel worlds."""
-    max_steps: Annotated[int, Int(1, 10**6)] = 40
-    """episode time-out in steps (a truncation)."""
-    step_size: Annotated[float, Real(0.0, 100.0, lo_open=True)] = 0.1
-    """position change per unit of action."""
-    arena: Annotated[float, Real(0.0, 1000.0, lo_open=True)] = 2.0
-    """half-width of the arena; leaving it terminates the episode."""
-
-    def make(self, seed: int) -> Any:
-        """Build the env (seeded with ``seed``)."""
-        from riskloco.envs import make_env
-
-        kw = {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
-        n = kw.pop("num_envs")
-        return make_env(self.id, num_envs=n, seed=int(seed), **kw)
-
-    def validate(self) -> None:
-        """Raise ValueError naming the bad value (every field against its domain)."""
-        check_tree(self, "--env.")
-
-
-_PAYOFF = Real(-1e6, 1e6)
-
-
-@dataclass(frozen=True)
-class RiskChoiceEnvConfig(Checked):
-    """riskloco/RiskChoice-v0: a few-step safe-versus-risky choice (risky: higher mean, worse
-    CVaR); only a risk-neutral learner should pick the risky branch."""
-
-    id: ClassVar[str] = "riskloco/RiskChoice-v0"
-    num_envs: Annotated[int, NUM_ENVS] = 64
-    """parallel worlds."""
-    safe: Annotated[float, _PAYOFF] = 1.0
-    """pay-off of the safe branch."""
-    win: Annotated[float, _PAYOFF] = 8.0
-    """pay-off of the risky branch when it does not lose."""
-    p_loss: Annotated[float, Real(0.0, 1.0)] = 0.2
-    """probability that the risky branch loses."""
-    loss_low: Annotated[float, _PAYOFF] = -40.0
-    """a loss is uniform on [loss_low, loss_high]."""
-    loss_high: Annotated[float, _PAYOFF] = 0.0
-    """see loss_low."""
-    wait_steps: Annotated[int, Int(0, 10**4)] = 6
-    """zero-reward steps between the choice and its pay-off."""
-
-    def cross_checks(self, flag: Any) -> None:
-        """The rules between fields (``flag(name)`` names a field)."""
-        if not self.loss_low <= self.loss_high:
-            raise ValueError(
-                f"{flag('loss_low')} must be <= {flag('loss_high')}, got "
-                f"{self.loss_low} > {self.loss_high}"
-            )
-
-    def make(self, seed: int) -> Any:
-        """Build the env (seeded with ``seed``)."""
-        from riskloco.envs import make_env
-
-        kw = {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
-        n = kw.pop("num_envs")
-        return make_env(self.id, num_envs=n, seed=int(seed), **kw)
-
-    def validate(self) -> None:
-        """Raise ValueError naming the bad value (every field against its domain)."""
-        check_tree(self, "--env.")
-
-
-@dataclass(frozen=True)
-class GymEnvConfig(Checked):
-    """Any gymnasium env with Box observation and action spaces (gymnasium.make_vec, sync,
-    wrapped by riskloco.envs.gym_compat), e.g. Pendulum-v1."""
-
-    id: Annotated[str, Text()] = "Pendulum-v1"
-    """a gymnasium id with Box spaces."""
-    num_envs: Annotated[int, Int(1, 4096)] = 16
-    """parallel copies (synchronous vector env)."""
-
-    def make(self, seed: int) -> Any:
-        """Build the env (seeded with ``seed``)."""
-        from riskloco.envs.gym_compat import make_gym_batched
-
-        return make_gym_batched(self.id, num_envs=self.num_envs, seed=int(seed))
-
-    def validate(self) -> None:
-        """Raise ValueError naming the bad value (the id must be registered in gymnasium)."""
-        import difflib
-
-        import gymnasium
-
-        check_tree(self, "--env.")
-        if self.id.startswith("riskloco/"):
-            raise ValueError(
-                f"--env.id {self.id!r} is a riskloco env: choose it with its subcommand "
-                f"({', '.join(f'env:{n}' for n in ENV_SUBCOMMANDS.values())})"
-            )
-        if self.id not in gymnasium.registry:
-            close = difflib.get_close_matches(self.id, list(gymnasium.registry), n=3)
-            hint = f"; did you mean {', '.join(close)}?" if close else ""
-            raise ValueError(
-                f"--env.id {self.id!r} is not a registered gymnasium env{hint} "
-                "(any gymnasium id with Box observation and action spaces works, e.g. Pendulum-v1)"
-            )
-
-    def check_spaces(self) -> None:
-        """Build one copy of the env and raise ValueError unless its observation and action
-        spaces are Box (what riskloco's policies drive); call before training."""
-        import gymnasium
-
-        self.validate()
-        try:
-            env = gymnasium.make(self.id)
-        except Exception as e:  # noqa: BLE001 - any failure to build is the id's problem here
-            raise ValueError(f"--env.id {self.id!r}: gymnasium cannot build it ({e})") from None
-        try:
-            obs, act = env.observation_space, env.action_space
-        finally:
-            env.close()
-        if not isinstance(obs, gymnasium.spaces.Box) or not isinstance(act, gymnasium.spaces.Box):
-            raise ValueError(
-                f"--env.id {self.id!r} has {type(obs).__name__} observations and "
-                f"{type(act).__name__} actions; riskloco trains on Box observation and action "
-                "spaces only (e.g. Pendulum-v1, MountainCarContinuous-v0)"
-            )
-
-
-#: the union TrainConfig.env takes; on the command line one subcommand per member
+#: the union TrainConfig.env takes; on the command line one subcommand per task
 #: (``riskloco train env:tiny --env.num-envs 16``; env:go2 is the default)
-EnvConfig = Union[  # noqa: UP007  (tyro reads the subcommand names from this union)
-    Annotated[Go2EnvConfig, tyro.conf.subcommand("go2")],
-    Annotated[TinyEnvConfig, tyro.conf.subcommand("tiny")],
-    Annotated[RiskChoiceEnvConfig, tyro.conf.subcommand("risk-choice")],
-    Annotated[GymEnvConfig, tyro.conf.subcommand("gym")],
-]
+EnvConfig = _env_union()
 
-#: riskloco env id -> its config class (any other id is a GymEnvConfig)
-ENV_CONFIGS: dict[str, type] = {
-    Go2EnvConfig.id: Go2EnvConfig,
-    TinyEnvConfig.id: TinyEnvConfig,
-    RiskChoiceEnvConfig.id: RiskChoiceEnvConfig,
-}
+#: task id -> its config class (any other id is a GymEnvConfig)
+ENV_CONFIGS: dict[str, type] = {t.id: t.config_class for t in tasks() if t.config_class is not None}
 ENV_SUBCOMMANDS: dict[type, str] = {
-    Go2EnvConfig: "go2",
-    TinyEnvConfig: "tiny",
-    RiskChoiceEnvConfig: "risk-choice",
+    **{t.config_class: t.name for t in tasks() if t.config_class is not None},
     GymEnvConfig: "gym",
 }
 _ENV_TYPES = tuple(ENV_SUBCOMMANDS)
 
 
 def env_config(env_id: str, **fields: Any) -> Any:
-    """The typed env config for ``env_id`` (a riskloco id or a gymnasium id) with ``fields``
+    """The typed env config for ``env_id`` (a task id or a gymnasium id) with ``fields``
     set, e.g. ``env_config("riskloco/Tiny-v0", num_envs=8)``. Unknown fields are an error
     naming the allowed ones."""
     if env_id.startswith("riskloco/") and env_id not in ENV_CONFIGS:
         raise ValueError(f"unknown riskloco env {env_id!r}; known: {', '.join(ENV_CONFIGS)}")
-    cls = ENV_CONFIGS.get(env_id, GymEnvConfig)
-    names = {f.name for f in dataclasses.fields(cls)}
-    if cls is Go2EnvConfig:
-        names.discard("seed")
+    if env_id in ENV_CONFIGS:
+        return get_task(env_id).config(**fields)
+    names = {f.name for f in dataclasses.fields(GymEnvConfig)}
     bad = sorted(set(fields) - names)
     if bad:
         raise ValueError(
             f"{env_id}: unknown env setting(s) {', '.join(bad)}; allowed: {', '.join(sorted(names))}"
         )
-    if cls is GymEnvConfig:
-        fields = {"id": env_id, **fields}
-    return cls(**fields)
+    return GymEnvConfig(**{"id": env_id, **fields})
 
 
 _DIMS = Each(Int(1, 1 << 16), min_len=1, max_len=16)
@@ -497,9 +348,9 @@ class TrainConfig(Checked):
 
     def __post_init__(self) -> None:
         super().__post_init__()  # the fields' domains
-        # the Go2 config carries a seed of its own (VelocityEnvConfig.seed): keep it equal to
-        # the run's seed so config.json never shows two seeds
-        if isinstance(self.env, Go2EnvConfig) and self.env.seed != self.seed:
+        # a robot task's config carries a seed of its own (VelocityEnvConfig.seed): keep it
+        # equal to the run's seed so config.json never shows two seeds
+        if isinstance(self.env, RobotEnvConfig) and self.env.seed != self.seed:
             object.__setattr__(self, "env", replace(self.env, seed=self.seed))
 
     @property
@@ -541,7 +392,7 @@ class TrainConfig(Checked):
         check_tree(self, "--")
         if isinstance(e, GymEnvConfig):
             e.validate()  # the id must be registered in gymnasium
-        if isinstance(e, Go2EnvConfig):
+        if isinstance(e, RobotEnvConfig):
             from riskloco.envs.scenarios import check_scenario
 
             try:
@@ -660,7 +511,7 @@ def shaping_dict(cfg: TrainConfig) -> dict[str, Any]:
     d = config_to_dict(cfg)
     d.pop("runner", None)
     d.pop("total_steps", None)
-    d.get("env", {}).pop("seed", None)  # the Go2 copy of --seed
+    d.get("env", {}).pop("seed", None)  # the robot task's copy of --seed
     if cfg.algo == "ppo":
         d.pop("risk", None)
     else:

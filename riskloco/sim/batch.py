@@ -1,4 +1,4 @@
-"""BatchSim: N Go2 worlds on one MuJoCo model, stepped together on a thread pool.
+"""BatchSim: N worlds of one robot (the Go2 by default) on one MuJoCo model, stepped together on a thread pool.
 
 Engine: ``mujoco.batch.Batch`` (MuJoCo >= 4.0), the engine's own many-simulations API: each
 world is a row of mjSTATE_INTEGRATION (qpos, qvel, ctrl, qacc_warmstart, ...), stepped by
@@ -12,7 +12,7 @@ without N model copies. The warm start carried between control steps was measure
 matter little (Newton iterations of the first substep 5.94 vs 6.03, accurate; 1.87 vs 1.90,
 fast); it is kept, as it makes a batch step exactly a continuous mj_step sequence.
 
-Position control inside a DC-motor envelope (riskloco.robots.go2.MotorConfig): the model's
+Position control inside a DC-motor envelope (riskloco.robots.spec.MotorConfig): the model's
 24 actuators make MuJoCo compute, at every physics step,
 tau = clip(kp (q_target - q) - kd qdot, S (-1 - qdot/v), S (1 - qdot/v)) clipped to +-E,
 from ctrl = [q_target, S/v]; per-world kp and kd are per-world copies of
@@ -37,6 +37,7 @@ from mujoco.batch import Batch
 
 from riskloco.domains import check_count
 from riskloco.robots import go2
+from riskloco.robots.spec import RobotSpec, motor_ctrl, write_gains
 from riskloco.sim.config import SimConfig, check_gains
 from riskloco.sim.scenes import build_scene, ground_height
 
@@ -98,32 +99,25 @@ def quat_rotate_inverse(q: np.ndarray, v: np.ndarray) -> np.ndarray:
     return v + w * t + np.cross(u, t)
 
 
-# leg geometry from GO2-FACTS (FL, FR, RL, RR)
-_HIP_POS = np.array(
-    [[0.1934, 0.0465, 0.0], [0.1934, -0.0465, 0.0], [-0.1934, 0.0465, 0.0], [-0.1934, -0.0465, 0.0]]
-)
-_THIGH_Y = np.array([0.0955, -0.0955, 0.0955, -0.0955])
-_CALF_Z = -0.213
-_FOOT_POS = np.array([-0.002, 0.0, -0.213])
-
-
-def foot_positions(qpos: np.ndarray) -> np.ndarray:
+def foot_positions(qpos: np.ndarray, robot: RobotSpec | None = None) -> np.ndarray:
     """World positions [N, 4, 3] of the foot sphere centres from qpos[N, 19] (forward
-    kinematics of the hip (x axis), thigh and calf (y axis) chain)."""
+    kinematics of the hip (x axis), thigh and calf (y axis) chain of ``robot``'s leg
+    geometry; default the Go2)."""
+    r = robot or go2.SPEC
     q = qpos[:, 7:19].reshape(-1, 4, 3)
     ch, sh = np.cos(q[..., 0]), np.sin(q[..., 0])
     ct, st = np.cos(q[..., 1]), np.sin(q[..., 1])
     cc, sc = np.cos(q[..., 2]), np.sin(q[..., 2])
-    fx, fz = _FOOT_POS[0], _FOOT_POS[2]
+    fx, fz = r.foot_pos[0], r.foot_pos[2]
     # foot in the thigh frame: calf offset + Ry(qc) foot
     x1 = fx * cc + fz * sc
-    z1 = _CALF_Z - fx * sc + fz * cc
+    z1 = r.calf_z - fx * sc + fz * cc
     # in the hip frame: thigh offset + Ry(qt) (x1, 0, z1)
     x2 = x1 * ct + z1 * st
-    y2 = _THIGH_Y + 0.0 * x2
+    y2 = np.asarray(r.thigh_y) + 0.0 * x2
     z2 = -x1 * st + z1 * ct
     # in the base frame: hip offset + Rx(qh) (x2, y2, z2)
-    p = np.stack([x2, y2 * ch - z2 * sh, y2 * sh + z2 * ch], axis=-1) + _HIP_POS
+    p = np.stack([x2, y2 * ch - z2 * sh, y2 * sh + z2 * ch], axis=-1) + np.asarray(r.hip_pos)
     quat = qpos[:, None, 3:7]
     quat = quat / np.linalg.norm(quat, axis=-1, keepdims=True)
     return qpos[:, None, 0:3] + quat_rotate(quat, p)
@@ -140,19 +134,23 @@ def _t(x: np.ndarray) -> torch.Tensor:
 
 
 class BatchSim:
-    """N Go2 worlds sharing one model (see docs/CONTRACTS.md).
+    """N worlds of one robot sharing one model (see docs/CONTRACTS.md).
 
-    ``BatchSim(SimConfig(...), num_worlds=N, seed=0)``; every world starts at
-    ``default_qpos``. ``seed`` is recorded for reproducibility; the simulator itself draws
+    ``BatchSim(SimConfig(...), num_worlds=N, seed=0, robot=spec)``; ``robot`` is a
+    :class:`~riskloco.robots.spec.RobotSpec` (default: the Go2's, ``robots.go2.SPEC``);
+    every world starts at ``default_qpos``. ``seed`` is recorded for reproducibility; the simulator itself draws
     nothing at random (the scene's own seed fixes its terrain), so equal inputs give equal
     outputs, whatever the thread count.
     """
 
-    def __init__(self, cfg: SimConfig, num_worlds: int, seed: int = 0):
+    def __init__(
+        self, cfg: SimConfig, num_worlds: int, seed: int = 0, robot: RobotSpec | None = None
+    ):
         if not isinstance(cfg, SimConfig):
             raise TypeError(f"cfg must be a SimConfig, got {type(cfg).__name__}")
         check_count("num_worlds", num_worlds)
         self.cfg = cfg
+        self.robot: RobotSpec = robot or go2.SPEC
         self.seed = int(seed)
         self.num_worlds = int(num_worlds)
         self.dt = float(cfg.dt)
@@ -162,7 +160,7 @@ class BatchSim:
         self.physics_seconds = 0.0
         self.nthread = int(cfg.nthread or os.cpu_count() or 1)
 
-        spec = go2.load_spec(
+        spec = self.robot.load_spec(
             cfg.variant,
             joint_damping=cfg.joint_damping,
             joint_frictionloss=cfg.joint_frictionloss,
@@ -177,16 +175,17 @@ class BatchSim:
         self.model: mujoco.MjModel = spec.compile()
         m = self.model
         self.nq, self.nv = int(m.nq), int(m.nv)
-        assert self.nq == 19 and self.nv == 18 and m.nu == go2.NUM_CTRL
+        r = self.robot
+        assert self.nq == r.nq and self.nv == r.nv and m.nu == r.nu, (r.name, m.nq, m.nv, m.nu)
 
         # sensor layout
         def sens(name: str) -> slice:
             s = m.sensor(name)
             return slice(int(s.adr[0]), int(s.adr[0] + s.dim[0]))
 
-        self._s_foot = [sens(f"{f}_contact").start for f in go2.FOOT_NAMES]
+        self._s_foot = [sens(f"{f}_contact").start for f in r.foot_names]
         self._s_base = sens("base_contact").start
-        self._s_tau = np.array([sens(f"{j}_torque").start for j in go2.JOINT_NAMES])
+        self._s_tau = np.array([sens(f"{j}_torque").start for j in r.joint_names])
 
         N = self.num_worlds
         self._batch = Batch(m, N, nthread=self.nthread)
@@ -200,12 +199,12 @@ class BatchSim:
         q0 = np.zeros(self.nq)
         q0[2] = float(self.spawn_height(np.zeros((1, 2)))[0])
         q0[3] = 1.0
-        q0[7:] = go2.DEFAULT_JOINT_POS
+        q0[7:] = r.default_joint_pos
         self._default_qpos = q0
         self._qpos[:] = q0
         self._qvel[:] = 0.0
 
-        _, _, emf = cfg.motor.per_joint()
+        _, _, emf = cfg.motor.per_joint(r.torque_limit_array)
         self._emf0 = emf
         self._emf = np.broadcast_to(emf, (N, 12)).copy()
         self._gainprm = self._batch.expand("actuator_gainprm")
@@ -213,7 +212,7 @@ class BatchSim:
         self._kp = np.full((N, 12), cfg.kp)
         self._kd = np.full((N, 12), cfg.kd)
         self._write_gains()
-        self._targets = np.broadcast_to(go2.DEFAULT_JOINT_POS, (N, 12)).copy()
+        self._targets = np.broadcast_to(r.default_joint_pos, (N, 12)).copy()
         self._write_ctrl()
 
         # per-substep outputs of the last step (zeros until the first step)
@@ -228,8 +227,8 @@ class BatchSim:
 
     @property
     def default_qpos(self) -> torch.Tensor:
-        """[19]: level base at (0, 0) at ``spawn_height`` (INIT_BASE_HEIGHT = 0.4 m on flat
-        ground), home joint pose."""
+        """[19]: level base at (0, 0) at ``spawn_height`` (the robot's, 0.4 m for the Go2 on
+        flat ground), home joint pose."""
         return torch.from_numpy(self._default_qpos.astype(np.float32))
 
     @property
@@ -252,30 +251,30 @@ class BatchSim:
 
     def spawn_height(self, xy, clearance: float = 0.0) -> torch.Tensor:
         """Base z [n] to spawn a level robot in the home pose at xy[n, 2] so that no foot
-        starts below the terrain: INIT_BASE_HEIGHT above the ground under the base, raised
-        by how much the ground under any nominal foot position rises above it."""
+        starts below the terrain: the robot's spawn height above the ground under the base,
+        raised by how much the ground under any nominal foot position rises above it."""
         xy = _as_numpy(xy)
         x, y = xy[..., 0], xy[..., 1]
         g0 = ground_height(self.cfg.scene, x, y)
         rise = np.zeros_like(g0)
-        for fx, fy in ((0.2, 0.14), (0.2, -0.14), (-0.2, 0.14), (-0.2, -0.14), (0.29, 0.0)):
+        for fx, fy in self.robot.spawn_probe:
             rise = np.maximum(rise, ground_height(self.cfg.scene, x + fx, y + fy) - g0)
-        return _t(g0 + go2.INIT_BASE_HEIGHT + rise + clearance)
+        return _t(g0 + self.robot.spawn_height + rise + clearance)
 
     # ------------------------------------------------------------------ control
 
     def _write_ctrl(self, ids: np.ndarray | None = None) -> None:
         if ids is None:
-            go2.motor_ctrl(self._targets, self._emf, out=self._ctrl)
+            motor_ctrl(self._targets, self._emf, out=self._ctrl)
         else:
-            self._ctrl[ids] = go2.motor_ctrl(self._targets[ids], self._emf[ids])
+            self._ctrl[ids] = motor_ctrl(self._targets[ids], self._emf[ids])
 
     def _write_gains(self, ids: np.ndarray | None = None) -> None:
         if ids is None:
-            go2.write_gains(self._gainprm, self._biasprm, self._kp, self._kd, self._emf)
+            write_gains(self._gainprm, self._biasprm, self._kp, self._kd, self._emf)
             return
         g, b = self._gainprm[ids], self._biasprm[ids]
-        go2.write_gains(g, b, self._kp[ids], self._kd[ids], self._emf[ids])
+        write_gains(g, b, self._kp[ids], self._kd[ids], self._emf[ids])
         self._gainprm[ids], self._biasprm[ids] = g, b
 
     def set_pd_gains(self, kp, kd, ids=None) -> None:
@@ -331,7 +330,7 @@ class BatchSim:
         mass = np.broadcast_to(_as_numpy(mass), (ids_np.size,))
         if not np.all(np.isfinite(mass)) or np.any(mass <= 0):
             raise ValueError("trunk mass must be finite and > 0")
-        b = self.model.body("base").id
+        b = self.model.body(self.robot.trunk_body).id
         bm = self._batch.expand("body_mass")
         bi = self._batch.expand("body_inertia")
         bm[ids_np, b] = mass
@@ -358,7 +357,7 @@ class BatchSim:
             raise ValueError("friction coefficients must be finite and > 0")
         if self._friction is None:
             self._friction = self._batch.expand("geom_friction")
-        feet = [self.model.geom(f).id for f in go2.FOOT_NAMES]
+        feet = [self.model.geom(f).id for f in self.robot.foot_names]
         self._friction[:, feet, 0] = mu[:, None]
 
     @property
@@ -424,7 +423,7 @@ class BatchSim:
                     f"per-substep joint targets must have shape ({N}, {self.decimation}, 12), "
                     f"got {tgt.shape}"
                 )
-            control = go2.motor_ctrl(tgt, self._emf[:, None, :])
+            control = motor_ctrl(tgt, self._emf[:, None, :])
             self._targets[:] = tgt[:, -1]
         else:
             self._targets[:] = tgt.reshape(N, 12)
@@ -474,7 +473,7 @@ class BatchSim:
         with np.errstate(invalid="ignore"):
             fast = np.abs(qvel).max(axis=1) > MAX_ABS_QVEL
         diverged = ~finite | fast | unstable
-        feet = foot_positions(np.nan_to_num(qpos))
+        feet = foot_positions(np.nan_to_num(qpos), self.robot)
         return SimFrame(
             base_pos_w=_t(qpos[:, 0:3]),
             base_quat_w=_t(quat),

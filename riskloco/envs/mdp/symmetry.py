@@ -114,12 +114,13 @@ def joint_mirror(joint_names: Sequence[str]) -> tuple[list[int], list[float]]:
     return perm, sign
 
 
-def observation_mirror() -> Mirror:
-    """The mirror of the 48-dim actor (and critic) observation, term by term."""
+def observation_mirror(joint_names: Sequence[str] | None = None) -> Mirror:
+    """The mirror of the 48-dim actor (and critic) observation, term by term (``joint_names``:
+    the robot's joint order, default the Go2's)."""
     from riskloco.envs.mdp.observations import OBSERVATION_TERMS
     from riskloco.robots.go2 import JOINT_NAMES
 
-    jperm, jsign = joint_mirror(JOINT_NAMES)
+    jperm, jsign = joint_mirror(JOINT_NAMES if joint_names is None else joint_names)
     perm: list[int] = []
     sign: list[float] = []
     start = 0
@@ -141,15 +142,16 @@ def observation_mirror() -> Mirror:
     return Mirror(torch.tensor(perm), torch.tensor(sign))
 
 
-def action_mirror() -> Mirror:
-    """The mirror of the 12 joint-position actions (the joints' order)."""
+def action_mirror(joint_names: Sequence[str] | None = None) -> Mirror:
+    """The mirror of the 12 joint-position actions (the joints' order; default the Go2's)."""
     from riskloco.robots.go2 import JOINT_NAMES
 
-    perm, sign = joint_mirror(JOINT_NAMES)
+    perm, sign = joint_mirror(JOINT_NAMES if joint_names is None else joint_names)
     return Mirror(torch.tensor(perm), torch.tensor(sign))
 
 
-def task_mirrors() -> tuple[Mirror, Mirror, Mirror]:
-    """(observation, critic observation, action) mirrors of the Go2 velocity task."""
-    obs = observation_mirror()
-    return obs, obs, action_mirror()
+def task_mirrors(joint_names: Sequence[str] | None = None) -> tuple[Mirror, Mirror, Mirror]:
+    """(observation, critic observation, action) mirrors of the velocity task of the robot
+    with ``joint_names`` (default the Go2)."""
+    obs = observation_mirror(joint_names)
+    return obs, obs, action_mirror(joint_names)

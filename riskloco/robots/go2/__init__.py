@@ -13,17 +13,26 @@ can carry its own gains while all worlds share one model.
 
 from __future__ import annotations
 
-import math
-from dataclasses import dataclass
 from pathlib import Path
-from typing import Annotated
 
 import mujoco
 import numpy as np
 
-from riskloco.domains import Checked, Each, Real, check_count
+from riskloco.robots.spec import (
+    OBSTACLE_BIT,
+    ROBOT_CONAFFINITY,
+    ROBOT_CONTYPE,
+    TERRAIN_CONAFFINITY,
+    TERRAIN_CONTYPE,
+    VARIANTS,
+    MotorConfig,
+    RobotSpec,
+    motor_ctrl,
+    write_gains,
+)
 
 __all__ = [
+    "SPEC",
     "JOINT_NAMES",
     "FOOT_NAMES",
     "DEFAULT_JOINT_POS",
@@ -36,6 +45,11 @@ __all__ = [
     "NUM_JOINTS",
     "NUM_CTRL",
     "MotorConfig",
+    "OBSTACLE_BIT",
+    "ROBOT_CONTYPE",
+    "ROBOT_CONAFFINITY",
+    "TERRAIN_CONTYPE",
+    "TERRAIN_CONAFFINITY",
     "model_path",
     "load_spec",
     "load_model",
@@ -84,8 +98,6 @@ JOINT_RANGES = np.array(
 )
 """Joint position limits [12, 2] (rad)."""
 
-VARIANTS = ("fast", "accurate")
-
 FAST_ITERATIONS = 4
 """Solver iterations of the fast variant. Measured with the shipped PPO policy at friction 0.4
 (``riskloco bench contacts``, docs/scenarios.md): 2 iterations slip and fall far more than the
@@ -99,79 +111,9 @@ Friction scenario varies the static coefficient and maps onto the same number. T
 geom priority 1, so a foot-ground contact takes the feet's coefficient whatever the terrain's
 (soft terrains carry priority 2 and their own, see riskloco.sim.scenes)."""
 
-FOOT_PRIORITY = 1
-
-# Robot collision filter: robot geoms contype=2/conaffinity=1, terrain contype=1/conaffinity=2.
-ROBOT_CONTYPE, ROBOT_CONAFFINITY = 2, 1
-TERRAIN_CONTYPE, TERRAIN_CONAFFINITY = 1, 2
-OBSTACLE_BIT = 4
-"""Extra contype bit of obstacles (grass cones): the fast variant's shin spheres collide with
-them only (conaffinity OBSTACLE_BIT, contype 0), so flat-ground physics is unchanged."""
-
 # fast variant: spheres along each shin (pos in the calf body, radius), colliding with
 # obstacles only; the accurate variant's calf cylinders collide with everything
 _SHIN_SPHERES = (((0.012, 0.0, -0.075), 0.016), ((0.018, 0.0, -0.14), 0.014))
-
-
-#: a motor figure per (hip, thigh, calf): three positive numbers
-_PER_JOINT = Each(Real(0.0, 1e4, lo_open=True), n=3)
-
-
-@dataclass(frozen=True)
-class MotorConfig(Checked):
-    """The Go2 joint motor: a DC-motor torque-speed envelope around the PD law, like Isaac
-    Lab's ``DCMotor`` actuator for the Go2, evaluated by MuJoCo at every physics step.
-
-    With u = kp (q_target - q) - kd qdot and, per joint, saturation S, velocity limit v and
-    effort limit E::
-
-        tau = clip(u, S (-1 - qdot / v), S (1 - qdot / v)),  then clipped to [-E, E]
-
-    (tau_max falls linearly from S at rest to 0 at qdot = v). Beyond |qdot| > v this model
-    keeps the straight line (the motor brakes, as a voltage-saturated DC motor does) where
-    Isaac Lab truncates the bound at 0; the two agree for |qdot| <= v.
-
-    Defaults per (hip, thigh, calf): Isaac Lab's Go2 actuator has S = E = 23.5 N m and
-    v = 30 rad/s for every joint. The Go2's calf joint is rated 45.43 N m (GO2-FACTS, against
-    23.7 for hip and thigh): the same motor behind a 45.43 / 23.7 = 1.92x longer reduction.
-    The calf therefore gets S = E = 45.43 N m and v = 30 * 23.7 / 45.43 = 15.65 rad/s (the same
-    motor power); ``MotorConfig.isaac_lab()`` gives Isaac Lab's uniform 23.5 / 30 instead.
-
-    enabled: False gives the old flat clamp at :data:`TORQUE_LIMITS` and no speed dependence.
-    saturation: S per (hip, thigh, calf), N m.
-    effort_limit: E per (hip, thigh, calf), N m.
-    velocity_limit: v per (hip, thigh, calf), rad/s.
-    """
-
-    enabled: bool = True
-    """the torque-speed model (False: a flat clamp at the torque limits)."""
-    saturation: Annotated[tuple[float, float, float], _PER_JOINT] = (23.5, 23.5, 45.43)
-    """S per (hip, thigh, calf): torque bound at rest (N m)."""
-    effort_limit: Annotated[tuple[float, float, float], _PER_JOINT] = (23.5, 23.5, 45.43)
-    """E per (hip, thigh, calf): absolute torque limit (N m)."""
-    velocity_limit: Annotated[tuple[float, float, float], _PER_JOINT] = (
-        30.0,
-        30.0,
-        30.0 * 23.7 / 45.43,
-    )
-    """v per (hip, thigh, calf): speed at which the torque bound reaches 0 (rad/s)."""
-
-    @staticmethod
-    def isaac_lab() -> MotorConfig:
-        """Isaac Lab's Go2 actuator: 23.5 N m and 30 rad/s on every joint."""
-        return MotorConfig(
-            saturation=(23.5,) * 3, effort_limit=(23.5,) * 3, velocity_limit=(30.0,) * 3
-        )
-
-    def per_joint(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """(saturation[12], effort_limit[12], back-EMF gain c[12] = S / v), model order; with
-        the motor off: (TORQUE_LIMITS, TORQUE_LIMITS, 0)."""
-        if not self.enabled:
-            return TORQUE_LIMITS.copy(), TORQUE_LIMITS.copy(), np.zeros(NUM_JOINTS)
-        sat = np.tile(np.asarray(self.saturation, dtype=np.float64), 4)
-        eff = np.tile(np.asarray(self.effort_limit, dtype=np.float64), 4)
-        vel = np.tile(np.asarray(self.velocity_limit, dtype=np.float64), 4)
-        return sat, eff, sat / vel
 
 
 def model_path() -> Path:
@@ -179,9 +121,28 @@ def model_path() -> Path:
     return _DIR / "go2.xml"
 
 
-def _check_variant(variant: str) -> None:
-    if variant not in VARIANTS:
-        raise ValueError(f"unknown Go2 variant {variant!r}; allowed: {', '.join(VARIANTS)}")
+SPEC = RobotSpec(
+    name="go2",
+    mjcf=_DIR / "go2.xml",
+    joint_names=JOINT_NAMES,
+    foot_names=FOOT_NAMES,
+    home_pose=tuple(float(x) for x in DEFAULT_JOINT_POS),
+    joint_ranges=tuple((float(lo), float(hi)) for lo, hi in JOINT_RANGES),
+    torque_limits=tuple(float(x) for x in TORQUE_LIMITS),
+    spawn_height=INIT_BASE_HEIGHT,
+    # leg geometry from GO2-FACTS (FL, FR, RL, RR): hip joints in the trunk, thigh joints in
+    # the hips, calf joints below the thighs, the foot centre in the calf
+    hip_pos=((0.1934, 0.0465, 0.0), (0.1934, -0.0465, 0.0), (-0.1934, 0.0465, 0.0), (-0.1934, -0.0465, 0.0)),
+    thigh_y=(0.0955, -0.0955, 0.0955, -0.0955),
+    calf_z=-0.213,
+    foot_pos=(-0.002, 0.0, -0.213),
+    motor=MotorConfig(),
+    foot_friction=FOOT_FRICTION,
+    fast_iterations=FAST_ITERATIONS,
+    shin_spheres=_SHIN_SPHERES,
+    facts=_DIR / "NOTICE",
+)  # fmt: skip
+"""The Go2 as the engine and the MDP see it (:class:`~riskloco.robots.spec.RobotSpec`)."""
 
 
 def load_spec(
@@ -195,7 +156,8 @@ def load_spec(
     motor: MotorConfig | None = None,
     fast_iterations: int = FAST_ITERATIONS,
 ) -> mujoco.MjSpec:
-    """The Go2 as an MjSpec in one contact variant (robot only, no ground).
+    """The Go2 as an MjSpec in one contact variant (robot only, no ground):
+    :meth:`RobotSpec.load_spec <riskloco.robots.spec.RobotSpec.load_spec>` of :data:`SPEC`.
 
     variant:
       ``"accurate"``: every collision primitive collides; elliptic cone, impratio 100,
@@ -212,93 +174,18 @@ def load_spec(
     motor: the motor model (default :class:`MotorConfig`()); sets the PD actuators'
       forcerange (+-saturation) and the joints' actuatorfrcrange (+-effort limit).
     """
-    _check_variant(variant)
-    if foot_condim not in (1, 3, 4, 6):
-        raise ValueError(f"foot_condim must be one of 1, 3, 4, 6, got {foot_condim}")
-    if not (math.isfinite(foot_friction) and foot_friction > 0):
-        raise ValueError(f"foot_friction must be > 0, got {foot_friction}")
-    check_count("fast_iterations", fast_iterations)
-    motor = MotorConfig() if motor is None else motor
-    spec = mujoco.MjSpec.from_file(str(model_path()))
-    for j in spec.joints:
-        if j.type == mujoco.mjtJoint.mjJNT_HINGE:
-            j.damping = [joint_damping, 0.0, 0.0]
-            j.frictionloss = joint_frictionloss
-            j.armature = joint_armature
-    sat, eff, _ = motor.per_joint()
-    hinges = [j for j in spec.joints if j.type == mujoco.mjtJoint.mjJNT_HINGE]
-    for k, j in enumerate(hinges):
-        j.actfrclimited = mujoco.mjtLimited.mjLIMITED_TRUE
-        j.actfrcrange = [-eff[k], eff[k]]
-    pd = {a.name: a for a in spec.actuators if a.name.endswith("_pd")}
-    for k, name in enumerate(JOINT_NAMES):
-        pd[f"{name}_pd"].forcerange = [-sat[k], sat[k]]
-    for g in spec.geoms:
-        if g.name in FOOT_NAMES:
-            g.priority = FOOT_PRIORITY
-            g.friction = [foot_friction, *list(g.friction)[1:]]
-    if variant == "fast":
-        for g in spec.geoms:
-            if g.name in FOOT_NAMES:
-                g.condim = foot_condim
-            elif g.classname.name == "fast_sphere":
-                g.contype, g.conaffinity, g.condim = ROBOT_CONTYPE, ROBOT_CONAFFINITY, 1
-            else:  # the description's primitives: visual only
-                g.contype, g.conaffinity = 0, 0
-        for leg in LEGS:
-            calf = spec.body(f"{leg}_calf")
-            for k, (pos, r) in enumerate(_SHIN_SPHERES):
-                calf.add_geom(
-                    name=f"{leg}_shin{k}",
-                    type=mujoco.mjtGeom.mjGEOM_SPHERE,
-                    size=[r, 0, 0],
-                    pos=list(pos),
-                    contype=0,
-                    conaffinity=OBSTACLE_BIT,
-                    condim=1,
-                    group=3,
-                    rgba=[0.9, 0.5, 0.1, 0.4],
-                )
-        spec.option.cone = mujoco.mjtCone.mjCONE_PYRAMIDAL
-        spec.option.impratio = 1.0
-        spec.option.iterations = fast_iterations
-        spec.option.ls_iterations = 5
-    return spec
+    return SPEC.load_spec(
+        variant,
+        joint_damping=joint_damping,
+        joint_frictionloss=joint_frictionloss,
+        joint_armature=joint_armature,
+        foot_condim=foot_condim,
+        foot_friction=foot_friction,
+        motor=motor,
+        fast_iterations=fast_iterations,
+    )
 
 
 def load_model(variant: str = "fast", **kwargs) -> mujoco.MjModel:
     """Compile :func:`load_spec` (robot only, no ground)."""
     return load_spec(variant, **kwargs).compile()
-
-
-def motor_ctrl(q_target: np.ndarray, emf: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
-    """ctrl[..., 24] = [q_target (12), back-EMF gain c (12)] (c from :meth:`MotorConfig.per_joint`).
-
-    q_target[..., 12], emf[..., 12] broadcastable.
-    """
-    q_target = np.asarray(q_target)
-    shape = np.broadcast_shapes(q_target.shape, np.shape(emf))
-    if out is None:
-        out = np.empty(shape[:-1] + (NUM_CTRL,), dtype=np.float64)
-    out[..., 0:12] = q_target
-    out[..., 12:24] = emf
-    return out
-
-
-def write_gains(
-    gainprm: np.ndarray, biasprm: np.ndarray, kp: np.ndarray, kd: np.ndarray, emf: np.ndarray
-) -> None:
-    """Write PD gains into actuator parameter arrays, in place.
-
-    gainprm, biasprm: ``model.actuator_gainprm`` / ``actuator_biasprm`` ([nu, 10]) or a batch's
-    per-world copies ([N, nu, 10]); kp, kd, emf: [..., 12] broadcastable to their leading
-    shape. The PD actuator k then applies kp ctrl - kp q - (kd - c) qdot, and the back-EMF
-    actuator -c qdot (c carried in ctrl), so that the unclamped sum is kp (q* - q) - kd qdot.
-    """
-    kp = np.asarray(kp, dtype=np.float64)
-    kd = np.asarray(kd, dtype=np.float64)
-    emf = np.asarray(emf, dtype=np.float64)
-    gainprm[..., 0:12, 0] = kp
-    biasprm[..., 0:12, 0] = 0.0
-    biasprm[..., 0:12, 1] = -kp
-    biasprm[..., 0:12, 2] = -(kd - emf)
