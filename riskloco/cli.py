@@ -49,6 +49,7 @@ COMMANDS: dict[str, str] = {
     "play": "riskloco.commands:play",
     "replay": "riskloco.commands:replay",
     "scenarios": "riskloco.commands:scenarios",
+    "tasks": "riskloco.commands:tasks",
     "bench": "riskloco.commands:bench",
     "deploy": "riskloco.deploy.cli:deploy",
     "sim-bridge": "riskloco.deploy.cli:sim_bridge",

@@ -66,8 +66,10 @@ __all__ = [
     "play",
     "replay",
     "scenarios",
+    "tasks",
     "bench",
     "resume_defaults",
+    "task_argv",
 ]
 
 Variant = Literal["fast", "accurate"]
@@ -109,9 +111,11 @@ def resume_defaults(ckpt_path: str) -> TrainConfig:
 
 TRAIN_HELP = """Train a policy: `riskloco train --algo cvar-ppo --alpha 0.25 --seed 0`.
 
-The env is a subcommand: env:go2 (the default, the Go2 on MuJoCo: `--env.scenario push`,
-`--env.sim.variant accurate`), env:tiny, env:risk-choice, env:gym (`--env.id Pendulum-v1`),
-e.g. `riskloco train env:tiny --env.num-envs 16 --steps 20000`. `--resume CKPT` continues a
+The task is a subcommand, named by its id or its short name (`riskloco tasks` lists them):
+env:go2 = riskloco/Go2Velocity-v0 (the default, the Go2 on MuJoCo: `--env.scenario push`,
+`--env.sim.variant accurate`), env:go1 = riskloco/Go1Velocity-v0, env:tiny, env:risk-choice,
+env:gym (`--env.id Pendulum-v1`), e.g. `riskloco train riskloco/Tiny-v0 --env.num-envs 16
+--steps 20000`. `--resume CKPT` continues a
 run as it was configured (its config comes from the checkpoint); flags given beside it
 override, except seed, algorithm, env and network, which a resume keeps. A numbered
 checkpoint older than its run's newest is refused in its own run folder (history is never
@@ -119,9 +123,19 @@ rewritten); with `--runner.run-name NEW` it branches into a new run folder that 
 parent."""
 
 
+def task_argv(argv: Sequence[str]) -> list[str]:
+    """``argv`` with a task id (``riskloco/Go1Velocity-v0``) in place of its subcommand
+    (``env:go1``): ``riskloco train`` takes either."""
+    from riskloco.envs.tasks import tasks as registered
+
+    names = {t.id: f"env:{t.name}" for t in registered() if t.config_class is not None}
+    return [names.get(a, a) for a in argv]
+
+
 def train(argv: list[str], prog: str = "riskloco train") -> None:
-    """Train a policy (PPO, CVaR-PPO, CPPO, capped PPO, DPPO) on the Go2 or another env;
-    `--resume CKPT` continues a run as it was configured."""
+    """Train a policy (PPO, CVaR-PPO, CPPO, capped PPO, DPPO) on a task (the Go2 by default,
+    `riskloco tasks` lists them); `--resume CKPT` continues a run as it was configured."""
+    argv = task_argv(argv)
     resume = _flag_value(argv, ("--resume", "--runner.resume"))
     default = saved = ckpt = None
     if resume not in (None, "None"):
@@ -577,6 +591,21 @@ def scenarios(
     from riskloco.studies.core.effect import run_effect
 
     run_effect(effect, effect_scenarios, num_envs, num_steps, 100, variant, seed)
+
+
+def tasks() -> None:
+    """List the registered tasks (`riskloco train TASK`): id, subcommand, robot, evaluation
+    worlds and training distributions."""
+    from riskloco.envs.tasks import tasks as registered
+
+    for t in registered():
+        if t.config_class is None:
+            continue
+        worlds = ", ".join(t.world_names()) or "none"
+        print(f"{t.id}  (env:{t.name}, robot {t.robot or 'none'})")
+        print(f"    {t.doc}")
+        print(f"    evaluation worlds: {worlds}")
+        print(f"    training distributions: {', '.join(t.train_dists)}")
 
 
 def bench(argv: list[str], prog: str) -> None:

@@ -20,11 +20,11 @@ from typing import Any
 import torch
 
 from riskloco.doctor import versions
+from riskloco.envs.tasks import GO2_ENV_ID, get_task, tasks
 from riskloco.io import atomic_write_json, check_output_dir
 from riskloco.rl.checkpoint import load_policy
 from riskloco.rl.config import (
     ALGORITHMS,
-    Go2EnvConfig,
     RunnerConfig,
     TrainConfig,
     policy_alpha,
@@ -49,6 +49,7 @@ def bench_walk(
     symmetry: str = "none",
     epochs: int | None = None,
     overlap: bool = False,
+    task: str = GO2_ENV_ID,
 ) -> list[dict]:
     """Wall time and env steps until a policy trained from scratch on flat ground walks.
 
@@ -67,8 +68,15 @@ def bench_walk(
         epochs: the trainer's epochs per update (none: its default).
         overlap: the trainer's ``ppo.overlap`` (the next rollout collected while the update
             runs).
+        task: the robot task to train on (`riskloco tasks`: riskloco/Go2Velocity-v0, the
+            default, or riskloco/Go1Velocity-v0).
     """
+    robots = [t.id for t in tasks() if t.robot is not None]
+    if task not in robots:
+        raise ValueError(f"--task {task!r}: a robot task is needed; valid: {', '.join(robots)}")
     cfg = trainer_config(symmetry, epochs, overlap)
+    if cfg is not None:
+        cfg = replace(cfg, env=get_task(task).config())
     for a in algos:
         if a not in ALGORITHMS:
             raise ValueError(f"--algos: unknown algorithm {a!r}; valid: {', '.join(ALGORITHMS)}")
@@ -93,6 +101,7 @@ def bench_walk(
             check_worlds=check_worlds,
             check_seconds=check_seconds,
             cfg=cfg,
+            task=task,
         )
         for a in algos
     ]
@@ -133,19 +142,21 @@ def time_to_walk(
     cfg: TrainConfig | None = None,
     check_worlds: int = 64,
     check_seconds: float = 20.0,
+    task: str = GO2_ENV_ID,
 ) -> dict[str, Any]:
     """Train ``algo`` until its policy walks or ``max_minutes`` pass; returns the figures
     (also written to ``out/<run>/time_to_walk.json``). ``cfg`` replaces the default
-    TrainConfig (its algo, alpha, seed, env count and run folder are set here)."""
+    TrainConfig (its algo, alpha, seed, env count and run folder are set here); without it
+    the env is ``task``'s."""
     name = Trial(algo, alpha, seed).name
-    cfg = _walk_config(algo, alpha, num_envs, seed, out, name, cfg)
+    cfg = _walk_config(algo, alpha, num_envs, seed, out, name, cfg, task)
     run_dir = Path(out) / name
     env = make_train_env(cfg)
     runner = Runner(env, cfg, run_dir)
     iters_per_eval = max(1, eval_every // cfg.batch_size)
     start = time.perf_counter()
     print(
-        f"time to walk: {name}, N={num_envs}, {cfg.ppo.num_epochs} epochs x "
+        f"time to walk: {name} on {cfg.env.id}, N={num_envs}, {cfg.ppo.num_epochs} epochs x "
         f"{cfg.ppo.num_minibatches} minibatches, symmetry {cfg.ppo.symmetry}, "
         f"{'overlapped update' if cfg.ppo.overlap else 'update'} on {update_threads_label(cfg)} torch "
         f"threads, rollout on {rollout_threads_label(cfg.runner, cfg.ppo.overlap)}, "
@@ -176,6 +187,7 @@ def _walk_config(
     out: str,
     name: str,
     cfg: TrainConfig | None,
+    task: str = GO2_ENV_ID,
 ) -> TrainConfig:
     """The run's TrainConfig: ``cfg`` (or the defaults, saving no periodic checkpoints) with
     ``algo``, ``seed``, ``alpha`` and ``num_envs`` set, no step limit and the run folder
@@ -186,7 +198,9 @@ def _walk_config(
         algo=algo,
         seed=seed,
         total_steps=10**12,
-        env=replace(base.env, num_envs=num_envs) if cfg else Go2EnvConfig(num_envs=num_envs),
+        env=replace(base.env, num_envs=num_envs)
+        if cfg
+        else get_task(task).config(num_envs=num_envs),
         risk=replace(base.risk, alpha=alpha),
         runner=replace(base.runner, log_dir=out, run_name=name, progress=False)
         if cfg
@@ -258,6 +272,7 @@ def _walk_result(
         "algo": algo,
         "alpha": policy_alpha(algo, alpha),
         "num_envs": num_envs,
+        "task": cfg.env.id,
         "walked": walked is not None,
         "minutes_to_walk": walked["train_minutes"] if walked else None,
         "minutes_with_checks": (t_train + run.t_eval) / 60,

@@ -34,7 +34,7 @@ from riskloco.domains import (
 )
 from riskloco.envs.config import Go2EnvConfig, RobotEnvConfig
 from riskloco.envs.gym_config import GymEnvConfig
-from riskloco.envs.tasks import GO2_ENV_ID, get_task, tasks
+from riskloco.envs.tasks import get_task, tasks
 from riskloco.envs.tiny import RiskChoiceEnvConfig, TinyEnvConfig
 from riskloco.rl.risk import ALPHA, LagrangianConfig
 
@@ -476,11 +476,12 @@ GO2_WARMUP_ITERS = 150
 
 def warmup_iters(cfg: TrainConfig) -> int:
     """The lambda warm-up in iterations: the configured value, else the task's default
-    (:data:`GO2_WARMUP_ITERS` on the Go2, 0 on every other env)."""
+    (:data:`GO2_WARMUP_ITERS` on a robot's velocity task, measured on the Go2; 0 on every
+    other env)."""
     w = cfg.risk.lagrangian.lam_warmup_iters
     if w is not None:
         return int(w)
-    return GO2_WARMUP_ITERS if cfg.env.id == GO2_ENV_ID else 0
+    return GO2_WARMUP_ITERS if isinstance(cfg.env, RobotEnvConfig) else 0
 
 
 #: fields added after runs were trained, each with the value that reproduces the behaviour

@@ -60,6 +60,7 @@ import numpy as np
 import pandas as pd
 
 from riskloco.domains import check_count
+from riskloco.envs.tasks import TINY_ENV_ID, get_task, task_of, train_dist_names
 from riskloco.io import check_output_dir, output_lock
 from riskloco.progress import Progress
 from riskloco.studies.core.common import (
@@ -114,12 +115,8 @@ DTILDE_LEVELS = (0.05, 0.25)
 MECHANISM_COLUMNS = ("lambda", "eta", "share_below_eta", "grad_norm_ratio")
 #: the hardware study's scenes evaluated as scenarios by the screen (Go2)
 SCREEN_SCENES: tuple[str, ...] = ("ramp", "grass")
-#: the tiny env's stand-ins for the perturbation scenarios: (name, field, factor)
-TINY_PERTURBATIONS: tuple[tuple[str, str, float], ...] = (
-    ("weak actuator", "step_size", 0.5),
-    ("strong actuator", "step_size", 1.5),
-    ("small arena", "arena", 0.75),
-)
+#: the tiny env's stand-ins for the perturbation scenarios: its task's evaluation worlds
+TINY_PERTURBATIONS: tuple[str, ...] = get_task(TINY_ENV_ID).world_names()
 
 
 @dataclass(frozen=True)
@@ -155,30 +152,23 @@ CANDIDATES: dict[str, Candidate] = {
     ),
     "dppo": Candidate("dppo", doc="DPPO: quantile critic, the CVaR_alpha of it as the value"),
 }
-#: the training distributions (``--train-dists``): 'nominal' is the paper's randomisation
-TRAIN_DISTS: tuple[str, ...] = ("nominal", "perturbed")
-#: the tiny env's stand-in for the training perturbations: a weaker actuator, milder than
-#: the 'weak actuator' evaluation world (x 0.5)
-TINY_TRAINING_STEP = 0.8
+#: the training distributions (``--train-dists``), those of the tasks: 'nominal' is the
+#: paper's randomisation
+TRAIN_DISTS: tuple[str, ...] = train_dist_names()
 
 
 def train_env(env_cfg: Any, dist: str) -> Any:
-    """The env config of training distribution ``dist``: 'nominal' is ``env_cfg`` itself;
-    'perturbed' adds :data:`riskloco.envs.config.TRAINING_PERTURBATIONS` on the Go2 (their
-    own block replaces the config's, all off by default) and scales the tiny env's
-    step_size by :data:`TINY_TRAINING_STEP`. Raises ValueError for other envs or dists."""
-    from riskloco.envs.config import TRAINING_PERTURBATIONS, VelocityEnvConfig
-    from riskloco.rl.config import TinyEnvConfig
-
+    """The env config of training distribution ``dist`` of ``env_cfg``'s task
+    (:meth:`riskloco.envs.tasks.Task.train_config`; 'nominal' is ``env_cfg`` itself).
+    Raises ValueError for other envs or dists."""
+    if dist not in TRAIN_DISTS:
+        raise ValueError(f"unknown training distribution {dist!r}; valid: {', '.join(TRAIN_DISTS)}")
+    task = task_of(env_cfg)
     if dist == "nominal":
         return env_cfg
-    if dist != "perturbed":
-        raise ValueError(f"unknown training distribution {dist!r}; valid: {', '.join(TRAIN_DISTS)}")
-    if isinstance(env_cfg, VelocityEnvConfig):
-        return replace(env_cfg, perturbations=TRAINING_PERTURBATIONS)
-    if isinstance(env_cfg, TinyEnvConfig):
-        return replace(env_cfg, step_size=env_cfg.step_size * TINY_TRAINING_STEP)
-    raise ValueError(f"no training perturbations for {getattr(env_cfg, 'id', env_cfg)!r}")
+    if task is None or dist not in task.train_dists:
+        raise ValueError(f"no training perturbations for {getattr(env_cfg, 'id', env_cfg)!r}")
+    return task.train_config(env_cfg, dist)
 
 
 def parse_candidate(token: str) -> tuple[str, str | None]:
@@ -608,8 +598,8 @@ def eval_conditions(
     if isinstance(env_cfg, TinyEnvConfig):
         k = max(1, n // len(TINY_PERTURBATIONS))
         parts = []
-        for name, fld, factor in TINY_PERTURBATIONS:
-            cfg = replace(env_cfg, num_envs=k, **{fld: getattr(env_cfg, fld) * factor})
+        for name in TINY_PERTURBATIONS:
+            cfg = get_task(TINY_ENV_ID).world_config(replace(env_cfg, num_envs=k), name)
             parts.append((name, lambda c=cfg: c.make(seed), k))
         out["perturbed"] = parts
     return out

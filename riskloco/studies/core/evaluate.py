@@ -298,8 +298,9 @@ def load_policy_item(item) -> tuple[Any, str]:
 
 
 def load_policies(items: Sequence[Any], *, check_go2: bool = True) -> list[tuple[Any, str]]:
-    """Load every checkpoint (and check it fits the Go2 env) before any simulation, so a
-    bad file later in the list fails before minutes of work on the earlier ones.
+    """Load every checkpoint (and check it fits its robot's velocity task: the Go2's unless
+    it was trained on another robot's, riskloco.envs.tasks) before any simulation, so a bad
+    file later in the list fails before minutes of work on the earlier ones.
 
     Returns ``[(policy, source)]`` in order. Raises ``ValueError`` naming the first bad one.
     """
@@ -309,12 +310,28 @@ def load_policies(items: Sequence[Any], *, check_go2: bool = True) -> list[tuple
         )
     loaded = [load_policy_item(it) for it in items]
     if check_go2 and any(isinstance(getattr(p, "env_spec", None), dict) for p, _ in loaded):
-        from riskloco.envs import GO2_ENV_ID
-
         n_obs, n_act = go2_sizes()
         for pol, src in loaded:
-            check_policy_fits(pol, src, GO2_ENV_ID, n_obs, n_act)
+            check_policy_fits(pol, src, policy_env_id(pol), n_obs, n_act)
     return loaded
+
+
+def policy_env_id(pol: Any) -> str:
+    """The robot task a policy is evaluated on: the one it was trained on when that is a
+    robot's velocity task (``riskloco/Go1Velocity-v0``), else the Go2's (and a policy of
+    another env then fails :func:`check_policy_fits` naming both)."""
+    from riskloco.envs.tasks import GO2_ENV_ID, policy_task
+
+    task = policy_task(pol)
+    return task.id if task is not None and task.robot is not None else GO2_ENV_ID
+
+
+def policy_env_config(pol: Any) -> VelocityEnvConfig:
+    """The default env config of the robot task :func:`policy_env_id` names (the nominal
+    world the evaluation worlds derive from)."""
+    from riskloco.envs.tasks import get_task
+
+    return get_task(policy_env_id(pol)).config_class()
 
 
 def checked_family(checkpoints: Sequence[str]) -> list[str]:
@@ -410,7 +427,7 @@ def evaluate_policy(
     mine = []
     for scen in scenarios:
         t0 = time.perf_counter()
-        env = VelocityEnv(eval_env_config(scen, proto, variant, seed))
+        env = VelocityEnv(eval_env_config(scen, proto, variant, seed, policy_env_config(pol)))
         what = f"{label} seed {pseed} | {scen}"
         try:
             df = rollout_returns(

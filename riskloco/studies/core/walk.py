@@ -16,7 +16,7 @@ import torch
 
 from riskloco.envs.config import evaluation_config
 from riskloco.rl.checkpoint import feed_rewards, reset_rewards
-from riskloco.studies.core.evaluate import ended_returns
+from riskloco.studies.core.evaluate import ended_returns, policy_env_config
 
 MAX_TRACKING_ERROR = 0.25
 MIN_SURVIVAL = 0.95
@@ -45,9 +45,17 @@ class WalkMetrics:
 def walk_metrics(
     policy, num_worlds: int = 64, seconds: float = 20.0, seed: int = 12345, variant: str = "fast"
 ) -> WalkMetrics:
+    """The walking criterion's figures of ``policy`` on its robot's task (the Go2's unless it
+    was trained on another robot's, :func:`riskloco.studies.core.evaluate.policy_env_config`)."""
     from riskloco.envs.velocity import VelocityEnv
 
-    cfg = evaluation_config(num_worlds, seed=seed, variant=variant, episode_length_s=seconds)
+    cfg = evaluation_config(
+        num_worlds,
+        seed=seed,
+        variant=variant,
+        episode_length_s=seconds,
+        base=policy_env_config(policy),
+    )
     env = VelocityEnv(cfg)
     obs, _, _ = env.reset()
     reset_rewards(policy)
