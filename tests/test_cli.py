@@ -33,6 +33,19 @@ def test_help_lists_subcommands(capsys):
         assert cmd in text
 
 
+def test_tasks_lists_the_registry(capsys):
+    assert main(["tasks"]) == 0
+    text = capsys.readouterr().out
+    for line in (
+        "riskloco/Go2Velocity-v0  (env:go2, robot go2)",
+        "riskloco/Go1Velocity-v0  (env:go1, robot go1)",
+        "riskloco/Tiny-v0  (env:tiny, robot none)",
+        "evaluation worlds: brownian, delay, rough, push, friction, jitter, gain, incline",
+        "evaluation worlds: weak actuator, strong actuator, small arena",
+    ):
+        assert line in text
+
+
 def test_missing_checkpoint_is_a_clear_error(capsys, tmp_path):
     code, text = run(["evaluate", str(tmp_path / "nope.pt")], capsys)
     assert code == 2 and "checkpoint not found" in text

@@ -93,6 +93,13 @@ def test_bench_walk_writes_its_figures(tmp_path):
     assert (tmp_path / "ppo_a1_s0" / "time_to_walk.json").is_file()
 
 
+def test_bench_walk_on_another_robot(tmp_path):
+    res = _tiny_walk(tmp_path, task="riskloco/Go1Velocity-v0", symmetry="augment")
+    assert res["task"] == "riskloco/Go1Velocity-v0" and res["symmetry"] == "augment"
+    with pytest.raises(ValueError, match="--task 'riskloco/Tiny-v0': a robot task.*Go1"):
+        _tiny_walk(tmp_path, task="riskloco/Tiny-v0")
+
+
 def test_walk_trainer_settings_reach_the_config_and_bad_ones_name_the_flag():
     from riskloco.bench.walk import trainer_config
 
