@@ -151,9 +151,9 @@ def _time_settings(
     alternating blocks of ``block``; returns the mean seconds per part and setting
     (:func:`_split`) and the ``time.perf_counter()`` at which the timed iterations began."""
     from riskloco.rl.logger import TrainLogger
-    from riskloco.rl.runner import Runner, make_train_env
+    from riskloco.rl.runner import make_runner, make_train_env
 
-    runners = {k: Runner(make_train_env(c), c, None) for k, c in settings.items()}
+    runners = {k: make_runner(make_train_env(c), c, None) for k, c in settings.items()}
     log = TrainLogger(None, False, False, 0, 10**9)
     for r in runners.values():
         r.iterate(log)  # warm-up: first resets, allocator, thread pools

@@ -29,7 +29,13 @@ from riskloco.rl.config import (
     TrainConfig,
     policy_alpha,
 )
-from riskloco.rl.runner import Runner, make_train_env, rollout_threads_label, threads_label
+from riskloco.rl.runner import (
+    Runner,
+    make_runner,
+    make_train_env,
+    rollout_threads_label,
+    threads_label,
+)
 from riskloco.studies.core.walk import walk_metrics
 from riskloco.sweep import Trial
 
@@ -152,7 +158,7 @@ def time_to_walk(
     cfg = _walk_config(algo, alpha, num_envs, seed, out, name, cfg, task)
     run_dir = Path(out) / name
     env = make_train_env(cfg)
-    runner = Runner(env, cfg, run_dir)
+    runner = make_runner(env, cfg, run_dir)
     iters_per_eval = max(1, eval_every // cfg.batch_size)
     start = time.perf_counter()
     print(

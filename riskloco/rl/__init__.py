@@ -18,8 +18,9 @@ from riskloco.rl.config import (
     TrainConfig,
 )
 from riskloco.rl.export import export_onnx
+from riskloco.rl.overlap import OverlapRunner  # registers itself with make_runner
 from riskloco.rl.risk import LagrangianConfig, cvar, var
-from riskloco.rl.runner import Runner, make_train_env, train
+from riskloco.rl.runner import Runner, make_runner, make_train_env, train
 from riskloco.rl.storage import NonFiniteError
 
 __all__ = [
@@ -34,6 +35,8 @@ __all__ = [
     "DPPOConfig",
     "RunnerConfig",
     "Runner",
+    "OverlapRunner",
+    "make_runner",
     "train",
     "make_train_env",
     "Policy",

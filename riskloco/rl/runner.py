@@ -13,13 +13,10 @@ parameters as an uninterrupted run. Other envs (Go2) get their ``state_dict`` ba
 fresh episodes are started (reset without reseeding), so their random streams and curriculum
 continue; the algorithm's per-env running statistics restart with the episodes.
 
-Overlap (``--ppo.overlap``): the update of rollout k runs in a worker thread while rollout k+1
-is collected by the algorithm's snapshot of the policy from before that update
-(:meth:`riskloco.rl.algorithms.PPO.enable_overlap`); the runner waits for the update at the
-end of rollout k+1, refreshes the snapshot and hands rollout k+1 over. metrics.csv's row k is
-written once update k is done, so every row still holds its own rollout and its own update.
-The pipeline drains (the update runs in line) before each checkpoint and at the end of every
-``learn()`` call, so a checkpoint never misses an update and a resume is exact.
+Overlap (``--ppo.overlap``, measured slower and off by default) is a subclass outside this
+loop's main path: :class:`riskloco.rl.overlap.OverlapRunner`; :func:`make_runner` picks it.
+The loop gives it two hooks: :meth:`Runner.update_step` (the update after a rollout) and
+:meth:`Runner.finish_update` (wait for an update in flight; nothing here).
 
 Signals: the first Ctrl-C (SIGINT) or SIGTERM finishes the current iteration, saves a
 checkpoint and raises :class:`TrainingInterrupted` (a KeyboardInterrupt) whose message names
@@ -40,7 +37,6 @@ import signal
 import threading
 import time
 from collections.abc import Callable, Iterator
-from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass, replace
 from datetime import datetime
 from pathlib import Path
@@ -75,6 +71,8 @@ from riskloco.rl.threads import (
 
 __all__ = [
     "Runner",
+    "make_runner",
+    "register_runner",
     "train",
     "make_train_env",
     "default_run_name",
@@ -104,7 +102,7 @@ class RunFolderLocked(OutputLocked):
 
 
 @dataclass(frozen=True)
-class _Row:
+class Row:
     """A metrics row: the iteration it ends (1-based), env steps, logs and the episode
     statistics taken when its rollout ended (None: the logger's collector, taken now)."""
 
@@ -233,7 +231,15 @@ class Runner:
             None writes nothing.
     """
 
+    #: whether this runner runs ``ppo.overlap`` (:class:`riskloco.rl.overlap.OverlapRunner`)
+    overlaps: bool = False
+
     def __init__(self, env: Any, cfg: TrainConfig, log_dir: str | Path | None = None):
+        if cfg.ppo.overlap and not self.overlaps:
+            raise ValueError(
+                "--ppo.overlap runs on riskloco.rl.overlap.OverlapRunner; build the runner "
+                "with riskloco.rl.runner.make_runner"
+            )
         self.env, self.cfg = env, cfg
         # between rollouts and updates (checks, logging): 1 thread unless fixed
         torch.set_num_threads(max(cfg.runner.num_threads, 1))
@@ -252,11 +258,6 @@ class Runner:
         )
         if cfg.ppo.symmetry == "augment":
             self.algo.set_mirrors(*env_mirrors(env, cfg))
-        if cfg.ppo.overlap:
-            self.algo.enable_overlap(cfg.seed)
-        #: ppo.overlap: the update in flight and the row it completes
-        self._inflight: tuple[Future, _Row] | None = None
-        self._pool: ThreadPoolExecutor | None = None
         self.iteration = 0
         self.env_steps = 0
         self.run_dir = Path(log_dir) if log_dir is not None else None
@@ -294,7 +295,7 @@ class Runner:
             stop = stack.enter_context(_StopSignals())
             log = TrainLogger(self.run_dir, rc.tensorboard, rc.progress, self.iteration, end)
             stack.callback(log.close)
-            stack.callback(self._abandon_update)  # an exception: no worker left running
+            stack.callback(self.abandon_update)  # an exception: no update left running
             every = max(rc.save_interval, 1)
             while self.iteration < end:
                 after = self.iteration + 1
@@ -310,14 +311,14 @@ class Runner:
         return self.run_dir
 
     def iterate(self, log: TrainLogger, drain: bool = True) -> dict[str, float]:
-        """One iteration: T env steps through the algorithm, its update, the logs. Returns
-        the newest metrics row written ({} when none was: ppo.overlap's first iteration).
+        """One iteration: T env steps through the algorithm, its update
+        (:meth:`update_step`), the logs. Returns the newest metrics row written ({} when
+        none was: an overlapped runner's first iteration).
 
         The rollout runs torch on ``runner.num_threads`` threads (MuJoCo's own threads step
         the physics), the update on ``runner.update_threads`` (the cores are free then).
-        With ppo.overlap the update is handed to the worker thread and this rollout's row is
-        written when it is done, at the end of the next iteration, unless ``drain``: then the
-        update runs in line (before a checkpoint, and at the end of ``learn``)."""
+        ``drain``: the update must be done when this returns (before a checkpoint, and at the
+        end of ``learn``); the in-line update always is."""
         algo, env = self.algo, self.env
         if self._obs is None:
             self._reset_env(seed=self.cfg.seed)
@@ -356,20 +357,27 @@ class Runner:
             }
             if mujoco0 is not None:
                 row["perf/mujoco_s"] = sim.physics_seconds - mujoco0
-            if algo.overlapped:
-                return self._hand_over(log, row, t0, t2, drain)
-            n_threads = self._update_threads.next()
-            with torch_threads(n_threads):
-                logs = algo.update(self.iteration)
-            self._update_threads.record(n_threads, clock() - t2)
+            return self.update_step(log, row, t0, t2, drain)
         except NonFiniteError as e:
             raise self._non_finite(e) from None
+
+    def update_step(
+        self, log: TrainLogger, row: dict[str, float], t0: float, t2: float, drain: bool
+    ) -> dict[str, float]:
+        """The update after a rollout that started at ``t0`` and ended at ``t2``
+        (``row``: its logs), in line on ``runner.update_threads``; writes the iteration's
+        metrics row and returns it. (``drain`` matters only to an overlapped runner.)"""
+        clock = time.perf_counter
+        n_threads = self._update_threads.next()
+        with torch_threads(n_threads):
+            logs = self.algo.update(self.iteration)
+        self._update_threads.record(n_threads, clock() - t2)
         t3 = clock()
         self.iteration += 1
         self.env_steps += self.cfg.ppo.num_steps * self.num_envs
         logs.update(row)
-        logs.update(self._timing(t0, t2, t3, t_env, n_threads))
-        return self._emit(log, _Row(self.iteration, self.env_steps, logs, None))
+        logs.update(self._timing(t0, t2, t3, row["perf/physics_s"], n_threads))
+        return self._emit(log, Row(self.iteration, self.env_steps, logs, None))
 
     def _timing(
         self, t0: float, t2: float, t3: float, t_env: float, n_threads: int
@@ -389,67 +397,18 @@ class Runner:
         msg = f"{e}. Training stopped; last good checkpoint: {self.last_checkpoint}"
         return NonFiniteError(msg)
 
-    def _emit(self, log: TrainLogger, r: _Row) -> dict[str, float]:
+    def _emit(self, log: TrainLogger, r: Row) -> dict[str, float]:
         row = log.end_iteration(r.iteration, r.env_steps, r.logs, r.episodes)
         self.history.append(row)
         return row
 
-    def _hand_over(
-        self, log: TrainLogger, row: dict[str, float], t0: float, t2: float, drain: bool
-    ) -> dict[str, float]:
-        """ppo.overlap, after rollout k+1: wait for update k (its row is written), refresh
-        the behaviour snapshot, hand rollout k+1 to the worker (or, with ``drain``, update it
-        in line and write its row too)."""
-        written = self.finish_update(log)
-        job = self.algo.take_rollout()
-        update_of = self.iteration
-        self.iteration += 1
-        self.env_steps += self.cfg.ppo.num_steps * self.num_envs
-        episodes = log.take_episodes()
-        threads = torch.get_num_threads()
-        if drain:  # the update in line, and this iteration's row now
-            logs = self._timed_update(update_of, job)
-            self.algo.sync_behaviour()
-            row.update(self._timing(t0, t2, time.perf_counter(), row["perf/physics_s"], threads))
-            return self._emit(log, _Row(self.iteration, self.env_steps, {**logs, **row}, episodes))
-        row.update(self._timing(t0, t2, time.perf_counter(), row["perf/physics_s"], threads))
-        if self._pool is None:
-            self._pool = ThreadPoolExecutor(1, thread_name_prefix="riskloco-update")
-        pending = _Row(self.iteration, self.env_steps, row, episodes)
-        self._inflight = (self._pool.submit(self._timed_update, update_of, job), pending)
-        return written
-
-    def _timed_update(self, iteration: int, job: Any) -> dict[str, float]:
-        t = time.perf_counter()
-        logs = self.algo.update(iteration, job)
-        logs["perf/update_s"] = time.perf_counter() - t
-        return logs
-
     def finish_update(self, log: TrainLogger) -> dict[str, float]:
-        """ppo.overlap: wait for the update in flight, write its row and refresh the behaviour
-        snapshot. Returns the row ({} when none was in flight)."""
-        if self._inflight is None:
-            return {}
-        future, pending = self._inflight
-        self._inflight = None
-        try:
-            logs = future.result()
-        except NonFiniteError as e:
-            raise self._non_finite(e) from None
-        self.algo.sync_behaviour()
-        return self._emit(log, replace(pending, logs={**logs, **pending.logs}))
+        """Wait for an update in flight and write its row (an overlapped runner's); the
+        in-line update leaves none: returns {}."""
+        return {}
 
-    def _abandon_update(self) -> None:
-        """Leaving learn() by an exception: let the update in flight end (its row is not
-        written, its error not raised twice) and stop the worker."""
-        if self._inflight is not None:
-            future, _ = self._inflight
-            self._inflight = None
-            with contextlib.suppress(BaseException):
-                future.result()
-        if self._pool is not None:
-            self._pool.shutdown(wait=True)
-            self._pool = None
+    def abandon_update(self) -> None:
+        """Leaving learn() by an exception: stop any update in flight (none here)."""
 
     def _check_finite(self, obs: torch.Tensor, cobs: torch.Tensor, rew: torch.Tensor) -> None:
         if not bool(torch.isfinite(rew).all()):
@@ -502,8 +461,6 @@ class Runner:
 
     # ------------------------------------------------------------------ checkpoints
     def checkpoint_dict(self) -> dict[str, Any]:
-        if self._inflight is not None:
-            raise RuntimeError("a checkpoint while an update is in flight (ppo.overlap)")
         exact = bool(getattr(self.env, "supports_exact_resume", False))
         runner_state = {
             "exact": exact,
@@ -615,6 +572,24 @@ def _resolve_run_dir(cfg: TrainConfig) -> Path:
     return Path(rc.log_dir) / (rc.run_name or default_run_name(cfg))
 
 
+#: runner classes beside :class:`Runner`, by the setting that selects them (``"overlap"``:
+#: riskloco.rl.overlap registers its runner when imported, which ``import riskloco.rl`` does)
+_VARIANTS: dict[str, type[Runner]] = {}
+
+
+def register_runner(setting: str, cls: type[Runner]) -> None:
+    """Register the runner class a setting selects (``"overlap"``: ``ppo.overlap``)."""
+    _VARIANTS[setting] = cls
+
+
+def make_runner(env: Any, cfg: TrainConfig, log_dir: str | Path | None = None) -> Runner:
+    """The runner ``cfg`` needs: :class:`Runner`, or with ``ppo.overlap`` the overlapped one
+    (:class:`riskloco.rl.overlap.OverlapRunner`)."""
+    if cfg.ppo.overlap:
+        return _VARIANTS["overlap"](env, cfg, log_dir)
+    return Runner(env, cfg, log_dir)
+
+
 def train(cfg: TrainConfig, env_factory: Callable[[TrainConfig], Any] | None = None) -> Path:
     """Train with cfg; returns the run folder (config.json, TensorBoard events, checkpoints/).
 
@@ -632,7 +607,7 @@ def train(cfg: TrainConfig, env_factory: Callable[[TrainConfig], Any] | None = N
         cfg = replace(cfg, runner=replace(cfg.runner, run_name=run_dir.name))
     env = (env_factory or make_train_env)(cfg)
     try:
-        runner = Runner(env, cfg, run_dir)
+        runner = make_runner(env, cfg, run_dir)
         if cfg.runner.resume:
             runner.load(cfg.runner.resume)
         runner.learn()

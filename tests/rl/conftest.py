@@ -79,9 +79,9 @@ class SignalAt:
 def assert_learns_tiny_reach(cfg: TrainConfig) -> None:
     """Train ``cfg`` on its tiny env: the random policy's first returns are low (~ -38) and
     the last three iterations' mean return is above -12."""
-    from riskloco.rl.runner import Runner
+    from riskloco.rl.runner import make_runner
 
-    r = Runner(tiny_env(cfg), cfg, None)
+    r = make_runner(tiny_env(cfg), cfg, None)
     r.learn()
     rets = [h["train/mean_episode_return"] for h in r.history if "train/mean_episode_return" in h]
     first, last = rets[0], sum(rets[-3:]) / 3

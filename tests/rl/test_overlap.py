@@ -15,7 +15,8 @@ from riskloco.rl.checkpoint import load_checkpoint
 from riskloco.rl.config import OVERLAP_ALGORITHMS
 from riskloco.rl.logger import TrainLogger
 from riskloco.rl.losses import Minibatch
-from riskloco.rl.runner import Runner
+from riskloco.rl.overlap import OverlapRunner
+from riskloco.rl.runner import Runner, make_runner
 from riskloco.rl.storage import NonFiniteError
 
 from .conftest import SignalAt, assert_learns_tiny_reach, params_vector, small_cfg, tiny_env
@@ -26,7 +27,7 @@ ON = {"overlap": True}
 @pytest.mark.parametrize("algo", OVERLAP_ALGORITHMS)
 def test_every_row_holds_its_own_update_and_the_run_ends_drained(tmp_path, algo):
     cfg = small_cfg(algo, iters=5, ppo=ON, runner={"save_interval": 100})
-    r = Runner(tiny_env(cfg), cfg, tmp_path / "run")
+    r = make_runner(tiny_env(cfg), cfg, tmp_path / "run")
     r.learn()
     assert r.iteration == 5 and r._inflight is None and r._pool is None
     assert [h["perf/steps_per_s"] > 0 for h in r.history] == [True] * 5
@@ -53,7 +54,7 @@ def test_algorithms_whose_rollout_and_update_share_state_are_refused(algo):
 
 def test_the_rollout_is_collected_by_the_policy_from_before_the_running_update():
     cfg = small_cfg("ppo", iters=10, ppo=ON)
-    r = Runner(tiny_env(cfg), cfg, None)
+    r = make_runner(tiny_env(cfg), cfg, None)
     log = TrainLogger(None, False, False, 0, 10)
     before = copy.deepcopy(r.model)  # theta_0
     r.iterate(log, drain=False)  # rollout 0 by theta_0; update 0 handed to the worker
@@ -78,15 +79,15 @@ def test_overlap_changes_learning_and_a_resume_equals_the_uninterrupted_run(tmp_
     cfg = small_cfg(
         "cvar-ppo", iters=6, ppo=ON, runner={"save_interval": 3, "log_dir": str(tmp_path)}
     )
-    plain = Runner(tiny_env(base), base, None)
+    plain = make_runner(tiny_env(base), base, None)
     plain.learn()
-    full = Runner(tiny_env(cfg), cfg, tmp_path / "full")
+    full = make_runner(tiny_env(cfg), cfg, tmp_path / "full")
     full.learn()
     assert not torch.equal(params_vector(plain.model), params_vector(full.model))
-    half = Runner(tiny_env(cfg), cfg, tmp_path / "split")
+    half = make_runner(tiny_env(cfg), cfg, tmp_path / "split")
     half.learn(3)
     torch.manual_seed(1234)  # garbage the global RNG: resume must restore both streams
-    resumed = Runner(tiny_env(cfg), cfg, tmp_path / "split")
+    resumed = make_runner(tiny_env(cfg), cfg, tmp_path / "split")
     resumed.load(tmp_path / "split" / "checkpoints" / "ckpt_000003.pt")
     resumed.learn()
     assert resumed.iteration == 6
@@ -97,7 +98,7 @@ def test_overlap_changes_learning_and_a_resume_equals_the_uninterrupted_run(tmp_
 
 def test_an_error_in_the_update_thread_reaches_the_caller_and_leaves_no_worker(tmp_path):
     cfg = small_cfg("ppo", iters=10, ppo=ON, runner={"save_interval": 100})
-    r = Runner(tiny_env(cfg), cfg, tmp_path / "run")
+    r = make_runner(tiny_env(cfg), cfg, tmp_path / "run")
     update = r.algo.update
     calls = []
 
@@ -116,7 +117,7 @@ def test_an_error_in_the_update_thread_reaches_the_caller_and_leaves_no_worker(t
 
 def test_ctrl_c_drains_the_update_in_flight_before_saving(tmp_path):
     cfg = small_cfg("ppo", iters=50, ppo=ON, runner={"save_interval": 100})
-    r = Runner(SignalAt(tiny_env(cfg), k=8 + 3), cfg, tmp_path / "run")  # inside iteration 2
+    r = make_runner(SignalAt(tiny_env(cfg), k=8 + 3), cfg, tmp_path / "run")  # inside iteration 2
     with pytest.raises(KeyboardInterrupt):
         r.learn()
     ck = load_checkpoint(tmp_path / "run" / "checkpoints" / "last.pt")
@@ -146,3 +147,15 @@ def test_the_lr_schedules_kl_is_measured_from_kl_means_where_set():
     assert gaussian_kl_mean(mb, log_std, z, log_std) == pytest.approx(1.0)  # 2 dims x 1/2
     start = Minibatch(**{**mb.__dict__, "kl_means": z})
     assert gaussian_kl_mean(start, log_std, z, log_std) == 0.0
+
+
+def test_overlap_is_a_subclass_outside_the_main_loop():
+    """The plain runner refuses ppo.overlap (naming the runner that runs it); make_runner
+    picks the overlapped runner for it and the plain one otherwise."""
+    cfg = small_cfg("ppo", iters=1, ppo=ON)
+    with pytest.raises(ValueError, match="OverlapRunner.*make_runner"):
+        Runner(tiny_env(cfg), cfg, None)
+    assert type(make_runner(tiny_env(cfg), cfg, None)) is OverlapRunner
+    plain = small_cfg("ppo", iters=1)
+    r = make_runner(tiny_env(plain), plain, None)
+    assert type(r) is Runner and not r.algo.overlapped

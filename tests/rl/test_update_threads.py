@@ -102,11 +102,11 @@ class _ThreadsSeen:
 
 def _rollout_threads_seen(runner_kw, ppo=None, iters=4):
     from riskloco.rl.logger import TrainLogger
-    from riskloco.rl.runner import Runner
+    from riskloco.rl.runner import make_runner
 
     cfg = small_cfg(iters=iters, runner=runner_kw, ppo=ppo)
     env = _ThreadsSeen(tiny_env(cfg))
-    r = Runner(env, cfg, None)
+    r = make_runner(env, cfg, None)
     log = TrainLogger(None, False, False, 0, 10**9)
     logged, outside = [], []
     for _ in range(iters):
