@@ -42,6 +42,7 @@ __all__ = [
     "TERRAIN_CONTYPE",
     "TERRAIN_CONAFFINITY",
     "OBSTACLE_BIT",
+    "FOOT_PRIORITY",
 ]
 
 VARIANTS = ("fast", "accurate")
@@ -56,6 +57,7 @@ OBSTACLE_BIT = 4
 them only (conaffinity OBSTACLE_BIT, contype 0), so flat-ground physics is unchanged."""
 
 FOOT_PRIORITY = 1
+"""Geom priority of the feet: a foot-ground contact takes the feet's friction."""
 
 #: a motor figure per (hip, thigh, calf): three positive numbers
 _PER_JOINT = Each(Real(0.0, 1e4, lo_open=True), n=3)

@@ -15,7 +15,7 @@ Kinds (``SceneConfig.kind``):
            hidden obstacles obstacle_height tall (soft soccer cones: half-buried ellipsoids,
            compliant through obstacle_solref / obstacle_solimp, priority 2), scattered in
            obstacle_area, deterministic from the seed. The fast variant's shin spheres
-           collide with them (riskloco.robots.go2.OBSTACLE_BIT), as the accurate variant's
+           collide with them (riskloco.robots.spec.OBSTACLE_BIT), as the accurate variant's
            calf cylinders do.
 
 Terrain geoms use contype=1/conaffinity=2 (the robot: 2/1), so they collide with the robot
@@ -30,7 +30,7 @@ import math
 import mujoco
 import numpy as np
 
-from riskloco.robots.go2 import OBSTACLE_BIT, TERRAIN_CONAFFINITY, TERRAIN_CONTYPE
+from riskloco.robots.spec import OBSTACLE_BIT, TERRAIN_CONAFFINITY, TERRAIN_CONTYPE
 from riskloco.sim.config import SceneConfig
 
 __all__ = ["build_scene", "ground_height", "rough_heights", "obstacle_positions", "TERRAIN_PREFIX"]
@@ -80,7 +80,7 @@ def _add_visuals(spec: mujoco.MjSpec) -> tuple[str, str]:
 
 
 SOFT_PRIORITY = 2
-"""Geom priority of soft terrain (grass): above the feet's (riskloco.robots.go2.FOOT_PRIORITY),
+"""Geom priority of soft terrain (grass): above the feet's (riskloco.robots.spec.FOOT_PRIORITY),
 so a contact with grass takes the grass's solref/solimp and friction."""
 
 

@@ -190,3 +190,16 @@ def test_go1_trains_and_is_evaluated_from_the_command_line(tmp_path, capsys):
     assert code == 0, capsys.readouterr().err
     eps = pd.read_csv(out / "episodes.csv")
     assert set(eps["scenario"]) == {"nominal", "push"} and len(eps) >= 2 * 32
+
+
+def test_every_robot_task_is_a_gymnasium_vector_env():
+    import gymnasium
+
+    import riskloco  # noqa: F401  (registers the tasks with gymnasium)
+
+    venv = gymnasium.make_vec(GO1_ENV_ID, num_envs=2, scenario="push")
+    try:
+        assert venv.env.sim.robot.name == "go1" and venv.env.cfg.scenario == "push"
+        assert venv.observation_space.shape == (2, 48)
+    finally:
+        venv.close()

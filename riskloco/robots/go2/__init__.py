@@ -19,6 +19,7 @@ import mujoco
 import numpy as np
 
 from riskloco.robots.spec import (
+    FOOT_PRIORITY,
     OBSTACLE_BIT,
     ROBOT_CONAFFINITY,
     ROBOT_CONTYPE,
@@ -45,6 +46,7 @@ __all__ = [
     "NUM_JOINTS",
     "NUM_CTRL",
     "MotorConfig",
+    "FOOT_PRIORITY",
     "OBSTACLE_BIT",
     "ROBOT_CONTYPE",
     "ROBOT_CONAFFINITY",
