@@ -13,7 +13,7 @@ LOCK    := requirements.lock
 TORCH   ?= torch==2.13.0
 EXTRAS  := dev,ray,peers
 
-.PHONY: demo test test-slow test-latest install-check lint format install render-deps clean bench robot-deps robot-deps-optional lock doctor
+.PHONY: demo test test-slow test-warp warp-deps gpu-check test-latest install-check lint format install render-deps clean bench robot-deps robot-deps-optional lock doctor
 
 $(STAMP): pyproject.toml Makefile $(LOCK)
 	@test -x $(BIN)/python || $(PY) -m venv $(VENV)
@@ -117,6 +117,21 @@ install-check:
 
 test-slow: $(STAMP)
 	$(BIN)/python -m pytest -q -m slow
+
+# The MuJoCo Warp engine (--env.sim.backend warp) against mujoco.batch on Warp's CPU device
+# (tests/sim/test_warp.py; installs riskloco[warp] from the lock; the first run compiles
+# Warp's kernels, about 1.5 min on 2 cores, cached under ~/.cache/warp).
+warp-deps: $(STAMP)
+	@$(BIN)/python -c "import mujoco_warp, warp" 2>/dev/null || $(BIN)/pip install -q -c $(LOCK) -e ".[warp]"
+
+test-warp: warp-deps
+	CUDA_VISIBLE_DEVICES="" $(BIN)/python -m pytest -q -m warp tests/sim/test_warp.py
+
+# On a machine with an NVIDIA GPU: the parity tests on CUDA, bench env at 4096 and 8192 worlds
+# (CUDA graph), a short bench walk; figures to benchmarks/gpu_check.{json,md}. Without a GPU
+# it says so and exits 3. See docs/warp.md.
+gpu-check: warp-deps
+	$(BIN)/python scripts/gpu_check.py --out benchmarks/gpu_check
 
 bench: $(STAMP)
 	$(BIN)/riskloco bench env

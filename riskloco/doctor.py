@@ -98,9 +98,31 @@ def robot_extra_state() -> str:
     return f"installed (cyclonedds {_installed('cyclonedds')}, unitree-sdk2py {_installed('unitree-sdk2py-dimos')})"
 
 
-# the robot extra's packages, installed only by `make robot-deps`: their absence is reported
-# by the robot-extra line, not listed as missing
-OPTIONAL = {"cyclonedds", "unitree-sdk2py-dimos", "rich-click"}
+def warp_extra_state() -> str:
+    """The warp extra's pair (mujoco-warp, warp-lang) and whether mujoco-warp's release line
+    matches the installed MuJoCo (mujoco-warp's releases track MuJoCo's: 4.1.x with 4.1.x)."""
+    mjw, wpl, mj = _installed("mujoco-warp"), _installed("warp-lang"), _installed("mujoco")
+    if mjw is None or wpl is None:
+        return "not installed (--env.sim.backend warp needs it: pip install 'riskloco[warp]')"
+    line = ".".join(mjw.split(".")[:2])
+    ok = mj is not None and ".".join(mj.split(".")[:2]) == line
+    head = f"mujoco-warp {mjw}, warp-lang {wpl}"
+    if ok:
+        return f"{head} (release line {line}, matches mujoco {mj})"
+    return f"{head}: DOES NOT MATCH mujoco {mj} (install the mujoco-warp release of that version)"
+
+
+# the robot extra's packages, installed only by `make robot-deps`, and the warp extra's
+# (`make test-warp`): their absence is reported by their own lines, not listed as missing
+OPTIONAL = {
+    "cyclonedds",
+    "unitree-sdk2py-dimos",
+    "rich-click",
+    "mujoco-warp",
+    "warp-lang",
+    "etils",
+    "zipp",
+}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -127,6 +149,7 @@ def main(argv: list[str] | None = None) -> int:
         if differ:
             status = 1
     print(f"  robot extra: {robot_extra_state()}")
+    print(f"  warp extra: {warp_extra_state()}")
     return status
 
 

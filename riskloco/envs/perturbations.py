@@ -57,8 +57,9 @@ class BrownianLinVelBias(ObsTransform):
     ):
         self.drift, self.sigma, self.gen = drift, sigma, gen
         self.period = None if period_steps is None else max(1, int(period_steps))
-        self.bias = torch.zeros(num_envs, 3)
-        self.age = torch.zeros(num_envs, dtype=torch.long)
+        dev = gen.device  # the env's device: its generator draws there
+        self.bias = torch.zeros(num_envs, 3, device=dev)
+        self.age = torch.zeros(num_envs, dtype=torch.long, device=dev)
         self.sl = obs_slices()["base_lin_vel"]
         self.restart()
 
@@ -69,9 +70,11 @@ class BrownianLinVelBias(ObsTransform):
             self.bias.zero_()
             self.age.zero_()
             return
-        self.age = torch.randint(0, self.period, (n,), generator=self.gen)
+        dev = self.gen.device
+        self.age = torch.randint(0, self.period, (n,), generator=self.gen, device=dev)
         a = self.age.float()[:, None]
-        self.bias = self.drift * a + self.sigma * a.sqrt() * torch.randn(n, 3, generator=self.gen)
+        noise = torch.randn(n, 3, generator=self.gen, device=dev)
+        self.bias = self.drift * a + self.sigma * a.sqrt() * noise
 
     def reset(self, ids: torch.Tensor) -> None:
         """Episode resets leave the bias alone (see the class doc)."""
@@ -82,7 +85,8 @@ class BrownianLinVelBias(ObsTransform):
         return rows
 
     def __call__(self, obs: torch.Tensor) -> torch.Tensor:
-        self.bias += self.drift + self.sigma * torch.randn(self.bias.shape, generator=self.gen)
+        noise = torch.randn(self.bias.shape, generator=self.gen, device=self.gen.device)
+        self.bias += self.drift + self.sigma * noise
         if self.period is not None:
             self.age += 1
             due = self.age >= self.period
@@ -103,10 +107,11 @@ class ObservationJitter(ObsTransform):
         self, num_envs: int, obs_dim: int, prob: float, max_lag: int, gen: torch.Generator
     ):
         self.prob, self.max_lag, self.gen = prob, max_lag, gen
-        self.history = torch.zeros(max_lag + 1, num_envs, obs_dim)  # ring buffer, [0] = newest
-        self.filled = torch.zeros(num_envs, dtype=torch.long)  # how many valid past entries
-        self.replaced = torch.zeros(num_envs, dtype=torch.bool)  # last step's choice (for tests)
-        self.arange = torch.arange(num_envs)
+        dev = gen.device
+        self.history = torch.zeros(max_lag + 1, num_envs, obs_dim, device=dev)  # [0] = newest
+        self.filled = torch.zeros(num_envs, dtype=torch.long, device=dev)  # valid past entries
+        self.replaced = torch.zeros(num_envs, dtype=torch.bool, device=dev)  # last choice (tests)
+        self.arange = torch.arange(num_envs, device=dev)
 
     def restart(self) -> None:
         self.filled.zero_()
@@ -125,9 +130,11 @@ class ObservationJitter(ObsTransform):
         self.history[0] = obs
         avail = torch.clamp(self.filled, max=self.max_lag)
         self.filled += 1
-        lag = torch.randint(1, self.max_lag + 1, (obs.shape[0],), generator=self.gen)
+        dev = self.gen.device
+        lag = torch.randint(1, self.max_lag + 1, (obs.shape[0],), generator=self.gen, device=dev)
         lag = torch.minimum(lag, avail)
-        replace = (torch.rand(obs.shape[0], generator=self.gen) < self.prob) & (avail > 0)
+        u = torch.rand(obs.shape[0], generator=self.gen, device=dev)
+        replace = (u < self.prob) & (avail > 0)
         lag = torch.where(replace, lag, torch.zeros_like(lag))
         self.replaced = replace
         return self.history[lag, self.arange]
@@ -140,11 +147,18 @@ class ActionDelay:
     At reset, the queue of the reset worlds is filled with the new episode's first target.
     """
 
-    def __init__(self, num_envs: int, num_joints: int, delay_substeps: int, decimation: int):
+    def __init__(
+        self,
+        num_envs: int,
+        num_joints: int,
+        delay_substeps: int,
+        decimation: int,
+        device: torch.device | str = "cpu",
+    ):
         self.delay, self.decimation = delay_substeps, decimation
         # queue of per-substep targets, oldest first; length delay + decimation
-        self.queue = torch.zeros(num_envs, delay_substeps + decimation, num_joints)
-        self.needs_fill = torch.ones(num_envs, dtype=torch.bool)
+        self.queue = torch.zeros(num_envs, delay_substeps + decimation, num_joints, device=device)
+        self.needs_fill = torch.ones(num_envs, dtype=torch.bool, device=device)
 
     def reset(self, ids: torch.Tensor) -> None:
         self.needs_fill[ids] = True

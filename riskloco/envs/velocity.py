@@ -1,6 +1,6 @@
 """The batched Go2 velocity-tracking environment (the paper's Problem Statement).
 
-State the MDP terms read (all ``[N, ...]`` torch tensors on the CPU):
+State the MDP terms read (all ``[N, ...]`` torch tensors on ``env.device``, the engine's):
 
 ``frame``                 the :class:`riskloco.sim.SimFrame` after the last physics step
 ``commands[N,3]``         (vx, vy, yaw rate) command, base frame
@@ -32,7 +32,7 @@ from riskloco.envs.mdp.commands import CommandManager, curriculum_terms
 from riskloco.envs.mdp.terms import EventManager, TerminationManager, reward_terms
 from riskloco.envs.perturbations import ActionDelay, build_obs_transforms
 from riskloco.robots.go2 import DEFAULT_JOINT_POS, JOINT_RANGES
-from riskloco.sim import BatchSim
+from riskloco.sim.engine import make_engine
 
 
 class VelocityEnv:
@@ -42,6 +42,7 @@ class VelocityEnv:
     num_obs = obs_terms.OBS_DIM
     num_critic_obs = obs_terms.OBS_DIM
     device = torch.device("cpu")
+    """where the env's tensors live: the engine's device (set per instance)."""
 
     def __init__(self, cfg: VelocityEnvConfig | None = None, **overrides):
         from riskloco.envs.scenarios import apply_scenario
@@ -53,22 +54,23 @@ class VelocityEnv:
         cfg.validate()
         self.cfg = cfg
         self.num_envs = cfg.num_envs
-        self.gen = torch.Generator().manual_seed(int(cfg.seed))
-        self.sim = BatchSim(cfg.sim, num_worlds=cfg.num_envs, seed=int(cfg.seed))
+        self.sim = make_engine(cfg.sim, num_worlds=cfg.num_envs, seed=int(cfg.seed))
+        self.device = dev = self.sim.device
+        self.gen = torch.Generator(device=dev).manual_seed(int(cfg.seed))
         self.control_dt = self.sim.control_dt
         self.flat_ground = cfg.sim.scene.kind == "plane"
         self.max_episode_steps = cfg.max_episode_steps
         n = self.num_envs
-        self.default_joint_pos = torch.as_tensor(DEFAULT_JOINT_POS, dtype=torch.float32)
-        self.joint_ranges = torch.as_tensor(np.asarray(JOINT_RANGES), dtype=torch.float32)
+        self.default_joint_pos = torch.as_tensor(DEFAULT_JOINT_POS, dtype=torch.float32).to(dev)
+        self.joint_ranges = torch.as_tensor(np.asarray(JOINT_RANGES), dtype=torch.float32).to(dev)
         self.commands_mgr = CommandManager(cfg.commands, n, self.control_dt, self.gen)
         p = cfg.perturbations
-        self.kp = torch.full((n, 12), 25.0)
-        self.kd = torch.full((n, 12), 0.5)
+        self.kp = torch.full((n, 12), 25.0, device=dev)
+        self.kd = torch.full((n, 12), 0.5, device=dev)
         self.obs_transforms = build_obs_transforms(p, n, self.num_obs, self.gen, self.control_dt)
         delay_sub = int(round(p.action_delay_s / cfg.sim.dt))
         self.action_delay = (
-            ActionDelay(n, 12, delay_sub, cfg.sim.decimation) if delay_sub > 0 else None
+            ActionDelay(n, 12, delay_sub, cfg.sim.decimation, device=dev) if delay_sub > 0 else None
         )
         self.push_count = 0
         # per-world values the startup events draw (envs/mdp/events.py); None while the event
@@ -83,7 +85,7 @@ class VelocityEnv:
         """[N] kg added to the trunk (mass mismatch world)."""
         self.motor_strength: torch.Tensor | None = None
         """[N] motor scale (motor mismatch world)."""
-        self.events = EventManager(events.terms(cfg), n, self.control_dt)
+        self.events = EventManager(events.terms(cfg), n, self.control_dt, device=dev)
         self.push_steps = self.events.period.get(events.push_by_setting_velocity.__name__, 0)
         self.events.startup(self)
         self.terminations = TerminationManager(terminations.terms(cfg))
@@ -91,21 +93,21 @@ class VelocityEnv:
         self.reward_terms = [t for t in all_rewards if t.weight != 0.0]
         self.curriculum = curriculum_terms(cfg, n, self.control_dt)
         self.curriculum_state = {"sum": 0.0, "n": 0}
-        self.noise_scale = obs_terms.noise_scale_vector(cfg.noise)
+        self.noise_scale = obs_terms.noise_scale_vector(cfg.noise).to(dev)
         self._cmd_slice = obs_terms.obs_slices()["velocity_command"]
         self.max_tracking = cfg.rewards.track_lin_vel_xy * self.max_episode_steps * self.control_dt
         # buffers
-        self.actions = torch.zeros(n, 12)
-        self.last_actions = torch.zeros(n, 12)
-        self.joint_acc = torch.zeros(n, 12)
-        self.prev_joint_vel = torch.zeros(n, 12)
-        self.feet_air_time = torch.zeros(n, 4)
-        self.feet_last_air_time = torch.zeros(n, 4)
-        self.feet_first_contact = torch.zeros(n, 4)
-        self.last_contacts = torch.zeros(n, 4, dtype=torch.bool)
-        self.episode_step = torch.zeros(n, dtype=torch.long)
-        self.episode_return = torch.zeros(n)
-        self.episode_sums = {t.name: torch.zeros(n) for t in all_rewards}
+        self.actions = torch.zeros(n, 12, device=dev)
+        self.last_actions = torch.zeros(n, 12, device=dev)
+        self.joint_acc = torch.zeros(n, 12, device=dev)
+        self.prev_joint_vel = torch.zeros(n, 12, device=dev)
+        self.feet_air_time = torch.zeros(n, 4, device=dev)
+        self.feet_last_air_time = torch.zeros(n, 4, device=dev)
+        self.feet_first_contact = torch.zeros(n, 4, device=dev)
+        self.last_contacts = torch.zeros(n, 4, dtype=torch.bool, device=dev)
+        self.episode_step = torch.zeros(n, dtype=torch.long, device=dev)
+        self.episode_return = torch.zeros(n, device=dev)
+        self.episode_sums = {t.name: torch.zeros(n, device=dev) for t in all_rewards}
         self.total_steps = 0
         self.diverged_count = 0
         self.frame = self.sim.frame()
@@ -121,18 +123,20 @@ class VelocityEnv:
             self.gen.manual_seed(int(seed))
         for t in self.obs_transforms:
             t.restart()
-        ids = torch.arange(self.num_envs)
+        ids = torch.arange(self.num_envs, device=self.device)
         self._reset_worlds(ids)
         self.frame = self.sim.frame()
         self._needs_reset = False
-        obs, critic = self._first_observations(ids, torch.zeros(self.num_envs, self.num_obs))
+        obs, critic = self._first_observations(
+            ids, torch.zeros(self.num_envs, self.num_obs, device=self.device)
+        )
         return obs, critic, {}
 
     def step(self, actions: torch.Tensor):
         if self._needs_reset:
             self.reset()
         cfg = self.cfg
-        a = torch.as_tensor(actions, dtype=torch.float32)
+        a = torch.as_tensor(actions, dtype=torch.float32).to(self.device)
         if a.shape != (self.num_envs, 12):
             raise ValueError(f"actions must have shape ({self.num_envs}, 12), got {tuple(a.shape)}")
         a = torch.nan_to_num(a).clamp(-cfg.clip_actions, cfg.clip_actions)
@@ -166,7 +170,7 @@ class VelocityEnv:
         info["final_obs"] = obs
         ended = torch.nonzero(done).squeeze(1)
         log: dict[str, float] = {}
-        scores = torch.zeros(0)
+        scores = torch.zeros(0, device=self.device)
         if ended.numel() > 0:
             info["episode"] = {
                 "return": self.episode_return[ended].clone(),
@@ -226,7 +230,7 @@ class VelocityEnv:
         if "total_steps" in state:
             self.total_steps = int(state["total_steps"])
         if "rng" in state:
-            self.gen.set_state(torch.as_tensor(state["rng"], dtype=torch.uint8))
+            self.gen.set_state(torch.as_tensor(state["rng"], dtype=torch.uint8).cpu())
         self._needs_reset = True
 
     def spec(self) -> dict:
@@ -249,7 +253,7 @@ class VelocityEnv:
     def _noisy(self, clean: torch.Tensor) -> torch.Tensor:
         if not self.cfg.noise.enabled:
             return clean
-        u = torch.rand(clean.shape, generator=self.gen) * 2.0 - 1.0
+        u = torch.rand(clean.shape, generator=self.gen, device=self.device) * 2.0 - 1.0
         return clean + u * self.noise_scale
 
     def _observations(self) -> tuple[torch.Tensor, torch.Tensor]:
@@ -274,7 +278,7 @@ class VelocityEnv:
         return obs, clean
 
     def _rewards(self) -> torch.Tensor:
-        total = torch.zeros(self.num_envs)
+        total = torch.zeros(self.num_envs, device=self.device)
         dt = self.control_dt
         for t in self.reward_terms:
             value = t.func(self, **t.params) * (t.weight * dt)
@@ -288,7 +292,7 @@ class VelocityEnv:
     def ground_height_under(self, pos: torch.Tensor) -> torch.Tensor:
         """Terrain height [n] under world positions pos[n, 3]."""
         if self.flat_ground:
-            return torch.zeros(pos.shape[0])
+            return torch.zeros(pos.shape[0], device=self.device)
         return self.sim.ground_height(pos[:, :2])
 
     def _update_feet(self) -> None:
@@ -312,9 +316,13 @@ class VelocityEnv:
         self.actions[ids] = 0.0
         self.last_actions[ids] = 0.0
         self.joint_acc[ids] = 0.0
-        self.prev_joint_vel[ids] = torch.as_tensor(
-            self.sim.qvel[ids.numpy(), 6:], dtype=torch.float32
-        )
+        qvel = self.sim.qvel  # the engine's live view: NumPy (mujoco) or a device tensor (warp)
+        if isinstance(qvel, torch.Tensor):
+            self.prev_joint_vel[ids] = qvel[ids, 6:].float()
+        else:
+            self.prev_joint_vel[ids] = torch.as_tensor(
+                qvel[ids.cpu().numpy(), 6:], dtype=torch.float32
+            ).to(self.device)
         self.feet_air_time[ids] = 0.0
         self.feet_last_air_time[ids] = 0.0
         self.feet_first_contact[ids] = 0.0

@@ -148,6 +148,9 @@ class BatchSim:
     outputs, whatever the thread count.
     """
 
+    #: where its state lies and its tensors are returned (riskloco.sim.engine.Engine)
+    device = torch.device("cpu")
+
     def __init__(self, cfg: SimConfig, num_worlds: int, seed: int = 0):
         if not isinstance(cfg, SimConfig):
             raise TypeError(f"cfg must be a SimConfig, got {type(cfg).__name__}")

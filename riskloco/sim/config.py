@@ -4,10 +4,11 @@ construction)."""
 from __future__ import annotations
 
 import math
+import re
 from dataclasses import dataclass, field
 from typing import Annotated, Any
 
-from riskloco.domains import SEED, Checked, Each, Int, Maybe, OneOf, Real
+from riskloco.domains import SEED, Checked, Domain, Each, Int, Maybe, OneOf, Real
 from riskloco.robots.go2 import FAST_ITERATIONS, FOOT_FRICTION, VARIANTS, MotorConfig
 
 SCENE_KINDS = ("plane", "rough", "incline", "ramp", "grass")
@@ -33,6 +34,21 @@ def check_gains(kp, kd) -> None:
             f"[{kd.min():g}, {kd.max():g}]"
         )
 
+
+class DeviceName(Domain):
+    """A torch device name: ``cpu``, ``cuda`` or ``cuda:N`` (whether the machine has it is
+    checked where the device is used: :func:`riskloco.sim.engine.resolve_device`)."""
+
+    def ok(self, v: Any) -> bool:
+        return isinstance(v, str) and re.fullmatch(r"cpu|cuda(:[0-9]+)?", v) is not None
+
+    def describe(self) -> str:
+        return "cpu, cuda or cuda:N"
+
+
+DEVICE = DeviceName()
+"""The one device-name domain (the engine's and the learner's devices)."""
+ENGINE_BACKENDS = ("mujoco", "warp")
 
 _LENGTH = Real(0.0, 1000.0, lo_open=True)
 _SOLREF = Each(Real(0.0, 10.0, lo_open=True), n=2)
@@ -141,6 +157,14 @@ class SimConfig(Checked):
       riskloco.robots.go2.FAST_ITERATIONS).
     warmstart: keep each world's solver warm start between control steps (measured faster;
       False zeroes it before every control step, for the benchmark).
+    backend: the engine (riskloco.sim.engine): ``mujoco`` (mujoco.batch, CPU, the default)
+      or ``warp`` (MuJoCo Warp, float32; needs ``pip install riskloco[warp]``).
+    device: where the engine runs and the env's tensors live: ``cpu`` or ``cuda[:N]``
+      (``cuda`` with the warp backend only).
+    nconmax, njmax: the warp engine's contact and constraint buffers per world (None: sized
+      from the variant and scene, see riskloco.sim.warp); an overflow ends that world's
+      episode (SimFrame.diverged).
+    graph: the warp engine on CUDA captures the decimation loop as one CUDA graph.
     """
 
     variant: Annotated[str, OneOf(VARIANTS)] = "fast"
@@ -169,6 +193,16 @@ class SimConfig(Checked):
     """solver iterations of the fast variant."""
     warmstart: bool = True
     """keep each world's solver warm start between control steps."""
+    backend: Annotated[str, OneOf(ENGINE_BACKENDS)] = "mujoco"
+    """engine: mujoco (mujoco.batch, CPU) or warp (MuJoCo Warp; pip install riskloco[warp])."""
+    device: Annotated[str, DEVICE] = "cpu"
+    """engine device, where the env's tensors live: cpu, cuda or cuda:N (cuda: warp only)."""
+    nconmax: Annotated[int | None, Maybe(Int(1, 100_000))] = None
+    """warp: contacts per world (None: sized from the variant and scene)."""
+    njmax: Annotated[int | None, Maybe(Int(1, 100_000))] = None
+    """warp: constraint rows per world (None: sized from the variant and scene)."""
+    graph: bool = True
+    """warp on CUDA: capture the decimation loop as one CUDA graph."""
 
     def __post_init__(self) -> None:
         super().__post_init__()  # the fields' domains

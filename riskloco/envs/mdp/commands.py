@@ -20,19 +20,21 @@ class CommandManager:
         self.gen = gen
         self.resample_steps = max(1, int(round(cfg.resample_s / control_dt)))
         self.level = cfg.curriculum_start if cfg.curriculum else 1.0
-        lo = torch.tensor([cfg.lin_vel_x[0], cfg.lin_vel_y[0], cfg.ang_vel_z[0]])
-        hi = torch.tensor([cfg.lin_vel_x[1], cfg.lin_vel_y[1], cfg.ang_vel_z[1]])
+        dev = gen.device  # the env's device: its generator draws there
+        lo = torch.tensor([cfg.lin_vel_x[0], cfg.lin_vel_y[0], cfg.ang_vel_z[0]], device=dev)
+        hi = torch.tensor([cfg.lin_vel_x[1], cfg.lin_vel_y[1], cfg.ang_vel_z[1]], device=dev)
         self.low, self.high = lo, hi
-        self.commands = torch.zeros(num_envs, 3)
-        self.steps_left = torch.zeros(num_envs, dtype=torch.long)
+        self.commands = torch.zeros(num_envs, 3, device=dev)
+        self.steps_left = torch.zeros(num_envs, dtype=torch.long, device=dev)
 
     def resample(self, ids: torch.Tensor) -> None:
         n = ids.numel()
         if n == 0:
             return
-        u = torch.rand(n, 3, generator=self.gen)
+        dev = self.gen.device
+        u = torch.rand(n, 3, generator=self.gen, device=dev)
         cmd = (self.low + u * (self.high - self.low)) * self.level
-        standing = torch.rand(n, generator=self.gen) < self.cfg.standing_fraction
+        standing = torch.rand(n, generator=self.gen, device=dev) < self.cfg.standing_fraction
         cmd[standing] = 0.0
         self.commands[ids] = cmd
         self.steps_left[ids] = self.resample_steps

@@ -22,7 +22,7 @@ if TYPE_CHECKING:
 
 def _uniform(env: VelocityEnv, n: int, rng: tuple[float, float], *shape: int) -> torch.Tensor:
     lo, hi = rng
-    return lo + (hi - lo) * torch.rand(n, *shape, generator=env.gen)
+    return lo + (hi - lo) * torch.rand(n, *shape, generator=env.gen, device=env.device)
 
 
 # ------------------------------------------------------------------------------ startup
@@ -75,20 +75,20 @@ def reset_robot_state(
     """New initial state: base xy U(+-xy_range), yaw U(yaw_range), level, at the spawn
     height; joints at home + U(+-joint_pos_noise) inside their limits; base xy velocity
     U(+-base_lin_vel_range), angular velocity U(+-base_ang_vel_range); joints at rest."""
-    n, g = ids.numel(), env.gen
-    qpos = torch.zeros(n, 19)
-    qvel = torch.zeros(n, 18)
-    xy = (torch.rand(n, 2, generator=g) * 2 - 1) * xy_range
+    n, g, dev = ids.numel(), env.gen, env.device
+    qpos = torch.zeros(n, 19, device=dev)
+    qvel = torch.zeros(n, 18, device=dev)
+    xy = (torch.rand(n, 2, generator=g, device=dev) * 2 - 1) * xy_range
     qpos[:, :2] = xy
-    yaw = yaw_range[0] + (yaw_range[1] - yaw_range[0]) * torch.rand(n, generator=g)
+    yaw = yaw_range[0] + (yaw_range[1] - yaw_range[0]) * torch.rand(n, generator=g, device=dev)
     qpos[:, 2] = INIT_BASE_HEIGHT if env.flat_ground else env.sim.spawn_height(xy)
     qpos[:, 3] = torch.cos(yaw / 2)
     qpos[:, 6] = torch.sin(yaw / 2)
-    jnoise = (torch.rand(n, 12, generator=g) * 2 - 1) * joint_pos_noise
+    jnoise = (torch.rand(n, 12, generator=g, device=dev) * 2 - 1) * joint_pos_noise
     lo, hi = env.joint_ranges[:, 0], env.joint_ranges[:, 1]
     qpos[:, 7:] = torch.maximum(torch.minimum(env.default_joint_pos + jnoise, hi), lo)
-    qvel[:, :2] = (torch.rand(n, 2, generator=g) * 2 - 1) * base_lin_vel_range
-    qvel[:, 3:6] = (torch.rand(n, 3, generator=g) * 2 - 1) * base_ang_vel_range
+    qvel[:, :2] = (torch.rand(n, 2, generator=g, device=dev) * 2 - 1) * base_lin_vel_range
+    qvel[:, 3:6] = (torch.rand(n, 3, generator=g, device=dev) * 2 - 1) * base_ang_vel_range
     env.sim.reset_worlds(ids, qpos, qvel)
 
 
@@ -110,8 +110,8 @@ def push_by_setting_velocity(env: VelocityEnv, ids: torch.Tensor, velocity: floa
     """Add a random xy base velocity U(+-velocity) per axis to MuJoCo's qvel (the Push
     scenario)."""
     n = ids.numel()
-    dv = torch.zeros(n, 3)
-    dv[:, :2] = (torch.rand(n, 2, generator=env.gen) * 2 - 1) * velocity
+    dv = torch.zeros(n, 3, device=env.device)
+    dv[:, :2] = (torch.rand(n, 2, generator=env.gen, device=env.device) * 2 - 1) * velocity
     env.sim.add_base_velocity(ids, dv)
     env.push_count += n
 

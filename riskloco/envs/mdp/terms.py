@@ -107,8 +107,8 @@ class TerminationManager:
 
     def compute(self, env: VelocityEnv):
         n = env.num_envs
-        terminated = torch.zeros(n, dtype=torch.bool)
-        time_out = torch.zeros(n, dtype=torch.bool)
+        terminated = torch.zeros(n, dtype=torch.bool, device=env.device)
+        time_out = torch.zeros(n, dtype=torch.bool, device=env.device)
         values = {}
         for t in self.terms:
             v = t.func(env, **t.params)
@@ -149,8 +149,15 @@ class EventManager:
     drawn from U(first_s) at each episode reset (``reset_timers``), then every
     ``interval_s`` (``interval``)."""
 
-    def __init__(self, terms: list[EventTerm], num_envs: int, control_dt: float):
+    def __init__(
+        self,
+        terms: list[EventTerm],
+        num_envs: int,
+        control_dt: float,
+        device: torch.device | str = "cpu",
+    ):
         self.terms = list(terms)
+        self.device = torch.device(device)
         self.num_envs = num_envs
         self.by_mode = {m: [t for t in terms if t.mode == m] for m in ("startup", "reset")}
         self.intervals = [t for t in terms if t.mode == "interval"]
@@ -161,10 +168,13 @@ class EventManager:
             t.name: tuple(max(1, int(round(s / control_dt))) for s in (t.first_s or (0.0, 0.0)))
             for t in self.intervals
         }
-        self.timers = {t.name: torch.zeros(num_envs, dtype=torch.long) for t in self.intervals}
+        self.timers = {
+            t.name: torch.zeros(num_envs, dtype=torch.long, device=self.device)
+            for t in self.intervals
+        }
 
     def startup(self, env: VelocityEnv) -> None:
-        ids = torch.arange(self.num_envs)
+        ids = torch.arange(self.num_envs, device=self.device)
         for t in self.by_mode["startup"]:
             t.func(env, ids, **t.params)
 
@@ -177,7 +187,9 @@ class EventManager:
             lo, hi = self.first[t.name]
             if t.first_s is None:
                 lo = hi = self.period[t.name]
-            self.timers[t.name][ids] = torch.randint(lo, hi + 1, (ids.numel(),), generator=gen)
+            self.timers[t.name][ids] = torch.randint(
+                lo, hi + 1, (ids.numel(),), generator=gen, device=gen.device
+            )
 
     def interval(self, env: VelocityEnv) -> None:
         for t in self.intervals:

@@ -1,0 +1,253 @@
+"""The engine interface: what the env, its events and the scenes ask of a simulator.
+
+Two engines implement :class:`Engine`:
+
+``mujoco`` (:class:`riskloco.sim.BatchSim`)
+    MuJoCo's C engine stepped in batches by ``mujoco.batch`` threads, float64, CPU only.
+    The default.
+``warp`` (:class:`riskloco.sim.warp.WarpSim`)
+    MuJoCo Warp (``mujoco-warp`` on ``warp-lang``), float32, on a CUDA GPU or Warp's CPU
+    device; needs the ``warp`` extra (``pip install riskloco[warp]``).
+
+:func:`make_engine` builds the one ``SimConfig.backend`` names, on ``SimConfig.device``.
+Every tensor an engine returns (:class:`~riskloco.sim.batch.SimFrame` fields, ``kp``,
+``kd``, ``friction``, ``default_qpos``, ``ground_height``) lies on ``engine.device``; the
+tensors it is given may lie anywhere (they are moved to its device). ``qpos`` / ``qvel``
+are live views in the engine's own array type (a NumPy array for ``mujoco``, a torch
+tensor on ``engine.device`` for ``warp``): read them, write state through
+:meth:`Engine.reset_worlds` and :meth:`Engine.add_base_velocity`.
+
+The torch kinematics below (:func:`quat_rotate_inverse_t`, :func:`foot_positions_t`) are the
+device-side twins of ``riskloco.sim.batch``'s NumPy ones, for engines whose state lives on a
+GPU.
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING, Any, Protocol, runtime_checkable
+
+import torch
+
+if TYPE_CHECKING:
+    import mujoco
+
+    from riskloco.sim.batch import SimFrame
+    from riskloco.sim.config import SimConfig
+
+__all__ = [
+    "Engine",
+    "BACKENDS",
+    "make_engine",
+    "resolve_device",
+    "quat_rotate_t",
+    "quat_rotate_inverse_t",
+    "foot_positions_t",
+]
+
+BACKENDS = ("mujoco", "warp")
+"""The engines ``--env.sim.backend`` chooses between."""
+
+
+@runtime_checkable
+class Engine(Protocol):
+    """N Go2 worlds on one model (the surface of docs/CONTRACTS.md, "riskloco.sim.BatchSim").
+
+    Shapes: N = ``num_worlds``; ``ids`` a LongTensor[n] of world indices; parameters given
+    for all worlds are [N] (or broadcastable), for some worlds [n].
+    """
+
+    cfg: SimConfig
+    num_worlds: int
+    dt: float
+    decimation: int
+    control_dt: float
+    nq: int
+    nv: int
+    model: mujoco.MjModel
+    """the host MuJoCo model every world shares (per-world fields live in the engine)."""
+    physics_seconds: float
+    """wall seconds spent stepping physics in :meth:`step` (benchmarks read it)."""
+    device: torch.device
+    """where the engine's state lies and its tensors are returned."""
+
+    @property
+    def default_qpos(self) -> torch.Tensor:
+        """[19] level base at (0, 0) at the spawn height, home joint pose."""
+        ...
+
+    @property
+    def kp(self) -> torch.Tensor:
+        """[N, 12] PD stiffness in force."""
+        ...
+
+    @property
+    def kd(self) -> torch.Tensor:
+        """[N, 12] PD damping in force."""
+        ...
+
+    @property
+    def friction(self) -> torch.Tensor:
+        """[N, ngeom, 3] per-world geom friction."""
+        ...
+
+    @property
+    def qpos(self) -> Any:
+        """Live [N, 19] view of the worlds' qpos (read only)."""
+        ...
+
+    @property
+    def qvel(self) -> Any:
+        """Live [N, 18] view of the worlds' qvel (read only)."""
+        ...
+
+    def reset_worlds(self, ids, qpos, qvel) -> None:
+        """Set qpos[n,19], qvel[n,18] of worlds ids[n]; clears their warm start and the
+        contact fields of their next frame."""
+        ...
+
+    def set_pd_gains(self, kp, kd, ids=None) -> None:
+        """kp[n,12] in (0, 500], kd[n,12] in [0, 50] of worlds ids (default all)."""
+        ...
+
+    def set_motor_strength(self, scale, ids=None) -> None:
+        """Motor saturation, effort limit and back-EMF of worlds ids scaled by scale[n]."""
+        ...
+
+    def set_joint_damping(self, damping, ids=None) -> None:
+        """Passive damping of the 12 leg joints of worlds ids, damping[n] or [n, 12]."""
+        ...
+
+    def set_trunk_mass(self, mass, ids=None) -> None:
+        """Trunk mass[n] (kg) of worlds ids (inertia scaled with it)."""
+        ...
+
+    def set_friction(self, mu) -> None:
+        """Sliding friction mu[N] of every geom of each world."""
+        ...
+
+    def set_foot_friction(self, mu) -> None:
+        """Sliding friction mu[N] of the four feet of each world."""
+        ...
+
+    def add_base_velocity(self, ids, dv) -> None:
+        """Add dv[n,3] (world frame, m/s) to the base linear velocity of worlds ids."""
+        ...
+
+    def step(self, joint_targets) -> SimFrame:
+        """``decimation`` physics steps holding joint_targets[N,12] (or one row per physics
+        step, [N, decimation, 12]); the frame after them."""
+        ...
+
+    def frame(self) -> SimFrame:
+        """The current state, without stepping."""
+        ...
+
+    def ground_height(self, xy) -> torch.Tensor:
+        """Terrain height [n] under xy[n, 2]."""
+        ...
+
+    def spawn_height(self, xy, clearance: float = 0.0) -> torch.Tensor:
+        """Base z [n] to spawn a level robot in the home pose at xy[n, 2]."""
+        ...
+
+    def get_data(self, world: int) -> mujoco.MjData:
+        """One world's state as a host MjData with mj_forward run (rendering)."""
+        ...
+
+    def close(self) -> None: ...
+
+
+def resolve_device(device: str, flag: str = "--env.sim.device") -> torch.device:
+    """``cpu``, ``cuda`` or ``cuda:N`` as a torch.device, checked against the machine.
+
+    Raises ValueError naming ``flag`` when the text is not a device or names a CUDA device
+    this machine lacks.
+    """
+    text = str(device).strip().lower()
+    try:
+        dev = torch.device(text)
+    except (RuntimeError, ValueError):
+        raise ValueError(
+            f"{flag} must be cpu, cuda or cuda:N, got {device!r}"
+        ) from None
+    if dev.type == "cpu":
+        if dev.index not in (None, 0):
+            raise ValueError(f"{flag} must be cpu, cuda or cuda:N, got {device!r}")
+        return torch.device("cpu")
+    if dev.type != "cuda":
+        raise ValueError(f"{flag} must be cpu, cuda or cuda:N, got {device!r}")
+    if not torch.cuda.is_available():
+        raise ValueError(
+            f"{flag} {device!r} asks for a CUDA GPU, but torch sees none on this machine "
+            f"(torch {torch.__version__}, CUDA build: {torch.version.cuda or 'no'}); "
+            f"use {flag} cpu"
+        )
+    count = torch.cuda.device_count()
+    index = 0 if dev.index is None else dev.index
+    if index >= count:
+        raise ValueError(
+            f"{flag} {device!r}: this machine has {count} CUDA device(s) (cuda:0..cuda:{count - 1})"
+        )
+    return torch.device("cuda", index)
+
+
+def make_engine(cfg: SimConfig, num_worlds: int, seed: int = 0) -> Engine:
+    """The engine ``cfg.backend`` names, with ``num_worlds`` worlds on ``cfg.device``."""
+    if cfg.backend == "mujoco":
+        from riskloco.sim.batch import BatchSim
+
+        if resolve_device(cfg.device).type != "cpu":
+            raise ValueError(
+                f"--env.sim.device {cfg.device!r}: the mujoco backend runs on the CPU only; "
+                f"use --env.sim.backend warp for a GPU"
+            )
+        return BatchSim(cfg, num_worlds=num_worlds, seed=seed)
+    if cfg.backend == "warp":
+        from riskloco.sim.warp import WarpSim
+
+        return WarpSim(cfg, num_worlds=num_worlds, seed=seed)
+    raise ValueError(  # SimConfig's domain already refuses this; a guard for direct callers
+        f"--env.sim.backend must be one of {', '.join(BACKENDS)}, got {cfg.backend!r}"
+    )
+
+
+# ---------------------------------------------------------------- torch kinematics
+
+
+def quat_rotate_t(q: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
+    """R(q) v for unit quaternions q[..., 4] (w, x, y, z) and v[..., 3] (torch)."""
+    w = q[..., :1]
+    u = q[..., 1:4]
+    t = 2.0 * torch.linalg.cross(u, v.expand_as(u))
+    return v + w * t + torch.linalg.cross(u, t)
+
+
+def quat_rotate_inverse_t(q: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
+    """R(q)^T v for unit quaternions q[..., 4] (w, x, y, z) and v[..., 3] (torch)."""
+    w = q[..., :1]
+    u = -q[..., 1:4]
+    t = 2.0 * torch.linalg.cross(u, v.expand_as(u))
+    return v + w * t + torch.linalg.cross(u, t)
+
+
+def foot_positions_t(qpos: torch.Tensor) -> torch.Tensor:
+    """World positions [N, 4, 3] of the foot sphere centres from qpos[N, 19] (torch; the
+    same hip-thigh-calf chain as ``riskloco.sim.batch.foot_positions``)."""
+    from riskloco.sim.batch import _CALF_Z, _FOOT_POS, _HIP_POS, _THIGH_Y
+
+    dev, dt = qpos.device, qpos.dtype
+    q = qpos[:, 7:19].reshape(-1, 4, 3)
+    ch, sh = torch.cos(q[..., 0]), torch.sin(q[..., 0])
+    ct, st = torch.cos(q[..., 1]), torch.sin(q[..., 1])
+    cc, sc = torch.cos(q[..., 2]), torch.sin(q[..., 2])
+    fx, fz = float(_FOOT_POS[0]), float(_FOOT_POS[2])
+    x1 = fx * cc + fz * sc
+    z1 = _CALF_Z - fx * sc + fz * cc
+    x2 = x1 * ct + z1 * st
+    y2 = torch.as_tensor(_THIGH_Y, dtype=dt, device=dev).expand_as(x2)
+    z2 = -x1 * st + z1 * ct
+    hip = torch.as_tensor(_HIP_POS, dtype=dt, device=dev)
+    p = torch.stack([x2, y2 * ch - z2 * sh, y2 * sh + z2 * ch], dim=-1) + hip
+    quat = qpos[:, None, 3:7]
+    quat = quat / torch.linalg.norm(quat, dim=-1, keepdim=True).clamp_min(1e-12)
+    return qpos[:, None, 0:3] + quat_rotate_t(quat.expand(-1, 4, 4), p)
