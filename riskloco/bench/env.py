@@ -9,8 +9,13 @@ trajectories in the same run:
 * ``physics``: env steps/s the rollout calls alone would give on those trajectories
 * ``ratio``: full / physics, the share of time spent in physics (target >= 90%)
 
-It also prints the standalone rate of ``BatchSim.step`` with robots holding the home pose
+It also prints the standalone rate of the engine's ``step`` with robots holding the home pose
 (fewer contacts than walking or falling robots, so usually higher) for reference.
+
+``--backend warp --device cuda`` measures the MuJoCo Warp engine on a GPU (the env's tensors
+on it too); the header names where it ran (the GPU's name, the versions of mujoco,
+mujoco-warp and warp-lang). On a machine without a CUDA GPU it says that GPU figures were
+not measured: a Warp figure there is Warp's CPU device, labelled as such.
 """
 
 from __future__ import annotations
@@ -23,15 +28,38 @@ import torch
 
 from riskloco.envs.config import VelocityEnvConfig
 from riskloco.envs.velocity import VelocityEnv
-from riskloco.sim import BatchSim
+from riskloco.sim.engine import make_engine
 
-__all__ = ["bench_env", "env_alone_rate"]
+__all__ = ["bench_env", "env_alone_rate", "where_line"]
+
+
+def where_line(backend: str, device: str) -> str:
+    """Where a benchmark ran: the engine, its device (a GPU's name), the versions; and, on a
+    machine without a CUDA GPU, that GPU figures were not measured."""
+    from riskloco.doctor import versions_line
+
+    if device.startswith("cuda") and torch.cuda.is_available():
+        index = torch.device(device).index or 0
+        where = f"GPU {torch.cuda.get_device_name(index)} ({device})"
+    else:
+        where = "CPU" if backend == "mujoco" else "Warp's CPU device (single-threaded)"
+    line = f"engine {backend} on {where}; {versions_line()}"
+    if backend == "warp":
+        from riskloco.sim.warp import versions
+
+        v = versions()
+        line += f", mujoco-warp {v['mujoco-warp']}, warp-lang {v['warp-lang']}"
+    if not torch.cuda.is_available():
+        line += "\nGPU figures: not measured (no CUDA GPU on this machine)"
+    return line
 
 
 def bench_env(
     sizes: tuple[int, ...] = (256, 1024, 4096),
     seconds: float = 3.0,
     variant: Literal["fast", "accurate"] = "fast",
+    backend: Literal["mujoco", "warp"] = "mujoco",
+    device: str = "cpu",
 ) -> list[tuple[int, float, float, float, float]]:
     """Env throughput beside the raw physics inside it, on the same trajectories.
 
@@ -39,6 +67,8 @@ def bench_env(
         sizes: numbers of worlds N to measure.
         seconds: about this long per N (fewer steps at larger N).
         variant: contact model.
+        backend: the engine: mujoco (mujoco.batch, CPU) or warp (MuJoCo Warp).
+        device: the engine's device: cpu, cuda or cuda:N (cuda with warp only).
 
     Returns:
         One row per N: (N, full env steps/s, physics steps/s, ratio, standing sim steps/s).
@@ -50,42 +80,56 @@ def bench_env(
     torch.set_num_threads(1)
     rows = []
     nthread = None
+    compile_s = None
     for n in sizes:
         base = VelocityEnvConfig(num_envs=n)
-        cfg = replace(base, sim=replace(base.sim, variant=variant))
+        sim_cfg = replace(base.sim, variant=variant, backend=backend, device=device)
+        cfg = replace(base, sim=sim_cfg)
         env = VelocityEnv(cfg)
         env.reset()
-        nthread = env.sim.nthread
-        acts = _warmed_random_actions(env, n, seed=0)
+        nthread = getattr(env.sim, "nthread", None)
+        acts = [a.to(env.device) for a in _warmed_random_actions(env, n, seed=0)]
+        if compile_s is None:
+            compile_s = getattr(env.sim, "first_step_seconds", None)
         steps = max(20, int(seconds * 14000 / n))
         env.sim.physics_seconds = 0.0
         t0 = time.perf_counter()
-        for i in range(steps):
+        i = 0
+        while _more(i, steps, backend, time.perf_counter() - t0, seconds):
             env.step(acts[i % 8])
+            i += 1
         total = time.perf_counter() - t0
-        full_sps = n * steps / total
-        phys_sps = n * steps / env.sim.physics_seconds
-        sim = BatchSim(cfg.sim, num_worlds=n, seed=0)
+        full_sps = n * i / total
+        phys_sps = n * i / env.sim.physics_seconds
+        sim = make_engine(cfg.sim, num_worlds=n, seed=0)
         targets = env.default_joint_pos.expand(n, 12).contiguous()
         for _ in range(5):
             sim.step(targets)
         t0 = time.perf_counter()
-        for _ in range(steps):
+        for _ in range(i):
             sim.step(targets)
-        stand_sps = n * steps / (time.perf_counter() - t0)
+        stand_sps = n * i / (time.perf_counter() - t0)
         rows.append((n, full_sps, phys_sps, full_sps / phys_sps, stand_sps))
-    from riskloco.doctor import versions_line
 
-    print(
-        f"env throughput, variant '{variant}', rollout threads = {nthread}, torch threads = 1; "
-        f"{versions_line()}"
-    )
+    threads = f"rollout threads = {nthread}" if nthread is not None else "Warp kernels"
+    print(f"env throughput, variant '{variant}', {threads}, torch threads = 1")
+    print(where_line(backend, device))
+    if compile_s is not None:
+        print(f"first control step (Warp's kernel compile or cache load): {compile_s:.1f} s")
     print(
         f"{'N':>6} | {'full env steps/s':>16} | {'physics steps/s':>15} | {'ratio':>6} | {'standing, sim only':>18}"
     )
     for n, f, p, q, s in rows:
         print(f"{n:>6} | {f:>16,.0f} | {p:>15,.0f} | {q:>6.1%} | {s:>18,.0f}")
     return rows
+
+
+def _more(i: int, steps: int, backend: str, elapsed: float, seconds: float) -> bool:
+    """Another step? mujoco: ``steps`` of them; warp (its rate is not known beforehand): at
+    least 20, for ``seconds``."""
+    if backend == "mujoco":
+        return i < steps
+    return i < 20 or elapsed < seconds
 
 
 def env_alone_rate(num_envs: int = 1024, seconds: float = 30.0, seed: int = 0) -> float:

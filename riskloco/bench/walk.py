@@ -49,6 +49,9 @@ def bench_walk(
     symmetry: str = "none",
     epochs: int | None = None,
     overlap: bool = False,
+    backend: str = "mujoco",
+    device: str = "cpu",
+    learner: str = "cpu",
 ) -> list[dict]:
     """Wall time and env steps until a policy trained from scratch on flat ground walks.
 
@@ -67,8 +70,15 @@ def bench_walk(
         epochs: the trainer's epochs per update (none: its default).
         overlap: the trainer's ``ppo.overlap`` (the next rollout collected while the update
             runs).
+        backend: the engine (``--env.sim.backend``): mujoco or warp.
+        device: the engine's device (``--env.sim.device``): cpu, cuda or cuda:N.
+        learner: the learner's device (``--runner.device``): cpu, cuda or cuda:N.
     """
     cfg = trainer_config(symmetry, epochs, overlap)
+    if (backend, device, learner) != ("mujoco", "cpu", "cpu"):
+        cfg = on_devices(
+            cfg or TrainConfig(runner=RunnerConfig(save_interval=10**9)), backend, device, learner
+        )
     for a in algos:
         if a not in ALGORITHMS:
             raise ValueError(f"--algos: unknown algorithm {a!r}; valid: {', '.join(ALGORITHMS)}")
@@ -96,6 +106,20 @@ def bench_walk(
         )
         for a in algos
     ]
+
+
+def on_devices(cfg: TrainConfig, backend: str, device: str, learner: str) -> TrainConfig:
+    """``cfg`` with the engine ``backend`` on ``device`` and the learner on ``learner``
+    (checked: a bad name or a CUDA device where none exists is an error naming the flag)."""
+    from riskloco.sim.engine import BACKENDS, resolve_device
+
+    if backend not in BACKENDS:
+        raise ValueError(f"--backend must be one of {', '.join(BACKENDS)}, got {backend!r}")
+    resolve_device(device, "--device")
+    resolve_device(learner, "--learner")
+    env = cfg.env
+    sim = replace(env.sim, backend=backend, device=device)
+    return replace(cfg, env=replace(env, sim=sim), runner=replace(cfg.runner, device=learner))
 
 
 def trainer_config(
@@ -143,6 +167,10 @@ def time_to_walk(
     env = make_train_env(cfg)
     runner = Runner(env, cfg, run_dir)
     iters_per_eval = max(1, eval_every // cfg.batch_size)
+    from riskloco.bench.env import where_line
+
+    sim_cfg = cfg.env.sim
+    print(f"{where_line(sim_cfg.backend, sim_cfg.device)}; learner on {cfg.runner.device}")
     start = time.perf_counter()
     print(
         f"time to walk: {name}, N={num_envs}, {cfg.ppo.num_epochs} epochs x "
@@ -278,8 +306,27 @@ def _walk_result(
         "minibatches": cfg.ppo.num_minibatches,
         "symmetry": cfg.ppo.symmetry,
         "overlap": cfg.ppo.overlap,
+        **where(cfg),
         "versions": versions(),
     }
+
+
+def where(cfg: TrainConfig) -> dict[str, Any]:
+    """Where a run ran: engine, its device, the learner's, the GPU's name (None without a
+    GPU), and the warp engine's package versions."""
+    sim = cfg.env.sim
+    gpu = torch.cuda.get_device_name(0) if torch.cuda.is_available() else None
+    out: dict[str, Any] = {
+        "engine": sim.backend,
+        "engine_device": sim.device,
+        "learner_device": cfg.runner.device,
+        "gpu": gpu,
+    }
+    if sim.backend == "warp":
+        from riskloco.sim.warp import versions as warp_versions
+
+        out["warp_versions"] = warp_versions()
+    return out
 
 
 def _print_walk_summary(

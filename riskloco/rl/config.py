@@ -35,6 +35,7 @@ from riskloco.domains import (
 from riskloco.envs import GO2_ENV_ID
 from riskloco.envs.config import VelocityEnvConfig
 from riskloco.rl.risk import ALPHA, LagrangianConfig
+from riskloco.sim.config import DEVICE
 
 __all__ = [
     "ALGORITHMS",
@@ -465,6 +466,9 @@ class RunnerConfig(Checked):
     """write TensorBoard event files into the run folder."""
     keep_checkpoints: Annotated[int, Int(0)] = 0
     """keep only the newest K numbered checkpoints (0 keeps all)."""
+    device: Annotated[str, DEVICE] = "cpu"
+    """the learner's device (networks, rollout storage, update): cpu, cuda or cuda:N, apart
+    from the engine's (--env.sim.device); checkpoints are saved device-free (on the CPU)."""
 
 
 @dataclass(frozen=True)
@@ -637,7 +641,16 @@ def warmup_iters(cfg: TrainConfig) -> int:
 #: while a config holds that value the field is left out of :func:`shaping_dict`, so a run
 #: trained before the field existed keeps its hash (and a study's strict check still accepts
 #: it). A new field that changes nothing at its default goes here with that default.
-HASH_NEUTRAL: dict[str, Any] = {"ppo.symmetry": "none", "ppo.overlap": False}
+HASH_NEUTRAL: dict[str, Any] = {
+    "ppo.symmetry": "none",
+    "ppo.overlap": False,
+    # the engine (riskloco.sim.engine): the default C engine on the CPU, as before it was a choice
+    "env.sim.backend": "mujoco",
+    "env.sim.device": "cpu",
+    "env.sim.nconmax": None,
+    "env.sim.njmax": None,
+    "env.sim.graph": True,
+}
 
 
 def _drop_neutral(d: dict[str, Any], neutral: dict[str, Any]) -> None:

@@ -115,6 +115,39 @@ def default_run_name(cfg: TrainConfig) -> str:
     return f"{cfg.algo}_a{cfg.alpha:g}_s{cfg.seed}_{stamp}"
 
 
+def learner_device(cfg: TrainConfig) -> torch.device:
+    """``--runner.device`` as a torch.device, checked against the machine (a CUDA device
+    where none exists is an error naming the flag)."""
+    from riskloco.sim.engine import resolve_device
+
+    dev = resolve_device(cfg.runner.device, "--runner.device")
+    if dev.type == "cuda" and cfg.ppo.overlap:
+        raise ValueError(
+            "--ppo.overlap runs the update in a CPU thread beside the rollout; it is not "
+            f"supported with --runner.device {cfg.runner.device} (leave --ppo.overlap off)"
+        )
+    return dev
+
+
+def _tree_to(x: Any, device: torch.device) -> Any:
+    """``x`` (tensors in dicts, lists and tuples) with its floating and integer tensors on
+    ``device`` (generator states, uint8 byte tensors, stay on the CPU)."""
+    if isinstance(x, torch.Tensor):
+        return x if x.dtype == torch.uint8 else x.to(device)
+    if isinstance(x, dict):
+        return {k: _tree_to(v, device) for k, v in x.items()}
+    if isinstance(x, list | tuple):
+        return type(x)(_tree_to(v, device) for v in x)
+    return x
+
+
+def _mirror_to(m: Any, device: torch.device) -> Any:
+    """A mirror (perm, sign) with its tensors on ``device``."""
+    if device.type == "cpu":
+        return m
+    return replace(m, perm=m.perm.to(device), sign=m.sign.to(device))
+
+
 def make_train_env(cfg: TrainConfig) -> Any:
     """Build the env cfg.env configures (:meth:`TrainConfig.make_env`): riskloco ids
     from its registry, anything else through gymnasium.make_vec + gym_compat."""
@@ -345,14 +378,18 @@ class Runner:
             rollout_threads(cfg.runner, cfg.ppo.overlap), _cores(), probes=3, skip=1
         )
         seed_everything(cfg.seed)
+        #: the learner's device (--runner.device), apart from the env's (env.device)
+        self.device = learner_device(cfg)
+        self.env_device = torch.device(getattr(env, "device", "cpu"))
         self.env_spec = env_spec_of(env, cfg)
         self.num_envs = int(env.num_envs)
         spec = self.env_spec
-        self.algo: PPO = make_algorithm(
-            cfg, spec["num_obs"], spec["num_critic_obs"], spec["num_actions"], self.num_envs
-        )
-        if cfg.ppo.symmetry == "augment":
-            self.algo.set_mirrors(*env_mirrors(env, cfg))
+        with self._on_learner():
+            self.algo: PPO = make_algorithm(
+                cfg, spec["num_obs"], spec["num_critic_obs"], spec["num_actions"], self.num_envs
+            )
+            if cfg.ppo.symmetry == "augment":
+                self.algo.set_mirrors(*(_mirror_to(m, self.device) for m in env_mirrors(env, cfg)))
         if cfg.ppo.overlap:
             self.algo.enable_overlap(cfg.seed)
         #: ppo.overlap: the update in flight and the row it completes
@@ -419,6 +456,10 @@ class Runner:
         With ppo.overlap the update is handed to the worker thread and this rollout's row is
         written when it is done, at the end of the next iteration, unless ``drain``: then the
         update runs in line (before a checkpoint, and at the end of ``learn``)."""
+        with self._on_learner():
+            return self._iterate(log, drain)
+
+    def _iterate(self, log: TrainLogger, drain: bool) -> dict[str, float]:
         algo, env = self.algo, self.env
         if self._obs is None:
             self._reset_env(seed=self.cfg.seed)
@@ -435,7 +476,9 @@ class Runner:
                     ta = clock()
                     actions = algo.act(obs, cobs)
                     t1 = clock()
-                    obs, cobs, rew, term, trunc, info = env.step(actions)
+                    obs, cobs, rew, term, trunc, info = self._to_learner(
+                        env.step(self._to_env(actions))
+                    )
                     t2 = clock()
                     self._check_finite(obs, cobs, rew)
                     algo.process_env_step(rew, term, trunc, info)
@@ -522,7 +565,8 @@ class Runner:
 
     def _timed_update(self, iteration: int, job: Any) -> dict[str, float]:
         t = time.perf_counter()
-        logs = self.algo.update(iteration, job)
+        with self._on_learner():  # a device mode is per thread: the worker enters its own
+            logs = self.algo.update(iteration, job)
         logs["perf/update_s"] = time.perf_counter() - t
         return logs
 
@@ -562,7 +606,28 @@ class Runner:
 
     def _reset_env(self, seed: int | None) -> None:
         obs, cobs, _ = self.env.reset(seed=seed)
-        self._obs, self._cobs = obs.float(), cobs.float()
+        self._obs, self._cobs = obs.float().to(self.device), cobs.float().to(self.device)
+
+    # ------------------------------------------------------------------ devices
+    def _on_learner(self) -> contextlib.AbstractContextManager:
+        """Tensors the algorithm creates land on the learner's device: ``torch.device`` as a
+        context (a no-op on the CPU, so a CPU learner runs exactly as before)."""
+        if self.device.type == "cpu":
+            return contextlib.nullcontext()
+        return self.device
+
+    def _to_env(self, actions: torch.Tensor) -> torch.Tensor:
+        return actions if self.env_device == self.device else actions.to(self.env_device)
+
+    def _to_learner(self, out: tuple) -> tuple:
+        """An env step's outputs on the learner's device (tensors of ``info`` too)."""
+        if self.env_device == self.device:
+            return out
+        obs, cobs, rew, term, trunc, info = out
+        dev = self.device
+        info = {k: _tree_to(v, dev) if k in ("final_critic_obs", "final_obs") else v
+                for k, v in info.items()}  # fmt: skip
+        return obs.to(dev), cobs.to(dev), rew.to(dev), term.to(dev), trunc.to(dev), info
 
     def _stop(self, signum: int) -> None:
         if self.run_dir is not None and self.last_checkpoint_iteration() != self.iteration:
@@ -614,8 +679,10 @@ class Runner:
         }
         if self.algo.update_rng is not None:
             runner_state["update_rng"] = self.algo.update_rng.get_state()
+        if self.device.type == "cuda":  # action sampling and minibatch order draw there
+            runner_state["cuda_rng"] = torch.cuda.get_rng_state(self.device)
         env_state = self.env.state_dict() if hasattr(self.env, "state_dict") else None
-        return build_checkpoint(
+        payload = build_checkpoint(
             self.algo,
             self.cfg,
             name=self.name,
@@ -625,6 +692,8 @@ class Runner:
             env_state=env_state,
             runner_state=runner_state,
         )
+        # device-free: a policy trained on a GPU evaluates and deploys on a CPU
+        return payload if self.device.type == "cpu" else _tree_to(payload, torch.device("cpu"))
 
     def save(self, path: str | Path | None = None) -> Path:
         """Write a checkpoint (default: run_dir/checkpoints/ckpt_{iter:06d}.pt and last.pt)."""
@@ -658,7 +727,8 @@ class Runner:
         ckpt = path_or_ckpt if isinstance(path_or_ckpt, dict) else load_checkpoint(path_or_ckpt)
         if ckpt["algo"] != self.cfg.algo:
             raise ValueError(f"checkpoint algo {ckpt['algo']!r} != config algo {self.cfg.algo!r}")
-        restore_algorithm(self.algo, ckpt)
+        with self._on_learner():  # load_state_dict copies the CPU tensors onto the device
+            restore_algorithm(self.algo, ckpt)
         self.algo.sync_behaviour()
         self.iteration = int(ckpt["iteration"])
         self.env_steps = int(ckpt["env_steps"])
@@ -673,8 +743,9 @@ class Runner:
         if exact and rs.get("obs") is not None:
             if env_state is not None:
                 self.env.load_state_dict(env_state)
-            self._obs, self._cobs = rs["obs"].clone(), rs["critic_obs"].clone()
-            self.algo.load_runtime_state(rs.get("algo_runtime") or {})
+            self._obs = rs["obs"].clone().to(self.device)
+            self._cobs = rs["critic_obs"].clone().to(self.device)
+            self.algo.load_runtime_state(_tree_to(rs.get("algo_runtime") or {}, self.device))
         else:
             if env_state is not None and hasattr(self.env, "load_state_dict"):
                 # the env's RNG streams and curriculum first, then fresh episodes drawn from
@@ -688,6 +759,8 @@ class Runner:
             set_rng_state(ckpt["rng"])
             if self.algo.update_rng is not None and rs.get("update_rng") is not None:
                 self.algo.update_rng.set_state(rs["update_rng"])
+            if self.device.type == "cuda" and rs.get("cuda_rng") is not None:
+                torch.cuda.set_rng_state(rs["cuda_rng"].cpu(), self.device)
 
 
 #: the hidden temporary files :func:`riskloco.io.atomic_path` writes in a run folder

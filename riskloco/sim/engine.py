@@ -167,9 +167,7 @@ def resolve_device(device: str, flag: str = "--env.sim.device") -> torch.device:
     try:
         dev = torch.device(text)
     except (RuntimeError, ValueError):
-        raise ValueError(
-            f"{flag} must be cpu, cuda or cuda:N, got {device!r}"
-        ) from None
+        raise ValueError(f"{flag} must be cpu, cuda or cuda:N, got {device!r}") from None
     if dev.type == "cpu":
         if dev.index not in (None, 0):
             raise ValueError(f"{flag} must be cpu, cuda or cuda:N, got {device!r}")

@@ -77,7 +77,9 @@ def import_warp() -> tuple[Any, Any]:
             f"(mujoco-warp and warp-lang, pinned in requirements.lock); import failed: {e}"
         ) from None
     warp.config.quiet = True  # no banner
-    warp.config.log_level = max(int(warp.config.log_level), int(warp.LOG_WARNING))  # no module-load lines
+    warp.config.log_level = max(
+        int(warp.config.log_level), int(warp.LOG_WARNING)
+    )  # no module-load lines
     return warp, mujoco_warp
 
 
@@ -387,9 +389,9 @@ class WarpSim:
         b = self.model.body("base").id
         inertia0 = _dev(self.model.body_inertia[b], self.device)
         self._body_mass[ids_t, b] = mass
-        self._body_inertia[ids_t, b] = inertia0[None] * (mass / float(self.model.body_mass[b]))[
-            :, None
-        ]
+        self._body_inertia[ids_t, b] = (
+            inertia0[None] * (mass / float(self.model.body_mass[b]))[:, None]
+        )
         with self._warp():
             self._mjw.set_const(self._m, self._d)
 

@@ -182,10 +182,9 @@ def test_mass_damping_and_per_substep_targets_match_mujoco_batch():
 def test_velocity_env_on_the_warp_engine():
     """The env runs on the warp engine with its tensors on the engine's device, and a world
     whose physics diverges ends its episode."""
+    from riskloco.envs.config import VelocityEnvConfig
     from riskloco.envs.velocity import VelocityEnv
     from riskloco.sim.warp import WarpSim
-
-    from riskloco.envs.config import VelocityEnvConfig
 
     cfg = VelocityEnvConfig(num_envs=N, sim=SimConfig(backend="warp", device=DEVICE))
     env = VelocityEnv(cfg)
