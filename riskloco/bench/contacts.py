@@ -13,6 +13,9 @@ control steps with 100-step episodes (the paper's evaluation protocol) and print
   percentile over all such foot-steps;
 * ``env steps/s``: env steps per second of ``env.step`` (policy inference excluded).
 
+``--backend warp [--device cuda]`` runs the fast and accurate rows on the MuJoCo Warp engine
+and keeps mujoco.batch's accurate variant as the reference row.
+
 Same env seed for every row, so every model sees the same initial states and commands.
 """
 
@@ -40,6 +43,7 @@ class ContactRow:
     slip_median: float  # m/s
     slip_p90: float  # m/s
     steps_per_s: float
+    engine: str = "mujoco"  # the backend that ran it
 
     @property
     def fall_rate(self) -> float:
@@ -75,28 +79,31 @@ def measure(
     num_envs: int = 64,
     num_steps: int = 1000,
     seed: int = 0,
+    engine: tuple[str, str] = ("mujoco", "cpu"),
 ) -> ContactRow:
-    """Run ``policy`` on one contact model in one ground condition (see the module doc)."""
+    """Run ``policy`` on one contact model in one ground condition (see the module doc), on
+    ``engine`` = (backend, device)."""
     from riskloco.envs.config import evaluation_config
     from riskloco.envs.velocity import VelocityEnv
 
     cfg = evaluation_config(num_envs, seed=seed, variant=variant, episode_length_s=2.0)
     if iterations is not None:
         cfg = replace(cfg, sim=replace(cfg.sim, fast_iterations=int(iterations)))
+    cfg = replace(cfg, sim=replace(cfg.sim, backend=engine[0], device=engine[1]))
     cfg = _condition_config(cfg, condition)
     env = VelocityEnv(cfg)
     obs, _, _ = env.reset()
     episodes = falls = 0
     slips: list[np.ndarray] = []
-    n = env.num_envs
+    n, dev = env.num_envs, env.device
     pos_prev = env.frame.foot_pos_w[..., :2].clone()
     # contact two steps back / one step back, and the speed over the last step
-    c2 = torch.zeros(n, 4, dtype=torch.bool)
-    c1 = torch.zeros(n, 4, dtype=torch.bool)
-    speed_prev = torch.zeros(n, 4)
+    c2 = torch.zeros(n, 4, dtype=torch.bool, device=dev)
+    c1 = torch.zeros(n, 4, dtype=torch.bool, device=dev)
+    speed_prev = torch.zeros(n, 4, device=dev)
     t_env = 0.0
     for _ in range(num_steps):
-        act = policy(obs)
+        act = policy(obs.cpu()).to(dev)  # the policy on the CPU, as deployed
         t0 = time.perf_counter()
         obs, _, _, term, trunc, info = env.step(act)
         t_env += time.perf_counter() - t0
@@ -106,7 +113,7 @@ def measure(
         contact = f.foot_contact & ~done[:, None]
         # the previous step was a stance step if the foot touched before, during and after it
         stance = c2 & c1 & contact
-        slips.append(speed_prev[stance].numpy())
+        slips.append(speed_prev[stance].cpu().numpy())
         speed_prev = torch.linalg.norm(pos - pos_prev, dim=-1) / env.control_dt
         pos_prev = pos
         c2, c1 = c1, contact
@@ -125,6 +132,7 @@ def measure(
         slip_median=float(np.median(s)),
         slip_p90=float(np.quantile(s, 0.9)),
         steps_per_s=num_envs * num_steps / max(t_env, 1e-9),
+        engine=engine[0],
     )
 
 
@@ -136,10 +144,12 @@ def contact_benchmark(
     num_steps: int = 1000,
     seed: int = 0,
     accurate: bool = True,
+    engine: tuple[str, str] = ("mujoco", "cpu"),
 ) -> list[ContactRow]:
-    """Measure every fast iteration count and the accurate variant in every condition;
-    print the table and return its rows. ``policy``: a checkpoint path or a callable
-    ``obs[N, 48] -> actions[N, 12]`` (default: the shipped PPO policy)."""
+    """Measure every fast iteration count and the accurate variant in every condition on
+    ``engine`` = (backend, device) (a warp engine adds mujoco.batch's accurate variant as the
+    reference row); print the table and return its rows. ``policy``: a checkpoint path or a
+    callable ``obs[N, 48] -> actions[N, 12]`` (default: the shipped PPO policy)."""
     from riskloco.rl.checkpoint import load_policy
 
     if policy is None:
@@ -149,13 +159,17 @@ def contact_benchmark(
     if isinstance(policy, str):
         policy = load_policy(policy)
     torch.set_num_threads(1)
-    models: list[tuple[str, int | None]] = [("fast", int(k)) for k in iterations]
+    models: list[tuple[str, int | None, tuple[str, str]]] = [
+        ("fast", int(k), engine) for k in iterations
+    ]
     if accurate:
-        models.append(("accurate", None))
+        models.append(("accurate", None, engine))
+        if engine[0] != "mujoco":
+            models.append(("accurate", None, ("mujoco", "cpu")))
     rows = []
     for cond in conditions:
-        for variant, k in models:
-            rows.append(measure(policy, variant, k, cond, num_envs, num_steps, seed))
+        for variant, k, eng in models:
+            rows.append(measure(policy, variant, k, cond, num_envs, num_steps, seed, eng))
             _print_row(rows[-1])
     return rows
 
@@ -163,6 +177,8 @@ def contact_benchmark(
 def _print_row(r: ContactRow) -> None:
     lo, hi = wilson(r.falls, r.episodes)
     model = f"fast, {r.iterations} it" if r.variant == "fast" else "accurate"
+    if r.engine != "mujoco":
+        model = f"{r.engine} {model}"
     print(
         f"{model:>14} | {r.condition:>9} | {r.episodes:>8} | "
         f"{r.fall_rate:>6.1%} [{lo:.1%}, {hi:.1%}] | {r.slip_median:>10.3f} | "
@@ -178,6 +194,8 @@ def run_contacts(
     num_steps: int = 1000,
     friction: float = 0.4,
     seed: int = 0,
+    backend: str = "mujoco",
+    device: str = "cpu",
 ) -> list[ContactRow]:
     """``riskloco bench contacts``: fast (each of ``iterations``) vs accurate contacts under
     ``policy`` (default: the shipped PPO) at a fixed ``friction`` and in the Friction
@@ -190,23 +208,37 @@ def run_contacts(
         num_steps: control steps per world (>= 100: one 100-step episode).
         friction: the fixed foot-ground friction coefficient of the first condition.
         seed: env seed, the same for every row.
+        backend: the engine of the fast and accurate rows: mujoco or warp (then mujoco.batch's
+            accurate variant is added as the reference).
+        device: the engine's device: cpu, cuda or cuda:N (cuda with warp only).
     """
     if not (math.isfinite(friction) and friction > 0):
         raise ValueError(f"friction must be > 0, got {friction}")
     if num_envs < 1 or num_steps < 100:
         raise ValueError("num_envs must be >= 1 and num_steps >= 100 (one 100-step episode)")
-    from riskloco.doctor import versions_line
+    from riskloco.bench.env import where_line
+    from riskloco.sim.engine import BACKENDS, resolve_device
 
+    if backend not in BACKENDS:
+        raise ValueError(f"--backend must be one of {', '.join(BACKENDS)}, got {backend!r}")
+    resolve_device(device, "--device")
     print(
         f"contact models under {policy or 'the shipped PPO policy'}: {num_envs} worlds x "
-        f"{num_steps} control steps, 100-step episodes, seed {seed}; {versions_line()}"
+        f"{num_steps} control steps, 100-step episodes, seed {seed}; "
+        f"{where_line(backend, device)}"
     )
     print(
         f"{'model':>14} | {'condition':>9} | {'episodes':>8} | {'falls [95% CI]':>22} | "
         f"{'slip p50 m/s':>10} | {'p90 m/s':>8} | {'env steps/s':>11}"
     )
     return contact_benchmark(
-        policy, tuple(iterations), (f"mu={friction:g}", "friction"), num_envs, num_steps, seed
+        policy,
+        tuple(iterations),
+        (f"mu={friction:g}", "friction"),
+        num_envs,
+        num_steps,
+        seed,
+        engine=(backend, device),
     )
 
 

@@ -164,7 +164,8 @@ class SimConfig(Checked):
     nconmax, njmax: the warp engine's contact and constraint buffers per world (None: sized
       from the variant and scene, see riskloco.sim.warp); an overflow ends that world's
       episode (SimFrame.diverged).
-    graph: the warp engine on CUDA captures the decimation loop as one CUDA graph.
+    graph: the warp engine captures the decimation loop once and replays it (a CUDA graph on a
+      GPU, Warp's recorded launches on its CPU device); False launches every kernel.
     """
 
     variant: Annotated[str, OneOf(VARIANTS)] = "fast"
@@ -202,7 +203,7 @@ class SimConfig(Checked):
     njmax: Annotated[int | None, Maybe(Int(1, 100_000))] = None
     """warp: constraint rows per world (None: sized from the variant and scene)."""
     graph: bool = True
-    """warp on CUDA: capture the decimation loop as one CUDA graph."""
+    """warp: capture the decimation loop once and replay it (a CUDA graph on a GPU)."""
 
     def __post_init__(self) -> None:
         super().__post_init__()  # the fields' domains

@@ -154,6 +154,23 @@ def test_same_inputs_twice_give_identical_outputs():
     assert all(torch.equal(x, y) for x, y in zip(a, b))
 
 
+def test_the_captured_loop_steps_exactly_as_the_eager_one():
+    """SimConfig.graph: the decimation loop replayed from one capture gives bit-identical
+    frames to launching every kernel, for held and per-substep targets and across resets."""
+    eager, graph = _warp(graph=False), _warp(graph=True)
+    g = torch.Generator().manual_seed(0)
+    for k in range(12):
+        noise = 0.3 * (torch.rand(N, 4, 12, generator=g) - 0.5)
+        tgt = _home()[:, None] + noise if k % 3 == 0 else _home() + noise[:, 0]
+        if k == 6:
+            for s in (eager, graph):
+                s.reset_worlds(torch.tensor([2]), s.default_qpos[None], torch.zeros(1, 18))
+        a, b = eager.step(tgt), graph.step(tgt)
+        for f in ("base_pos_w", "joint_vel", "joint_torque_sq", "foot_contact", "diverged"):
+            assert torch.equal(getattr(a, f), getattr(b, f)), (k, f)
+    assert sorted(graph._graphs) == [False, True] and not eager._graphs
+
+
 def test_mass_damping_and_per_substep_targets_match_mujoco_batch():
     """Per-world trunk mass, damping and motor strength, and one target row per physics step:
     the C engine's trajectories within float32 tolerance (xy, where feet stick and slip,
