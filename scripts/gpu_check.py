@@ -9,7 +9,10 @@ each part under its own time limit, so one that hangs cannot eat the rest):
 2. ``bench env`` at N = 4096 and 8192 worlds on the warp engine on the GPU, the decimation
    loop captured as one CUDA graph (``--env.sim.graph``, on by default), and mujoco.batch
    on the machine's CPU cores at N = 4096 for the same table;
-3. a short ``bench walk`` (PPO, 4096 worlds, engine and learner on the GPU, at most
+3. ``bench contacts`` with the fast (4 iterations) and accurate rows on the warp engine on
+   the GPU beside mujoco.batch's accurate variant (64 worlds x 1000 steps, the shipped PPO
+   policy), against the README's tolerances;
+4. a short ``bench walk`` (PPO, 4096 worlds, engine and learner on the GPU, at most
    ``--walk-minutes`` of training).
 
 It writes every figure, the GPU's name and the versions to OUT.json and OUT.md. Without a
@@ -17,8 +20,9 @@ CUDA GPU it writes nothing and exits 3 with a message.
 
 The machine needs, besides an NVIDIA driver: a CUDA build of torch (the lock's 2.13.0 from
 PyPI is one) and the wheels mujoco==4.1.0, mujoco-warp==4.1.0 and warp-lang==1.20.1:
-``pip install -c requirements.lock -e '.[warp]'`` (``make gpu-check`` does it). The first
-run compiles MuJoCo Warp's CUDA kernels (cached under ~/.cache/warp).
+``pip install -c requirements.lock -e '.[warp]'`` (``make gpu-check`` does it; a machine
+without network access needs the wheels brought along, see docs/warp.md). The first run
+compiles MuJoCo Warp's CUDA kernels (cached under ~/.cache/warp).
 """
 
 from __future__ import annotations
@@ -122,6 +126,10 @@ def main(argv: list[str]) -> int:
     cpu_env = _run([*riskloco, "bench", "env", "--sizes", "4096", "--seconds", "5"], 90)
     report["bench_env_warp_cuda"] = {**warp_env, "rows": _table(warp_env["tail"])}
     report["bench_env_mujoco_cpu"] = {**cpu_env, "rows": _table(cpu_env["tail"])}
+    report["bench_contacts"] = _run(
+        [*riskloco, "bench", "contacts", "--iterations", "4", "--backend", "warp",
+         "--device", "cuda"], 150,
+    )  # fmt: skip
     walk_out = ROOT / "runs" / f"gpu_check_walk_{time.strftime('%Y%m%d_%H%M%S')}"
     walk = _run(
         [*riskloco, "bench", "walk", "--algos", "ppo", "--num-envs", "4096",
@@ -133,7 +141,8 @@ def main(argv: list[str]) -> int:
     for result in sorted(walk_out.glob("*/time_to_walk.json")):
         report["bench_walk"]["result"] = json.loads(result.read_text())
     _write(Path(a.out), report)
-    failed = [k for k in ("parity_tests", "bench_env_warp_cuda", "bench_walk") if report[k]["rc"]]
+    parts = ("parity_tests", "bench_env_warp_cuda", "bench_contacts", "bench_walk")
+    failed = [k for k in parts if report[k]["rc"]]
     print(
         f"gpu-check: wrote {a.out}.json and {a.out}.md" + (f"; FAILED: {failed}" if failed else "")
     )
@@ -163,6 +172,8 @@ def _write(out: Path, report: dict) -> None:
                 f"| {label} | {r['N']} | {r['env_steps_per_s']:,} | {r['physics_steps_per_s']:,} "
                 f"| {r['physics_share']:.0%} | {r['standing_steps_per_s']:,} |"
             )
+    lines += ["", "bench contacts (warp on CUDA vs mujoco.batch accurate):", "", "```"]
+    lines += [x for x in report["bench_contacts"]["tail"].splitlines() if "|" in x] + ["```"]
     res = report["bench_walk"].get("result")
     if res:
         walked = f"{res['minutes_to_walk']:.1f} min" if res["walked"] else "did not walk"

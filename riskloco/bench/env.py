@@ -77,6 +77,11 @@ def bench_env(
         raise ValueError(f"--sizes must be integers >= 1, got {sizes}")
     if not seconds > 0:
         raise ValueError(f"--seconds must be > 0, got {seconds}")
+    from riskloco.sim.engine import BACKENDS, resolve_device
+
+    if backend not in BACKENDS:
+        raise ValueError(f"--backend must be one of {', '.join(BACKENDS)}, got {backend!r}")
+    resolve_device(device, "--device")
     torch.set_num_threads(1)
     rows = []
     nthread = None
