@@ -218,3 +218,40 @@ def test_velocity_env_on_the_warp_engine():
     assert term.tolist() == [False, False, True, False]
     assert info["log"]["env/diverged_step"] == 1.0
     assert bool(torch.isfinite(obs).all())  # the diverged world was reset
+
+
+def test_training_on_the_warp_engine_twice_gives_identical_weights(tmp_path):
+    """Exact repeatability end to end: two CVaR-PPO runs on the warp engine with one seed
+    give bit-identical weights and metrics; the resumed run's env continues its random
+    stream from the checkpoint."""
+    from riskloco.rl.checkpoint import load_checkpoint
+    from riskloco.rl.config import Go2EnvConfig, PolicyConfig, PPOConfig, RunnerConfig, TrainConfig
+    from riskloco.rl.runner import Runner, train
+
+    def cfg(name: str) -> TrainConfig:
+        sim = SimConfig(backend="warp", device=DEVICE)
+        return TrainConfig(
+            algo="cvar-ppo",
+            total_steps=2 * 8 * N,
+            env=Go2EnvConfig(num_envs=N, sim=sim),
+            policy=PolicyConfig(hidden_dims=(16,)),
+            ppo=PPOConfig(num_steps=8, num_epochs=1, num_minibatches=2),
+            runner=RunnerConfig(
+                log_dir=str(tmp_path), run_name=name, tensorboard=False, progress=False
+            ),
+        )
+
+    a, b = train(cfg("a")), train(cfg("b"))
+    ca = load_checkpoint(a / "checkpoints" / "last.pt")
+    cb = load_checkpoint(b / "checkpoints" / "last.pt")
+    assert ca["model"].keys() == cb["model"].keys()
+    assert all(torch.equal(ca["model"][k], cb["model"][k]) for k in ca["model"])
+    assert (a / "metrics.csv").read_text().count("\n") == 3
+    env = cfg("a").make_env()
+    ref = cfg("a").make_env()
+    r = Runner(env, cfg("a"), None)
+    r.load(ca)
+    ref.load_state_dict(ca["env_state"])
+    ref.reset(seed=None)
+    assert torch.equal(env.gen.get_state(), ref.gen.get_state())
+    assert torch.equal(env.frame.base_pos_w, ref.frame.base_pos_w)
