@@ -46,7 +46,7 @@ import torch
 from riskloco.domains import check_count
 from riskloco.robots import go2
 from riskloco.sim.batch import MAX_ABS_QVEL, BatchSim, SimFrame
-from riskloco.sim.config import SimConfig, check_gains
+from riskloco.sim.config import KD_RANGE, KP_RANGE, SimConfig, check_gains
 from riskloco.sim.engine import foot_positions_t, quat_rotate_inverse_t, resolve_device
 
 __all__ = ["WarpSim", "import_warp", "buffer_sizes", "versions"]
@@ -257,6 +257,7 @@ class WarpSim:
         self._capture = bool(cfg.graph)
         self._ran: set[bool] = set()
         self._all = torch.arange(N, device=dev)
+        self._down = torch.tensor([0.0, 0.0, -1.0], device=dev)
 
     # ------------------------------------------------------------------ properties
 
@@ -356,7 +357,10 @@ class WarpSim:
             return
         kp = _dev(kp, self.device).expand(n, 12)
         kd = _dev(kd, self.device).expand(n, 12)
-        check_gains(kp.cpu().numpy(), kd.cpu().numpy())
+        bad = ~(torch.isfinite(kp) & torch.isfinite(kd))
+        bad |= (kp <= KP_RANGE[0]) | (kp > KP_RANGE[1]) | (kd < KD_RANGE[0]) | (kd > KD_RANGE[1])
+        if bool(bad.any()):  # one scalar read back; the message from the one rule
+            check_gains(kp.cpu().numpy(), kd.cpu().numpy())
         sel = slice(None) if ids_t is None else ids_t
         self._kp[sel] = kp
         self._kd[sel] = kd
@@ -531,7 +535,7 @@ class WarpSim:
         quat = qpos[:, 3:7]
         nrm = torch.linalg.norm(quat, dim=1, keepdim=True)
         quat = quat / torch.where(nrm > 0, nrm, torch.ones_like(nrm))
-        down = torch.tensor([0.0, 0.0, -1.0], device=self.device).expand(qpos.shape[0], 3)
+        down = self._down.expand(qpos.shape[0], 3)
         valid = self._contact_valid
         contact = self._contact_any.bool()
         finite = torch.isfinite(qpos).all(dim=1) & torch.isfinite(qvel).all(dim=1)

@@ -255,3 +255,12 @@ def test_training_on_the_warp_engine_twice_gives_identical_weights(tmp_path):
     ref.reset(seed=None)
     assert torch.equal(env.gen.get_state(), ref.gen.get_state())
     assert torch.equal(env.frame.base_pos_w, ref.frame.base_pos_w)
+
+
+def test_gains_outside_their_range_are_refused():
+    w = _warp()
+    with pytest.raises(ValueError, match=r"kp must lie in \(0, 500\]"):
+        w.set_pd_gains(torch.full((N, 12), 600.0), torch.full((N, 12), 0.5))
+    with pytest.raises(ValueError, match=r"kd must lie in \[0, 50\]"):
+        w.set_pd_gains(torch.full((1, 12), 25.0), torch.full((1, 12), -1.0), ids=torch.tensor([0]))
+    assert torch.equal(w.kp, torch.full((N, 12), 25.0))  # nothing written
