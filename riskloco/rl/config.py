@@ -38,6 +38,7 @@ from riskloco.envs.gym_config import GymEnvConfig
 from riskloco.envs.tasks import get_task, tasks
 from riskloco.envs.tiny import RiskChoiceEnvConfig, TinyEnvConfig
 from riskloco.rl.risk import ALPHA, LagrangianConfig
+from riskloco.sim.config import DEVICE
 
 __all__ = [
     "ALGORITHMS",
@@ -354,6 +355,9 @@ class RunnerConfig(Checked):
     """write TensorBoard event files into the run folder."""
     keep_checkpoints: Annotated[int, Int(0)] = 0
     """keep only the newest K numbered checkpoints (0 keeps all)."""
+    device: Annotated[str, DEVICE] = "cpu"
+    """the learner's device (networks, rollout storage, update): cpu, cuda or cuda:N, apart
+    from the engine's (--env.sim.device); checkpoints are saved device-free (on the CPU)."""
 
 
 @dataclass(frozen=True)
@@ -537,6 +541,12 @@ HASH_NEUTRAL: dict[str, Any] = {
     "dppo.loss": "huber",
     "env.perturbations.action_delay_max_s": None,
     "env.perturbations.push_interval_max_s": None,
+    # the engine (riskloco.sim.engine): the default C engine on the CPU, as before it was a choice
+    "env.sim.backend": "mujoco",
+    "env.sim.device": "cpu",
+    "env.sim.nconmax": None,
+    "env.sim.njmax": None,
+    "env.sim.graph": True,
 }
 
 

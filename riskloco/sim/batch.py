@@ -143,6 +143,9 @@ class BatchSim:
     outputs, whatever the thread count.
     """
 
+    #: where its state lies and its tensors are returned (riskloco.sim.engine.Engine)
+    device = torch.device("cpu")
+
     def __init__(
         self, cfg: SimConfig, num_worlds: int, seed: int = 0, robot: RobotSpec | None = None
     ):

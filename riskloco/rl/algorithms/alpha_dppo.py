@@ -84,8 +84,8 @@ def quantile_var(quantiles: Tensor, alpha: Tensor) -> Tensor:
 
 def draw_alphas(n: int, alpha_min: float, p_neutral: float, gen: torch.Generator) -> Tensor:
     """n risk levels: 1 with probability p_neutral, else log-uniform on [alpha_min, 1]. -> [n]."""
-    u = torch.rand(n, generator=gen)
-    v = torch.rand(n, generator=gen)
+    u = torch.rand(n, generator=gen, device=gen.device)
+    v = torch.rand(n, generator=gen, device=gen.device)
     a = torch.exp(math.log(alpha_min) * (1.0 - v))
     return torch.where(u < p_neutral, torch.ones_like(a), a)
 
@@ -129,11 +129,13 @@ class AlphaDPPO(DPPO):
         self._alpha = float(self.cfg.risk.alpha)
         self._log_alpha = 1.0 if self.conditioned else self._alpha
         n = self.num_envs
-        self.gen = torch.Generator().manual_seed(int(self.cfg.seed) + _ALPHA_SEED_OFFSET)
+        # the learner's device (the runner builds the algorithm under its device context)
+        dev = torch.get_default_device()
+        self.gen = torch.Generator(device=dev).manual_seed(int(self.cfg.seed) + _ALPHA_SEED_OFFSET)
         self.edges = alpha_bin_edges(c.alpha_min, c.alpha_bins)
         if self.conditioned:
             self.env_alpha = draw_alphas(n, c.alpha_min, c.p_neutral, self.gen)
-            self.switcher = torch.rand(n, generator=self.gen) < c.switch_share
+            self.switcher = torch.rand(n, generator=self.gen, device=dev) < c.switch_share
         else:
             self.env_alpha = torch.full((n,), self._alpha)
             self.switcher = torch.zeros(n, dtype=torch.bool)
@@ -153,7 +155,8 @@ class AlphaDPPO(DPPO):
 
     def _draw_timers(self, n: int) -> Tensor:
         lo, hi = self.ac.switch_steps
-        return torch.randint(int(lo), int(max(lo, hi)) + 1, (n,), generator=self.gen)
+        top = int(max(lo, hi)) + 1
+        return torch.randint(int(lo), top, (n,), generator=self.gen, device=self.gen.device)
 
     # -- the value of each env at its own alpha -------------------------------------------
     @property
