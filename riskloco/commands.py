@@ -24,8 +24,9 @@ from riskloco.domains import (
     SEED,
     Each,
     Int,
+    Maybe,
     Real,
-    Text,
+    check_tree_paths,
     check_value,
     comma_list,
     command,
@@ -39,7 +40,8 @@ from riskloco.io import (
     check_output_file,
     output_lock,
 )
-from riskloco.rl.checkpoint import load_checkpoint
+from riskloco.paths import Checkpoint, CsvFile, OutputDir, OutputFile
+from riskloco.rl.checkpoint import check_resumable, load_checkpoint
 from riskloco.rl.config import (
     MAX_NUM_ENVS,
     MAX_TOTAL_STEPS,
@@ -74,6 +76,9 @@ Variant = Literal["fast", "accurate"]
 #: the domains of the commands' own flags (a config's fields declare theirs)
 Seed = Annotated[int, SEED]
 Alphas = Annotated[tuple[float, ...], Each(ALPHA)]
+#: the path flags (riskloco.paths): checked on the file system before any work
+Checkpoints = Annotated[tyro.conf.Positional[list[str]], Each(Checkpoint())]
+OutDir = Annotated[str, OutputDir()]
 
 
 # -- train ------------------------------------------------------------------------------------
@@ -125,8 +130,10 @@ def train(argv: list[str], prog: str = "riskloco train") -> None:
     resume = _flag_value(argv, ("--resume", "--runner.resume"))
     default = saved = ckpt = None
     if resume not in (None, "None"):
-        check_value("--runner.resume", Text(), resume)  # '' would read the folder '.'
+        check_value("--resume", Checkpoint(), resume)  # '' would read the folder '.'
+        Checkpoint().check_path("--resume", resume)
         ckpt = load_checkpoint(resume)
+        check_resumable(ckpt, resume)
         default = resume_defaults(resume)
         saved = config_from_dict(ckpt["config"])
     with deferred():  # the fields' domains are checked by run_train, each named by its flag
@@ -165,7 +172,10 @@ def run_train(cfg: TrainConfig) -> Path:
     cfg.validate()
     if isinstance(cfg.env, GymEnvConfig):
         cfg.env.check_spaces()
-    check_output_dir(Path(cfg.runner.log_dir) / (cfg.runner.run_name or "run"), "--runner.log-dir")
+    check_tree_paths(cfg)
+    run = Path(cfg.runner.log_dir) / (cfg.runner.run_name or "run")
+    check_output_dir(run, "--runner.log-dir")
+    check_output_dir(run / "checkpoints", "--runner.log-dir")  # a resume writes there
     if cfg.runner.run_name is not None or cfg.runner.resume is not None:
         # a new run never takes a folder that holds a run's records; a resume continues only
         # from its run's newest checkpoint (or branches into a new folder): rl.runs
@@ -179,12 +189,12 @@ def run_train(cfg: TrainConfig) -> Path:
 
 
 def evaluate(
-    checkpoints: tyro.conf.Positional[list[str]],
+    checkpoints: Checkpoints,
     scenarios: str = "all",
     protocol: Literal["paper", "local", "smoke", "demo", "long"] = "local",
     variant: Variant = "fast",
     cvar_alpha: Alphas = (0.1, 0.25),
-    out: str = "results/eval",
+    out: OutDir = "results/eval",
     seed: Seed = 0,
 ) -> None:
     """Evaluate checkpoints in scenarios: mean return and CVaR of return per (policy,
@@ -208,7 +218,7 @@ def evaluate(
 
 
 def select(
-    checkpoints: tyro.conf.Positional[list[str]],
+    checkpoints: Checkpoints,
     scenario: str = "nominal",
     bandit: str = "eb-ucb",
     block_steps: Annotated[int, Int(1, 10**6)] = 10,
@@ -218,7 +228,7 @@ def select(
     confidence: Annotated[float, Real(0.0, 1.0, lo_open=True, hi_open=True)] = 0.05,
     reward_range: str = "auto",
     calibration_steps: Annotated[int, Int(1, 10**9)] = 1000,
-    out: str = "results/select",
+    out: OutDir = "results/select",
     seed: Seed = 0,
 ) -> None:
     """Online policy selection (Algorithm 2): each world runs its own bandit over the given
@@ -299,7 +309,7 @@ def sweep(
     seeds: Annotated[int, Int(1, 10_000)] = 3,
     steps: Annotated[int, Int(1, MAX_TOTAL_STEPS)] = 5_000_000,
     num_envs: Annotated[int, Int(1, MAX_NUM_ENVS)] = 1024,
-    root: str = "runs/sweep",
+    root: OutDir = "runs/sweep",
     backend: Literal["local", "ray"] = "local",
     address: str | None = None,
     cpus_per_trial: Annotated[float, Real(0.0, 1024.0, lo_open=True)] = 2.0,
@@ -355,7 +365,7 @@ def sweep(
 
 def reproduce(
     scale: Literal["smoke", "local", "paper"] = "smoke",
-    out: str | None = None,
+    out: Annotated[str | None, Maybe(OutputDir())] = None,
     family: str | None = None,
     address: str | None = None,
     workers: Annotated[int, Int(1, 1024)] = 1,
@@ -387,7 +397,9 @@ def reproduce(
 
 
 def demo(
-    out: str = "demo_output", checkpoints: tuple[str, ...] = (), no_video: bool = False
+    out: OutDir = "demo_output",
+    checkpoints: Annotated[tuple[str, ...], Each(Checkpoint(), min_len=0)] = (),
+    no_video: bool = False,
 ) -> None:
     """The whole system in a few minutes: the shipped family evaluated in nine scenarios,
     online selection in two scenes, a clip and a report (what `make demo` runs).
@@ -410,7 +422,10 @@ def demo(
 # -- single checkpoints: export, play; logged data: replay; lists ------------------------------
 
 
-def export(checkpoint: tyro.conf.Positional[str], out: str | None = None) -> None:
+def export(
+    checkpoint: Annotated[tyro.conf.Positional[str], Checkpoint()],
+    out: Annotated[str | None, Maybe(OutputFile(suffixes=(".onnx",)))] = None,
+) -> None:
     """Export a checkpoint's policy (normaliser included) to ONNX and check it against
     onnxruntime on random inputs.
 
@@ -429,12 +444,12 @@ def export(checkpoint: tyro.conf.Positional[str], out: str | None = None) -> Non
 
 
 def play(
-    checkpoint: tyro.conf.Positional[str | None] = None,
+    checkpoint: Annotated[tyro.conf.Positional[str | None], Maybe(Checkpoint())] = None,
     scenario: str = "nominal",
     variant: Variant = "fast",
     seconds: Annotated[float, Real(0.0, 120.0, lo_open=True)] = 6.0,
     vx: Annotated[float, Real(-1.0, 1.0)] = 0.5,
-    out: str = "results/play.mp4",
+    out: Annotated[str, OutputFile(suffixes=(".mp4", ".gif"))] = "results/play.mp4",
 ) -> None:
     """Render a short video of the robot under a checkpoint (or under zero action).
 
@@ -464,12 +479,12 @@ def play(
 
 
 def replay(
-    csv: tyro.conf.Positional[str],
+    csv: Annotated[tyro.conf.Positional[str], CsvFile()],
     scenario: str | None = None,
     bandits: str = "eb-ucb,ucb1,thompson,sw-eb-ucb,cvar-ucb",
     trials: Annotated[int, Int(1, 10**6)] = 200,
     blocks: Annotated[int, Int(1, 10**7)] = 500,
-    out: str | None = None,
+    out: Annotated[str | None, Maybe(OutputFile(suffixes=(".csv",)))] = None,
     seed: Seed = 0,
 ) -> None:
     """Offline mode: replay bandits on logged returns (e.g. the robustness study's episode
@@ -550,7 +565,7 @@ def _replay_table(df, names: list[str], trials: int, blocks: int, seed: int):
 
 
 def scenarios(
-    effect: str | None = None,
+    effect: Annotated[str | None, Maybe(Checkpoint())] = None,
     effect_scenarios: str = "all",
     num_envs: Annotated[int, Int(1, MAX_NUM_ENVS)] = 64,
     num_steps: Annotated[int, Int(1, 10**7)] = 500,

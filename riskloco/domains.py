@@ -12,6 +12,12 @@ domain is then enforced
   library's entry points (``train``, ``Runner``, ``VelocityEnv``) all pass through it;
 * for a command's own flags, by :func:`check_params` on the parsed arguments.
 
+Paths are domains too (:mod:`riskloco.paths`: ``InputFile``, ``Checkpoint``, ``CsvFile``,
+``InputDir``, ``OutputFile``, ``OutputDir``): their form (a non-empty string) is checked like
+any value; what the file system says about them (missing, a folder, a device, not writable,
+...) is checked where a value enters from the command line: :func:`check_params` after every
+value's domain, :func:`check_tree_paths` for a config tree.
+
 While the command line is parsed (:func:`deferred`) the construction checks wait, so that a
 bad flag is reported by ``validate()`` as one line naming the flag rather than by the parser.
 
@@ -47,6 +53,8 @@ __all__ = [
     "Checked",
     "check_fields",
     "check_tree",
+    "check_tree_paths",
+    "check_path_value",
     "check_params",
     "check_value",
     "check_count",
@@ -415,22 +423,83 @@ def check_tree(obj: Any, prefix: str = "--") -> None:
 def check_params(fn: Callable[..., Any], values: dict[str, Any], prefix: str = "--") -> None:
     """Check a command's parsed arguments against the domains its signature declares
     (``seed: Annotated[int, SEED]``); a dataclass argument is checked as a tree (its fields are
-    flags without a prefix when the parameter is declared with ``tyro.conf.arg(name="")``)."""
+    flags without a prefix when the parameter is declared with ``tyro.conf.arg(name="")``).
+    The paths (:mod:`riskloco.paths`) are checked on the file system after every value."""
     hints = typing.get_type_hints(fn, include_extras=True)
+    paths: list[tuple[str, Any, Any]] = []
     for name in inspect.signature(fn).parameters:
         if name not in values:
             continue
         value, hint = values[name], hints.get(name)
         if dataclasses.is_dataclass(value) and not isinstance(value, type):
             named = _arg_name(hint)
-            check_tree(value, prefix if named == "" else flag_name(prefix, named or name) + ".")
+            pre = prefix if named == "" else flag_name(prefix, named or name) + "."
+            check_tree(value, pre)
             validate = getattr(value, "validate", None)
             if callable(validate):
                 validate()
+            paths.append((pre, None, value))
             continue
         dom = _domain_in(hint)
         if dom is not None:
             check_value(flag_name(prefix, name), dom, value)
+            if _path_domain(dom):
+                paths.append((_path_label(prefix, name, hint, dom), dom, value))
+    # the file system last: every value's domain first (a bad number is named before a
+    # missing file), then each path in the order of the flags
+    for label, dom, value in paths:
+        if dom is None:
+            check_tree_paths(value, label)
+        else:
+            check_path_value(label, dom, value)
+
+
+def _path_domain(dom: Domain | None) -> bool:
+    while isinstance(dom, Maybe | Each):
+        dom = dom.inner if isinstance(dom, Maybe) else dom.elem
+    return dom is not None and callable(getattr(dom, "check_path", None))
+
+
+def check_path_value(label: str, domain: Domain, value: Any) -> None:
+    """The file-system check of a path domain (:mod:`riskloco.paths`; ``Maybe`` and ``Each``
+    of one too): raises :class:`riskloco.io.PathError` naming ``label`` and the path. A no-op
+    for a domain that is no path."""
+    if value is None:
+        return
+    if isinstance(domain, Maybe):
+        check_path_value(label, domain.inner, value)
+    elif isinstance(domain, Each):
+        for item in value:
+            check_path_value(label, domain.elem, item)
+    elif callable(getattr(domain, "check_path", None)):
+        domain.check_path(label, value)  # type: ignore[attr-defined]
+
+
+def check_tree_paths(obj: Any, prefix: str = "--") -> None:
+    """The file-system checks of every path field of the dataclass tree ``obj``, each named
+    by its flag (run after :func:`check_tree`: the values' forms are known good)."""
+    for name, dom, hint in domain_fields(type(obj)):
+        value = getattr(obj, name)
+        if dataclasses.is_dataclass(value) and not isinstance(value, type):
+            check_tree_paths(value, flag_name(prefix, name) + ".")
+        elif _path_domain(dom):
+            check_path_value(_label(prefix, name, hint), dom, value)  # type: ignore[arg-type]
+
+
+def _positional(hint: Any) -> bool:
+    return typing.get_origin(hint) is typing.Annotated and any(
+        "Positional" in repr(m) for m in hint.__metadata__
+    )
+
+
+def _path_label(prefix: str, name: str, hint: Any, dom: Domain) -> str:
+    """A path flag's label: ``--out``; a positional argument is named by its kind
+    (``checkpoint``, ``CSV``)."""
+    if not _positional(hint):
+        return flag_name(prefix, name)
+    while isinstance(dom, Maybe | Each):
+        dom = dom.inner if isinstance(dom, Maybe) else dom.elem
+    return str(getattr(dom, "what", name))
 
 
 def command(fn: Callable[..., Any]) -> Callable[..., Any]:

@@ -54,6 +54,7 @@ __all__ = [
     "fsync_dir",
     "file_mode",
     "check_input_file",
+    "check_input_dir",
     "check_output_dir",
     "check_output_file",
     "is_temporary",
@@ -195,6 +196,7 @@ def atomic_path(path: str | Path) -> Iterator[Path]:
     ``path`` is left as it was. The parent folder is created. A failed write (a full disk, the
     file-size limit, permissions) raises :class:`WriteError` naming ``path`` and the cause."""
     path = Path(path)
+    _refuse_special(path)
     existed = path.exists()
     try:
         _make_parent(path)
@@ -208,6 +210,7 @@ def atomic_path(path: str | Path) -> Iterator[Path]:
         _check_complete(Path(tmp))
         os.chmod(tmp, file_mode())
         _fsync_file(tmp)
+        _refuse_special(path)  # made since the start? still never replaced
         os.replace(tmp, path)
         fsync_dir(path.parent)
     except BaseException as e:
@@ -218,6 +221,24 @@ def atomic_path(path: str | Path) -> Iterator[Path]:
         if cause is None or isinstance(e, WriteError):
             raise
         raise WriteError(path, cause[1], cause[0], existed) from e
+
+
+def _refuse_special(path: Path) -> None:
+    """An output replaces only a regular file (or a link, itself replaced): a folder, a FIFO,
+    a device or a socket at ``path`` raises :class:`PathError` and nothing is written."""
+    import stat
+
+    try:
+        st = os.lstat(path)
+    except OSError:
+        return
+    if stat.S_ISREG(st.st_mode) or stat.S_ISLNK(st.st_mode):
+        return
+    from riskloco.paths import kind_of
+
+    raise PathError(
+        f"{path} is {kind_of(st.st_mode)}; an output replaces only a regular file, nothing written"
+    )
 
 
 def _check_complete(tmp: Path) -> None:
@@ -417,31 +438,26 @@ def _acquire(lock: Path, target: Path, what: str, hint: str) -> int:
 # -- checks made before any work starts ------------------------------------------------------
 
 
-def _suffix_ok(p: Path, suffixes: tuple[str, ...]) -> bool:
-    """No ``suffixes`` given, or ``p`` ends in one of them (one suffix, or two: ".csv.gz")."""
-    if not suffixes:
-        return True
-    return p.suffix.lower() in suffixes or "".join(p.suffixes[-2:]).lower() in suffixes
-
-
 def check_input_file(path: str | Path, what: str = "file", suffixes: tuple[str, ...] = ()) -> Path:
     """``path`` must be an existing, readable, non-empty regular file (with one of
-    ``suffixes`` when given). Raises :class:`PathError` naming it."""
-    p = Path(path)
-    if not p.exists():
-        raise PathError(f"{what} not found: {p}")
-    if p.is_dir():
-        hint = f" (expected a {'/'.join(suffixes)} file)" if suffixes else ""
-        raise PathError(f"{what} {p} is a folder, not a file{hint}")
-    if not p.is_file():
-        raise PathError(f"{what} {p} is not a regular file")
-    if not os.access(p, os.R_OK):
-        raise PathError(f"{what} {p} is not readable (permission denied)")
-    if p.stat().st_size == 0:
-        raise PathError(f"{what} {p} is empty (0 bytes)")
-    if not _suffix_ok(p, suffixes):
-        raise PathError(f"{what} {p} must be a {' or '.join(suffixes)} file")
-    return p
+    ``suffixes`` when given). Raises :class:`PathError` naming ``what`` and the path, with one
+    message per problem (:func:`riskloco.paths.input_file_problem`)."""
+    from riskloco.paths import input_file_problem, problem_text
+
+    bad = input_file_problem(path, suffixes)
+    if bad is not None:
+        raise PathError(problem_text(what, path, bad))
+    return Path(path)
+
+
+def check_input_dir(path: str | Path, what: str = "folder") -> Path:
+    """``path`` must be an existing, readable folder; :class:`PathError` naming it otherwise."""
+    from riskloco.paths import input_dir_problem, problem_text
+
+    bad = input_dir_problem(path)
+    if bad is not None:
+        raise PathError(problem_text(what, path, bad))
+    return Path(path)
 
 
 def _first_existing(p: Path) -> Path:
@@ -453,32 +469,28 @@ def _first_existing(p: Path) -> Path:
 
 def check_output_dir(path: str | Path, what: str = "--out") -> Path:
     """``path`` must be a folder that exists or can be created and written: not a regular
-    file, not under one, in a writable place. Creates nothing."""
-    p = Path(path)
-    if p.exists() and not p.is_dir():
-        raise PathError(f"{what} {p} is a file; give a folder")
-    base = _first_existing(p.absolute())
-    if not base.is_dir():
-        raise PathError(f"{what} {p}: {base} is a regular file, so no folder can be made under it")
-    if not os.access(base, os.W_OK | os.X_OK):
-        raise PathError(f"{what} {p}: {base} is not writable (permission denied)")
-    return p
+    file, a device or a dangling link, not under a file, in a place where files can be made.
+    Creates nothing (a probe file is made and removed)."""
+    from riskloco.paths import output_dir_problem, problem_text
+
+    bad = output_dir_problem(path)
+    if bad is not None:
+        raise PathError(problem_text(what, path, bad))
+    return Path(path)
 
 
 def check_output_file(
     path: str | Path, what: str = "--out", suffixes: tuple[str, ...] = ()
 ) -> Path:
-    """``path`` must be a file that can be (over)written: not a folder, its folder creatable
-    and writable, with one of ``suffixes`` when given. Creates nothing."""
-    p = Path(path)
-    if p.is_dir():
-        raise PathError(f"{what} {p} is a folder; give a file name")
-    if not _suffix_ok(p, suffixes):
-        raise PathError(f"{what} {p} must end in {' or '.join(suffixes)}")
-    if p.exists() and not os.access(p, os.W_OK):
-        raise PathError(f"{what} {p} is not writable (permission denied)")
-    check_output_dir(p.parent if str(p.parent) else Path("."), what=f"{what} {p}: folder")
-    return p
+    """``path`` must be a file that can be (over)written: a new name or an existing regular
+    file (never a folder, a FIFO, a device), its folder creatable and writable, with one of
+    ``suffixes`` when given. Creates nothing."""
+    from riskloco.paths import output_file_problem, problem_text
+
+    bad = output_file_problem(path, suffixes)
+    if bad is not None:
+        raise PathError(problem_text(what, path, bad))
+    return Path(path)
 
 
 def check_not_input(out: str | Path, inputs: Iterable[str | Path], what: str = "--out") -> None:

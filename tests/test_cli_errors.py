@@ -140,8 +140,8 @@ CASES: list[tuple[str, str, str, int, list[str]]] = [
     # -- outputs -----------------------------------------------------------------------------------
     ("outputs", "output under a regular file (train)", "riskloco train env:tiny --runner.log-dir FILE/runs", 2, ["FILE", "is a regular file"]),
     ("outputs", "output under a regular file (evaluate)", "riskloco evaluate GO2 --out FILE/eval", 2, ["FILE", "is a regular file"]),
-    ("outputs", "output is a file (sweep)", "riskloco sweep --root FILE --steps 1000", 2, ["FILE", "is a file"]),
-    ("outputs", "output is a file (demo)", "riskloco demo --out FILE", 2, ["FILE", "is a file"]),
+    ("outputs", "output is a file (sweep)", "riskloco sweep --root FILE --steps 1000", 2, ["--root", "FILE", "is a regular file; give a folder"]),
+    ("outputs", "output is a file (demo)", "riskloco demo --out FILE", 2, ["--out", "FILE", "is a regular file; give a folder"]),
     ("outputs", "output under a file (reproduce)", "riskloco reproduce --out FILE/x", 2, ["FILE", "is a regular file"]),
     ("outputs", "output under a file (select)", "riskloco select GO2 --out FILE/x", 2, ["FILE", "is a regular file"]),
     ("outputs", "play: wrong video suffix", "riskloco play --out clip.avi", 2, ["clip.avi", ".mp4"]),

@@ -31,6 +31,7 @@ __all__ = [
     "validate_checkpoint",
     "check_checkpoint_env",
     "check_policy_fits",
+    "check_resumable",
     "CheckpointError",
     "rng_state",
     "set_rng_state",
@@ -500,11 +501,129 @@ def build_checkpoint(
     }
 
 
-def restore_algorithm(algo: Any, ckpt: dict[str, Any]) -> None:
+def _is_tensor_dict(v: Any) -> bool:
+    return isinstance(v, dict) and all(isinstance(x, torch.Tensor) for x in v.values())
+
+
+def _optimizer_problem(opt: Any) -> str | None:
+    if opt is None:
+        return "'optimizer' is missing (the optimiser's state, which a resume continues)"
+    groups = opt.get("param_groups") if isinstance(opt, dict) else None
+    if (
+        not isinstance(opt, dict)
+        or not isinstance(opt.get("state"), dict)
+        or not isinstance(groups, list)
+        or not groups
+        or not all(isinstance(g, dict) and isinstance(g.get("params"), list) for g in groups)
+    ):
+        return (
+            f"'optimizer' should be a dict with 'state' (a dict) and 'param_groups' (a list of "
+            f"dicts with 'params'), got {_shape_of(opt)}"
+        )
+    for k, st in opt["state"].items():
+        if not isinstance(st, dict):
+            return f"'optimizer' state of parameter {k!r} should be a dict, got {_shape_of(st)}"
+    return None
+
+
+def _shape_of(v: Any) -> str:
+    if isinstance(v, dict):
+        return "a dict with keys " + (", ".join(map(repr, list(v)[:6])) or "none")
+    return type(v).__name__
+
+
+def _rng_problem(rng: Any) -> str | None:
+    if rng is None:
+        return None  # a resume without it draws fresh streams (as documented for memory loads)
+    if not isinstance(rng, dict):
+        return f"'rng' should be a dict of torch, numpy and python states, got {_shape_of(rng)}"
+    want = {"torch": torch.Tensor, "numpy": tuple, "python": tuple}
+    for key, tp in want.items():
+        if not isinstance(rng.get(key), tp):
+            return f"'rng'[{key!r}] should be a {tp.__name__}, got {_shape_of(rng.get(key))}"
+    return None
+
+
+def _runner_state_problem(rs: Any) -> str | None:
+    if rs is None:
+        return None
+    if not isinstance(rs, dict):
+        return f"'runner_state' should be a dict, got {_shape_of(rs)}"
+    if rs.get("exact") and rs.get("obs") is not None:
+        for key in ("obs", "critic_obs"):
+            if not isinstance(rs.get(key), torch.Tensor):
+                return f"'runner_state'[{key!r}] should be a tensor, got {_shape_of(rs.get(key))}"
+    return None
+
+
+def check_resumable(ckpt: dict[str, Any], path: str | Path) -> None:
+    """The parts a resume needs beyond a policy (which :func:`validate_checkpoint` checked):
+    the optimiser's state, the learning rate, the RNG states, the runner's and the env's state
+    and the algorithm's state, each of the type :func:`build_checkpoint` writes. Raises
+    :class:`CheckpointError` naming ``path`` and every damaged part."""
+    bad = []
+    for problem in (
+        _optimizer_problem(ckpt.get("optimizer")),
+        _rng_problem(ckpt.get("rng")),
+        _runner_state_problem(ckpt.get("runner_state")),
+    ):
+        if problem is not None:
+            bad.append(problem)
+    lr = ckpt.get("learning_rate")
+    if lr is not None and not (
+        isinstance(lr, int | float) and not isinstance(lr, bool) and math.isfinite(lr) and lr > 0
+    ):
+        bad.append(f"'learning_rate' should be a finite number > 0, got {lr!r}")
+    for key in ("algo_state", "env_state"):
+        v = ckpt.get(key)
+        if v is not None and not isinstance(v, dict):
+            bad.append(f"{key!r} should be a dict, got {_shape_of(v)}")
+    if bad:
+        raise CheckpointError(f"checkpoint {path} cannot be resumed: {'; '.join(bad)}")
+
+
+def _check_optimizer_fits(saved: dict[str, Any], optimizer: Any, path: str | Path) -> None:
+    """The saved optimiser state has the live optimiser's parameter groups (their number and
+    sizes) and, per parameter, moments of the parameter's shape."""
+    live = optimizer.param_groups
+    got = [len(g["params"]) for g in saved["param_groups"]]
+    want = [len(g["params"]) for g in live]
+    if got != want:
+        raise CheckpointError(
+            f"checkpoint {path}: 'optimizer' does not fit the network: {len(got)} parameter "
+            f"group(s) of {got} parameters saved, the algorithm has {len(want)} of {want}"
+        )
+    params = [p for g in live for p in g["params"]]
+    ids = [i for g in saved["param_groups"] for i in g["params"]]
+    for pid, p in zip(ids, params, strict=True):
+        for name, v in (saved["state"].get(pid) or {}).items():
+            if isinstance(v, torch.Tensor) and v.dim() > 0 and tuple(v.shape) != tuple(p.shape):
+                raise CheckpointError(
+                    f"checkpoint {path}: 'optimizer' state {name!r} of parameter {pid} has shape "
+                    f"{tuple(v.shape)}, the parameter {tuple(p.shape)}"
+                )
+
+
+def restore_algorithm(algo: Any, ckpt: dict[str, Any], path: str | Path = "<checkpoint>") -> None:
     """Load a checkpoint's model, optimiser, learning rate, normalisers and risk state into
-    ``algo`` (the inverse of :func:`build_checkpoint` for the algorithm's part)."""
-    algo.model.load_state_dict(ckpt["model"])
-    algo.optimizer.load_state_dict(ckpt["optimizer"])
+    ``algo`` (the inverse of :func:`build_checkpoint` for the algorithm's part). A part that
+    does not fit raises :class:`CheckpointError` naming ``path`` and the part."""
+    check_resumable(ckpt, path)
+
+    def part(name: str, fn: Any, *args: Any) -> None:
+        try:
+            fn(*args)
+        except (RuntimeError, KeyError, ValueError, TypeError, AttributeError, IndexError) as e:
+            if isinstance(e, CheckpointError):
+                raise
+            first = (str(e).splitlines() or [type(e).__name__])[0][:300]
+            raise CheckpointError(
+                f"checkpoint {path}: {name} cannot be restored ({type(e).__name__}: {first})"
+            ) from None
+
+    part("'model'", algo.model.load_state_dict, ckpt["model"])
+    _check_optimizer_fits(ckpt["optimizer"], algo.optimizer, path)
+    part("'optimizer'", algo.optimizer.load_state_dict, ckpt["optimizer"])
     algo.lr = float(ckpt.get("learning_rate", algo.optimizer.param_groups[0]["lr"]))
     for g in algo.optimizer.param_groups:
         g["lr"] = algo.lr
@@ -514,5 +633,5 @@ def restore_algorithm(algo: Any, ckpt: dict[str, Any]) -> None:
         (algo.value_norm, "value_normalizer"),
     ):
         if norm is not None and ckpt.get(key) is not None:
-            norm.load_state_dict(ckpt[key])
-    algo.load_algo_state(ckpt.get("algo_state") or {})
+            part(repr(key), norm.load_state_dict, ckpt[key])
+    part("'algo_state'", algo.load_algo_state, ckpt.get("algo_state") or {})

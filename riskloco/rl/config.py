@@ -34,6 +34,7 @@ from riskloco.domains import (
 )
 from riskloco.envs import GO2_ENV_ID
 from riskloco.envs.config import VelocityEnvConfig
+from riskloco.paths import Checkpoint, OutputDir
 from riskloco.rl.risk import ALPHA, LagrangianConfig
 
 __all__ = [
@@ -438,12 +439,12 @@ class RunnerConfig(Checked):
 
     save_interval: Annotated[int, Int(1)] = 50
     """save a numbered checkpoint (and last.pt) every this many iterations, and at the end."""
-    log_dir: Annotated[str, Text()] = "runs"
+    log_dir: Annotated[str, OutputDir()] = "runs"
     """folder holding the run folders."""
     run_name: Annotated[str | None, Maybe(FolderName())] = None
     """run folder name under log_dir; default {algo}_a{alpha}_s{seed}_{date-time with
     microseconds}_{random}, unique."""
-    resume: Annotated[str | None, tyro.conf.arg(aliases=("--resume",)), Maybe(Text())] = None
+    resume: Annotated[str | None, tyro.conf.arg(aliases=("--resume",)), Maybe(Checkpoint())] = None
     """checkpoint to resume from: continues the run as it was configured (its config comes from
     the checkpoint; only flags given here override) and writes into the checkpoint's run folder
     unless --runner.run-name is given."""

@@ -54,6 +54,7 @@ from riskloco.doctor import versions
 from riskloco.io import OutputLocked, atomic_write_json, output_lock
 from riskloco.rl.algorithms import PPO, make_algorithm
 from riskloco.rl.checkpoint import (
+    CheckpointError,
     build_checkpoint,
     load_checkpoint,
     restore_algorithm,
@@ -658,15 +659,29 @@ class Runner:
         ckpt = path_or_ckpt if isinstance(path_or_ckpt, dict) else load_checkpoint(path_or_ckpt)
         if ckpt["algo"] != self.cfg.algo:
             raise ValueError(f"checkpoint algo {ckpt['algo']!r} != config algo {self.cfg.algo!r}")
-        restore_algorithm(self.algo, ckpt)
-        self.algo.sync_behaviour()
-        self.iteration = int(ckpt["iteration"])
-        self.env_steps = int(ckpt["env_steps"])
+        source = "<checkpoint>" if isinstance(path_or_ckpt, dict) else path_or_ckpt
+        restore_algorithm(self.algo, ckpt, source)
+        try:
+            self._restore_state(ckpt, restore_rng)
+        except CheckpointError:
+            raise
+        except (RuntimeError, KeyError, ValueError, TypeError, AttributeError, IndexError) as e:
+            first = (str(e).splitlines() or [type(e).__name__])[0][:300]
+            raise CheckpointError(
+                f"checkpoint {source}: its runner, env or RNG state cannot be restored "
+                f"({type(e).__name__}: {first})"
+            ) from None
         if not isinstance(path_or_ckpt, dict):
             self.last_checkpoint = Path(path_or_ckpt)
             self._last_ckpt_iter = self.iteration
         self._resume_source = None if isinstance(path_or_ckpt, dict) else Path(path_or_ckpt)
         self._claimed = False
+
+    def _restore_state(self, ckpt: dict[str, Any], restore_rng: bool) -> None:
+        """Counters, the env's and the runner's state and the RNG streams of ``ckpt``."""
+        self.algo.sync_behaviour()
+        self.iteration = int(ckpt["iteration"])
+        self.env_steps = int(ckpt["env_steps"])
         rs = ckpt.get("runner_state") or {}
         env_state = ckpt.get("env_state")
         exact = bool(rs.get("exact")) and bool(getattr(self.env, "supports_exact_resume", False))
