@@ -12,12 +12,21 @@ parameter's ``Annotated[..., Real(0, 1)]``) is checked after parsing and before 
 runs; while tyro parses, the configs' construction checks wait (:func:`riskloco.domains.deferred`)
 so that a bad value is reported as one line naming the flag.
 
-Exit status: 0 done; 2 bad input (a flag, a file, a checkpoint, an output another process
-holds: one message naming the value and what is allowed, no traceback; see
-docs/CLI-ERRORS.md); 1 a run that failed (e.g. sweep trials), an OS error (a full disk, a
-file-size limit, a permission, a closed pipe: one line naming the path and the cause) or any
-other unexpected error (one line); 130 interrupted (Ctrl-C or SIGTERM, after saving where the
-command can). ``RISKLOCO_DEBUG=1`` prints the traceback too; the exit status stays the same.
+Exit status, one meaning everywhere (docs/CLI-ERRORS.md, checked by its test table):
+
+* 0 done;
+* 2 input the user can fix: a flag, a file or folder given (missing, a folder, a device, not
+  writable, under a file: checked before any work), a checkpoint or data file's content, an
+  output another process holds; one message naming the value and what is allowed, no
+  traceback;
+* 1 a failure of the environment while working: a full disk, a file-size limit, a permission
+  or a file that changed under the command, a closed pipe, a lost Ray node or trials that
+  failed after their retries, or any other unexpected error (one line naming the path and the
+  cause);
+* 128 + the signal's number when a signal stopped it, after saving where the command can: 130
+  Ctrl-C (SIGINT), 143 SIGTERM (129 SIGHUP, 131 SIGQUIT, 148 SIGTSTP for `deploy`).
+
+``RISKLOCO_DEBUG=1`` prints the traceback too; the exit status stays the same.
 """
 
 from __future__ import annotations
@@ -34,7 +43,7 @@ import tyro
 
 from riskloco.domains import command, deferred
 
-__all__ = ["COMMANDS", "main", "resolve"]
+__all__ = ["COMMANDS", "main", "resolve", "interrupted_status"]
 
 #: command name -> "module:function" (add a command with one line here)
 COMMANDS: dict[str, str] = {
@@ -104,6 +113,14 @@ def os_error_text(e: OSError) -> str:
     return f"{' -> '.join(paths)}: {cause}" if paths else cause
 
 
+def interrupted_status(e: BaseException) -> int:
+    """The exit status of a command a signal stopped: 128 + the signal's number (130 for
+    Ctrl-C / SIGINT, 143 for SIGTERM), as a shell reports a process the signal killed; 130
+    when the interruption does not say which signal (a KeyboardInterrupt)."""
+    signum = getattr(e, "signum", None)
+    return 128 + int(signum) if isinstance(signum, int) and signum > 0 else 130
+
+
 def _quiet_stdout() -> None:
     """Point stdout at /dev/null (its reader is gone: flushing it again at exit would fail
     once more)."""
@@ -150,7 +167,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         if debug:
             traceback.print_exc()
         print(f"riskloco {name}: interrupted{': ' + str(e) if str(e) else ''}", file=sys.stderr)
-        return 130
+        return interrupted_status(e)
     except ValueError as e:  # bad input: a flag, a file, a checkpoint, a held output
         return fail(2, str(e))
     except OSError as e:  # the disk, the file-size limit, a permission, a closed pipe

@@ -34,7 +34,6 @@ from riskloco.domains import (
 )
 from riskloco.envs.scenarios import SCENARIOS, check_scenario, describe
 from riskloco.io import (
-    check_input_file,
     check_not_input,
     check_output_dir,
     check_output_file,
@@ -48,6 +47,7 @@ from riskloco.rl.config import (
     Go2EnvConfig,
     GymEnvConfig,
     RunnerConfig,
+    TinyEnvConfig,
     TrainConfig,
     config_from_dict,
     structural_changes,
@@ -79,6 +79,9 @@ Alphas = Annotated[tuple[float, ...], Each(ALPHA)]
 #: the path flags (riskloco.paths): checked on the file system before any work
 Checkpoints = Annotated[tyro.conf.Positional[list[str]], Each(Checkpoint())]
 OutDir = Annotated[str, OutputDir()]
+#: a logged episode return (replay's CSV): a Go2 episode's is below 1e4 in size; a value
+#: beyond 1e9 is no return, and sums of such values overflow to inf in the tables
+RETURN = Real(-1e9, 1e9)
 
 
 # -- train ------------------------------------------------------------------------------------
@@ -315,6 +318,7 @@ def sweep(
     cpus_per_trial: Annotated[float, Real(0.0, 1024.0, lo_open=True)] = 2.0,
     max_retries: Annotated[int, Int(0, 100)] = 2,
     share_warmup: bool = True,
+    env: Literal["go2", "tiny"] = "go2",
 ) -> None:
     """Train a grid (algorithms x alphas x seeds) on the Go2: one trial after another here, or
     as Ray tasks (`--backend ray`, a cluster with `--address`). Finished trials (same config,
@@ -336,13 +340,18 @@ def sweep(
             PPO's checkpoint at the end of lambda's warm-up (150 iterations on the Go2), which
             is what those trials' first 150 updates are (docs/risk.md); saves about 3.7M env
             steps per CVaR-PPO trial at 1024 envs.
+        env: 'go2' (the Go2 on MuJoCo) or 'tiny' (the synthetic test env, one torch thread
+            per trial: a cluster or a resume checked in seconds, bit for bit).
     """
     from riskloco.sweep import make_grid, run_sweep
 
     check_output_dir(root, "--root")
-    base = TrainConfig(
-        env=Go2EnvConfig(num_envs=num_envs), total_steps=steps, runner=RunnerConfig(log_dir=root)
-    )
+    if env == "tiny":
+        env_cfg: Any = TinyEnvConfig(num_envs=num_envs)
+        runner = RunnerConfig(log_dir=root, num_threads=1, update_threads=1)
+    else:
+        env_cfg, runner = Go2EnvConfig(num_envs=num_envs), RunnerConfig(log_dir=root)
+    base = TrainConfig(env=env_cfg, total_steps=steps, runner=runner)
     base.validate()
     trials = make_grid(comma_list(algos), alphas, range(seeds))
     if address is not None or backend == "ray":
@@ -499,13 +508,10 @@ def replay(
         out: write the comparison table to this CSV.
         seed: seed of the replays.
     """
-    import pandas as pd
-
     from riskloco.bandit import NAMES
-    from riskloco.io import atomic_write_csv
+    from riskloco.io import atomic_write_csv, read_table
     from riskloco.studies.core.common import markdown_table
 
-    check_input_file(csv, "CSV", suffixes=(".csv", ".csv.gz"))
     names = comma_list(bandits)
     for name in names:
         if name not in NAMES:
@@ -513,15 +519,7 @@ def replay(
     if out:
         check_output_file(out, "--out", suffixes=(".csv",))
         check_not_input(out, [csv])
-    try:
-        df = pd.read_csv(csv)
-    except (ValueError, pd.errors.ParserError, UnicodeDecodeError) as e:
-        raise ValueError(f"{csv} is not a readable CSV ({e})") from None
-    for col in ("policy", "return"):
-        if col not in df.columns:
-            raise ValueError(
-                f"{csv} needs columns 'policy' and 'return' (found {', '.join(df.columns)})"
-            )
+    df = read_table(csv, "CSV", columns=("policy",), numeric={"return": RETURN}, text=("policy",))
     if scenario is not None:
         if "scenario" not in df.columns:
             raise ValueError(f"{csv} has no 'scenario' column to filter on")

@@ -21,6 +21,9 @@ holder's pid instead of racing the first.
 
 The ``check_*`` functions validate paths before any work starts and raise :class:`PathError`
 (a ``ValueError``: the CLI turns it into exit status 2) naming the path and what is wrong.
+:func:`read_table` reads a data file (CSV, plain or gzipped) the way a checkpoint is read: a
+corrupt or truncated file names the file, a bad value its file, row and column, and a value
+outside its column's domain is refused.
 """
 
 from __future__ import annotations
@@ -58,6 +61,7 @@ __all__ = [
     "check_output_dir",
     "check_output_file",
     "is_temporary",
+    "read_table",
 ]
 
 
@@ -508,3 +512,127 @@ def check_not_input(out: str | Path, inputs: Iterable[str | Path], what: str = "
                 f"{what} {o} is the input file {p}: writing it would overwrite the input; "
                 f"give another {what}"
             )
+
+
+# -- data files read like checkpoints ----------------------------------------------------------
+
+
+def _read_text(path: Path, label: str) -> str:
+    """The text of a CSV file (gunzipped for ``.gz``): :class:`PathError` naming the file when
+    it is corrupt, truncated or not text."""
+    import zlib
+
+    raw = path.read_bytes()
+    if path.suffix.lower() == ".gz":
+        try:
+            raw = gzip.decompress(raw)
+        except (OSError, EOFError, zlib.error) as e:
+            what = "truncated" if isinstance(e, EOFError) else "corrupt"
+            raise PathError(
+                f"{label} {path}: is a {what} gzip file ({str(e) or type(e).__name__}); "
+                "nothing was read from it"
+            ) from None
+    try:
+        return raw.decode("utf-8")
+    except UnicodeDecodeError as e:
+        raise PathError(
+            f"{label} {path}: is not a text CSV (byte {e.start} is not UTF-8); nothing was "
+            "read from it"
+        ) from None
+
+
+def read_table(
+    path: str | Path,
+    label: str = "CSV",
+    *,
+    columns: Iterable[str] = (),
+    numeric: dict[str, Any] | None = None,
+    text: Iterable[str] = (),
+) -> Any:
+    """A CSV (``.csv`` or ``.csv.gz``) as a pandas DataFrame, checked like a checkpoint.
+
+    Args:
+        path: the file; label: what it is in messages (a flag, ``CSV``).
+        columns: columns that must be present.
+        numeric: column -> :class:`riskloco.domains.Domain` (e.g. ``Real(-1e9, 1e9)``): every
+            cell must be a number inside it (an empty cell, ``abc``, ``inf``, ``1e308`` for a
+            return are refused).
+        text: columns read as strings.
+
+    Raises:
+        PathError (a ValueError) naming the file: corrupt or truncated gzip, not text, not a
+        parsable CSV, no rows, a missing column; for a bad cell the file, the row (1-based,
+        the header is line 1, so row r is line r + 1) and the column, the value and what the
+        column allows.
+    """
+    import io as _stdio
+
+    import pandas as pd
+
+    p = Path(path)
+    check_input_file(p, label, suffixes=(".csv", ".csv.gz"))
+    body = _read_text(p, label)
+    try:
+        df = pd.read_csv(_stdio.StringIO(body), dtype=str, keep_default_na=False)
+    except pd.errors.EmptyDataError:
+        raise PathError(f"{label} {p}: has no header and no rows") from None
+    except (ValueError, pd.errors.ParserError) as e:
+        first = str(e).strip().splitlines()[-1][:200] if str(e).strip() else type(e).__name__
+        raise PathError(f"{label} {p}: is not a readable CSV ({first})") from None
+    need = (
+        list(columns)
+        + [c for c in (numeric or {}) if c not in columns]
+        + [c for c in text if c not in columns]
+    )
+    missing = [c for c in need if c not in df.columns]
+    if missing:
+        raise PathError(
+            f"{label} {p}: needs the column(s) {', '.join(map(repr, need))}; missing "
+            f"{', '.join(map(repr, missing))} (found {', '.join(map(repr, df.columns))})"
+        )
+    if df.empty:
+        raise PathError(f"{label} {p}: has a header but no rows")
+    for col, dom in (numeric or {}).items():
+        df[col] = _numeric_column(df[col], dom, p, label, col)
+    for col in text:
+        df[col] = df[col].astype(str)
+    return df
+
+
+def _numeric_column(cells: Any, dom: Any, path: Path, label: str, col: str) -> Any:
+    """``cells`` (strings) as floats, each inside ``dom``; PathError naming the first bad
+    cell's row and column."""
+    import numpy as np
+    import pandas as pd
+
+    values = pd.to_numeric(cells.str.strip(), errors="coerce").astype(float)
+    arr = values.to_numpy()
+    ok = np.isfinite(arr)
+    lo, hi = getattr(dom, "lo", -np.inf), getattr(dom, "hi", np.inf)
+    with np.errstate(invalid="ignore"):
+        ok &= (arr >= lo) & (arr <= hi)
+    if not ok.all():
+        i = int(np.flatnonzero(~ok)[0])
+        cell = cells.iloc[i]
+        why = (
+            "is not a number"
+            if not np.isfinite(arr[i]) and _not_number(cell)
+            else (
+                f"is outside the column's range ({dom.describe()})"
+                if np.isfinite(arr[i])
+                else f"is not finite (the column allows {dom.describe()})"
+            )
+        )
+        raise PathError(
+            f"{label} {path}: row {i + 1} (line {i + 2}), column {col!r}: {cell!r} {why}; "
+            f"{int((~ok).sum())} bad cell(s) in the column"
+        )
+    return values
+
+
+def _not_number(cell: str) -> bool:
+    try:
+        float(cell)
+    except ValueError:
+        return True
+    return False

@@ -194,7 +194,7 @@ def _create_problem(folder: Path) -> str | None:
         if e.errno == errno.EROFS:
             return f"{folder} is on a read-only file system"
         if e.errno in (errno.EPERM, errno.EACCES):
-            return f"{folder} is not writable (permission denied; an immutable folder?)"
+            return f"{folder} is not writable (permission denied)"
         if e.errno in (errno.ENOENT, errno.EINVAL, errno.EOPNOTSUPP):
             return f"{folder} cannot hold new files (a virtual file system such as /proc or /sys)"
         return f"{folder}: no file can be made there ({(e.strerror or str(e)).lower()})"
@@ -262,6 +262,12 @@ def output_file_problem(path: str | Path, suffixes: tuple[str, ...] = ()) -> str
     if not _suffix_ok(p, suffixes):
         return f"must end in {' or '.join(suffixes)}"
     folder = p.parent if str(p.parent) else Path(".")
+    try:
+        fst = os.stat(folder)
+    except OSError:
+        fst = None
+    if fst is not None and not stat.S_ISDIR(fst.st_mode):
+        return f"{folder} is {kind_of(fst.st_mode)}, so nothing can be under it"
     return output_dir_problem(folder)
 
 

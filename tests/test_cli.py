@@ -35,13 +35,14 @@ def test_help_lists_subcommands(capsys):
 
 def test_missing_checkpoint_is_a_clear_error(capsys, tmp_path):
     code, text = run(["evaluate", str(tmp_path / "nope.pt")], capsys)
-    assert code == 2 and "checkpoint not found" in text
+    assert code == 2 and "checkpoint" in text and "nope.pt: not found" in text
 
 
 def test_unknown_scenario_names_valid_ones(capsys, tmp_path):
-    f = tmp_path / "x.pt"
-    f.write_bytes(b"")
-    code, text = run(["evaluate", str(f), "--scenarios", "lava"], capsys)
+    from riskloco.policies import shipped_family
+
+    f = shipped_family()[0]  # a usable file: the files are checked before the command's body
+    code, text = run(["evaluate", str(f), "--scenarios", "lava", "--out", str(tmp_path)], capsys)
     assert code == 2 and "valid scenarios" in text and "brownian" in text
 
 

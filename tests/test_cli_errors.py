@@ -25,10 +25,11 @@ DOC = Path(__file__).resolve().parents[1] / "docs" / "CLI-ERRORS.md"
 #: class -> what it covers (the doc's sections, in this order)
 CLASSES = {
     "values": "a flag's value outside its domain (every config field and command flag declares one)",
-    "files": "an input file that cannot be used (checkpoints, CSVs, folders of checkpoints)",
-    "outputs": "an output path that cannot be written, or that is an input",
+    "files": "an input file that cannot be used (checkpoints, CSVs, folders of checkpoints): missing, a folder, a FIFO or device, a dangling link, under a file, empty, the same checkpoint twice",
+    "data": "a data file read like a checkpoint: a corrupt or truncated gzip, bytes that are no text, a bad cell (named by file, row and column), a value outside its column's range",
+    "outputs": "an output path that cannot be written (a folder, a FIFO or device, a dangling link, under a file, a virtual or immutable folder, empty), or that is an input: refused before any work, and nothing that is not a regular file is ever replaced",
     "concurrency": "an output another process is writing (its lock is held): refused, not raced",
-    "resume": "run history: a resume or a new run that would rewrite a run's records",
+    "resume": "run history: a resume or a new run that would rewrite a run's records; a damaged checkpoint named part by part",
     "environment": "the machine: a file-size limit, a closed pipe, `RISKLOCO_DEBUG`",
 }
 
@@ -99,6 +100,19 @@ CASES: list[tuple[str, str, str, int, list[str]]] = [
     ("values", "study risk: alpha 1 (the study's levels lie in (0, 1))", "riskloco study risk --alphas 1", 2, ["--alphas", "(0, 1)"]),
     ("values", "bench: unknown benchmark", "riskloco bench nope", 2, ["nope", "walk"]),
     ("values", "bench: zero worlds", "riskloco bench env --sizes 0", 2, ["--sizes", "0"]),
+    ("values", "bench update: a million threads (segfault, exit 139)", "riskloco bench update --threads 1000000", 2, ["--threads must be an integer in [1, ", "1000000"]),
+    ("values", "bench update: zero threads", "riskloco bench update --threads 0", 2, ["--threads", "got 0"]),
+    ("values", "bench bandit: 10^8 worlds (killed for memory after 44 s)", "riskloco bench bandit --worlds 100000000", 2, ["--worlds", "100000000"]),
+    ("values", "bench bandit: sizes whose arrays do not fit in memory", "riskloco bench bandit --worlds 5000000 --timing-reps 100000", 2, ["--trials, --horizons, --worlds, --timing-reps", "GiB of arrays", "of this machine's"]),
+    ("values", "bench bandit: one trial (named an internal check)", "riskloco bench bandit --trials 1", 2, ["--trials", "[2, 1000000]", "got 1"]),
+    ("values", "bench estimator: zero seconds (ZeroDivisionError)", "riskloco bench estimator --seconds 0", 2, ["--seconds", "(0, 86400]", "got 0"]),
+    ("values", "bench env: zero seconds", "riskloco bench env --seconds 0", 2, ["--seconds", "got 0"]),
+    ("values", "bench deploy: negative seconds", "riskloco bench deploy --seconds -1", 2, ["--seconds", "-1"]),
+    ("values", "bench walk: zero minutes", "riskloco bench walk --max-minutes 0", 2, ["--max-minutes", "got 0"]),
+    ("values", "bench peer: 10^5 threads", "riskloco bench peer --peer-threads 100000", 2, ["--peer-threads", "100000"]),
+    ("values", "bench profile: zero update threads", "riskloco bench profile --before-update-threads 0", 2, ["--before-update-threads", "got 0"]),
+    ("values", "bench sim: zero worlds", "riskloco bench sim --sizes 0", 2, ["--sizes", "0"]),
+    ("values", "bench floor: a share above 1", "riskloco bench floor --target-share 2", 2, ["--target-share", "(0, 1]"]),
     ("values", "unknown command", "riskloco trian", 2, ["trian", "train"]),
     # -- files -------------------------------------------------------------------------------------
     ("files", "empty checkpoint", "riskloco evaluate EMPTY", 2, ["EMPTY", "empty (0 bytes)"]),
@@ -133,10 +147,39 @@ CASES: list[tuple[str, str, str, int, list[str]]] = [
     ("files", "normaliser of the wrong size", "riskloco export BADNORM", 2, ["BADNORM", "obs_normalizer", "the env's observations have 4"]),
     ("files", "negative iteration", "riskloco train --resume NEGITER --steps 100000", 2, ["NEGITER", "'iteration' is -5"]),
     ("files", "replay: missing CSV", "riskloco replay MISSING", 2, ["MISSING", "not found"]),
-    ("files", "replay: CSV without the columns", "riskloco replay CSV", 2, ["CSV", "'policy' and 'return'"]),
+    ("files", "replay: CSV without the columns", "riskloco replay CSV", 2, ["CSV", "needs the column(s) 'policy', 'return'", "missing 'policy', 'return'"]),
     ("files", "study: bad checkpoint", "riskloco study robustness --checkpoints RANDOM", 2, ["RANDOM", "corrupt"]),
     ("files", "demo: bad checkpoint", "riskloco demo --checkpoints EMPTY", 2, ["EMPTY", "empty"]),
     ("files", "reproduce: family folder missing", "riskloco reproduce --family MISSING", 2, ["MISSING", "folder of checkpoints"]),
+    ("files", "checkpoint is a FIFO (evaluate called it 'not found')", "riskloco evaluate PIPE", 2, ["checkpoint PIPE", "is a FIFO (named pipe), not a regular file"]),
+    ("files", "checkpoint is a FIFO", "riskloco select PIPE", 2, ["checkpoint PIPE", "is a FIFO (named pipe)"]),
+    ("files", "checkpoint is a FIFO", "riskloco export PIPE", 2, ["checkpoint PIPE", "is a FIFO (named pipe)"]),
+    ("files", "checkpoint is a FIFO", "riskloco train --resume PIPE", 2, ["--resume PIPE", "is a FIFO (named pipe)"]),
+    ("files", "CSV is a FIFO", "riskloco replay PIPE", 2, ["PIPE: is a FIFO (named pipe)"]),
+    ("files", "checkpoint is a character device (evaluate called /dev/null 'not found')", "riskloco evaluate /dev/null", 2, ["checkpoint /dev/null", "is a character device, not a regular file"]),
+    ("files", "checkpoint is a character device", "riskloco select /dev/null", 2, ["checkpoint /dev/null", "is a character device"]),
+    ("files", "checkpoint is a character device", "riskloco train --resume /dev/null", 2, ["--resume /dev/null", "is a character device"]),
+    ("files", "checkpoint is a dangling link", "riskloco evaluate DANGLING", 2, ["DANGLING", "is a dangling symbolic link"]),
+    ("files", "checkpoint is a dangling link", "riskloco export DANGLING", 2, ["DANGLING", "is a dangling symbolic link"]),
+    ("files", "checkpoint under a regular file", "riskloco evaluate FILE/x.pt", 2, ["FILE", "is a regular file, so nothing can be under it"]),
+    ("files", "a checkpoint flag names the flag", "riskloco demo --checkpoints PIPE", 2, ["--checkpoints PIPE", "is a FIFO (named pipe)"]),
+    ("files", "a checkpoint flag names the flag", "riskloco study robustness --checkpoints DANGLING", 2, ["--checkpoints DANGLING", "dangling symbolic link"]),
+    ("files", "a checkpoint flag names the flag", "riskloco scenarios --effect PIPE", 2, ["--effect PIPE", "is a FIFO (named pipe)"]),
+    ("files", "a policy flag names the flag", "riskloco bench contacts --policy DIR", 2, ["--policy DIR", "is a folder"]),
+    ("files", "the same checkpoint twice (counted 128 episodes for 64)", "riskloco evaluate GO2 GO2", 2, ["GO2 is the same checkpoint as GO2", "counted twice", "give each checkpoint once"]),
+    ("files", "the same checkpoint through a link", "riskloco evaluate GO2 GO2LINK", 2, ["GO2LINK is the same checkpoint as GO2", "sha256"]),
+    ("files", "the same checkpoint as a byte-identical copy", "riskloco evaluate GO2 GO2COPY", 2, ["GO2COPY is the same checkpoint as GO2"]),
+    ("files", "the same checkpoint as two arms", "riskloco select GO2COPY GO2", 2, ["GO2 is the same checkpoint as GO2COPY"]),
+    ("files", "a deploy policy that is a folder", "riskloco deploy DIR --interface lo", 2, ["policy DIR", "is a folder"]),
+    # -- data ----------------------------------------------------------------------------------------
+    ("data", "corrupt .csv.gz (exit 1, 'Error -3 while decompressing', no file named)", "riskloco replay GZBAD", 2, ["GZBAD: is a corrupt gzip file"]),
+    ("data", "truncated .csv.gz", "riskloco replay GZTRUNC", 2, ["GZTRUNC: is a truncated gzip file"]),
+    ("data", "bytes that are no text", "riskloco replay BINCSV", 2, ["BINCSV: is not a text", "is not UTF-8"]),
+    ("data", "a cell that is no number (no file, row or column named)", "riskloco replay CSVABC", 2, ["CSVABC: row 3 (line 4), column 'return'", "'abc' is not a number"]),
+    ("data", "an empty cell", "riskloco replay CSVBLANK", 2, ["CSVBLANK", "row 2 (line 3), column 'return'", "'' is not a number"]),
+    ("data", "a return of 1e308 (printed inf tables)", "riskloco replay CSVHUGE", 2, ["CSVHUGE", "row 2 (line 3), column 'return'", "'1e308' is outside the column's range", "[-1e+09, 1e+09]"]),
+    ("data", "a return of inf", "riskloco replay CSVINF", 2, ["CSVINF", "row 1 (line 2)", "'inf' is not finite"]),
+    ("data", "a header and no rows", "riskloco replay CSVHEAD", 2, ["CSVHEAD", "has a header but no rows"]),
     # -- outputs -----------------------------------------------------------------------------------
     ("outputs", "output under a regular file (train)", "riskloco train env:tiny --runner.log-dir FILE/runs", 2, ["FILE", "is a regular file"]),
     ("outputs", "output under a regular file (evaluate)", "riskloco evaluate GO2 --out FILE/eval", 2, ["FILE", "is a regular file"]),
@@ -148,6 +191,24 @@ CASES: list[tuple[str, str, str, int, list[str]]] = [
     ("outputs", "export: wrong suffix", "riskloco export GO2 --out policy.txt", 2, ["policy.txt", ".onnx"]),
     ("outputs", "replay: output is the input log", "riskloco replay CSVOK --out CSVOK", 2, ["CSVOK", "is the input file", "overwrite"]),
     ("outputs", "replay: output is the input log through a link", "riskloco replay CSVOK --out CSVLINK", 2, ["CSVLINK", "is the input file"]),
+    ("outputs", "export onto a character device (replaced the node with a file)", "riskloco export TINY --out CHARONNX", 2, ["--out CHARONNX", "is a character device; an output replaces only a regular file"]),
+    ("outputs", "replay onto a character device (replaced the node with a file)", "riskloco replay CSVOK --out CHARCSV", 2, ["--out CHARCSV", "is a character device; an output replaces only a regular file"]),
+    ("outputs", "play onto a FIFO", "riskloco play --out PIPE", 2, ["--out PIPE", "is a FIFO (named pipe); an output replaces only a regular file"]),
+    ("outputs", "an output folder that is a dangling link ('file exists', exit 1)", "riskloco evaluate GO2 --out DANGLING", 2, ["--out DANGLING", "is a dangling symbolic link", "give a folder"]),
+    ("outputs", "an output folder that is a device", "riskloco select GO2 --out /dev/null", 2, ["--out /dev/null", "is a character device; give a folder"]),
+    ("outputs", "an output folder in /proc (exit 1)", "riskloco evaluate GO2 --out /proc/riskloco", 2, ["--out /proc/riskloco", "/proc cannot hold new files"]),
+    ("outputs", "an output folder in /sys (exit 1)", "riskloco sweep --root /sys/riskloco --steps 1000", 2, ["--root /sys/riskloco", "/sys is not writable"]),
+    ("outputs", "an output folder in /proc (train)", "riskloco train env:tiny --runner.log-dir /proc/runs", 2, ["--runner.log-dir /proc/runs", "/proc cannot hold new files"]),
+    ("outputs", "an immutable output folder", "riskloco evaluate GO2 --out IMMUTABLE", 2, ["--out IMMUTABLE", "not writable (permission denied)"]),
+    ("outputs", "a resume into an immutable checkpoints/ (noticed after training)", "riskloco train --resume IMMCKPT --steps 100000", 2, ["--runner.log-dir", "checkpoints", "not writable (permission denied)"]),
+    ("outputs", "an empty output folder (wrote into the working directory)", "riskloco evaluate GO2 --out ''", 2, ["--out must be a path to an output folder", "got ''"]),
+    ("outputs", "an empty run folder parent", "riskloco train env:tiny --runner.log-dir ''", 2, ["--runner.log-dir must be a path to an output folder", "got ''"]),
+    ("outputs", "study risk: --records a regular file (noticed after the first run trained)", "riskloco study risk --records FILE", 2, ["--records FILE", "is a regular file; give a folder"]),
+    ("outputs", "study training: --runs under a file", "riskloco study training --runs FILE/x", 2, ["--runs FILE/x", "is a regular file, so nothing can be under it"]),
+    ("outputs", "deploy: --log under a file (noticed after work)", "riskloco deploy GO2 --interface lo --log FILE/x.jsonl", 2, ["--log FILE/x.jsonl", "is a regular file, so nothing can be under it"]),
+    ("outputs", "sim-bridge: --record under a file (noticed at exit)", "riskloco sim-bridge --record FILE/x.npz", 2, ["--record FILE/x.npz", "is a regular file, so nothing can be under it"]),
+    ("outputs", "sim-bridge: --record of the wrong kind", "riskloco sim-bridge --record x.txt", 2, ["--record x.txt", "must end in .npz"]),
+    ("outputs", "bench walk: --out a regular file", "riskloco bench walk --out FILE", 2, ["--out FILE", "is a regular file; give a folder"]),
     # -- concurrency -------------------------------------------------------------------------------
     ("concurrency", "a training writes the run folder", "riskloco train env:tiny --runner.log-dir HELDRUNS --runner.run-name x", 2, ["HELDRUNS/x", "in use by another training (pid", "--runner.run-name"]),
     ("concurrency", "an evaluate writes --out", "riskloco evaluate GO2 --protocol smoke --out HELD", 2, ["HELD", "in use by another riskloco evaluate (pid"]),
@@ -166,6 +227,12 @@ CASES: list[tuple[str, str, str, int, list[str]]] = [
     ("resume", "a branch into a folder that holds a run", "riskloco train --resume TINYOLD --steps 100000 --runner.run-name k", 2, ["branch needs a new folder", "metrics.csv with 11 rows"]),
     ("resume", "a new run into a run folder that holds a checkpoint", "riskloco train env:tiny --runner.log-dir TINYRUNS --runner.run-name t", 2, ["already holds a run", "--resume"]),
     ("resume", "a new run into a folder with logs but no checkpoint (took it over)", "riskloco train env:tiny --runner.log-dir TINYRUNS --runner.run-name k", 2, ["TINYRUNS/k", "saved no checkpoint", "metrics.csv with 11 rows"]),
+    ("resume", "a checkpoint without 'optimizer' (KeyError: 'optimizer')", "riskloco train --resume NOOPT --steps 100000", 2, ["checkpoint NOOPT cannot be resumed", "'optimizer' is missing"]),
+    ("resume", "an optimiser state of the wrong type (AttributeError)", "riskloco train --resume BADOPT --steps 100000", 2, ["checkpoint BADOPT cannot be resumed", "'optimizer' should be a dict with 'state'"]),
+    ("resume", "RNG states of the wrong type", "riskloco train --resume BADRNG --steps 100000", 2, ["checkpoint BADRNG cannot be resumed", "'rng'['torch'] should be a Tensor"]),
+    ("resume", "every damaged part named at once", "riskloco train --resume BADPARTS --steps 100000", 2, ["checkpoint BADPARTS cannot be resumed", "'optimizer' is missing", "'learning_rate' should be a finite number > 0", "'algo_state' should be a dict"]),
+    ("resume", "an optimiser of other parameter groups (torch's message, no file)", "riskloco train --resume BADGROUPS --steps 100000", 2, ["checkpoint BADGROUPS", "'optimizer' does not fit the network", "2 parameter group(s)"]),
+    ("resume", "optimiser moments of another shape", "riskloco train --resume BADMOMENTS --steps 100000", 2, ["checkpoint BADMOMENTS", "'optimizer' state 'exp_avg'", "has shape (3,)"]),
     # -- environment -------------------------------------------------------------------------------
     ("environment", "a file-size limit while exporting (a truncated .onnx replaced a good one)", "ulimit -f 16; riskloco export GO2 --out ONNX", 1, ["ONNX", "file too large", "the previous policy.onnx is unchanged"]),
     ("environment", "stdout closed (a pipe into `head`)", "riskloco scenarios >CLOSED", 1, ["broken pipe"]),
@@ -203,6 +270,28 @@ NAMES = {
     "HELD": "a folder whose lock another process holds (an evaluation, a sweep)",
     "ONNX": "a good `.onnx` file (exported from `TINY`), which must stay as it is",
     "CLOSED": "standard output is a pipe whose reader has gone",
+    "PIPE": "a FIFO (named pipe) named `fifo.pt`",
+    "DANGLING": "a symbolic link to a file that does not exist",
+    "CHARONNX": "a character device node named `dev.onnx` (`/dev/null`'s numbers; a link to `/dev/null` where the test cannot make nodes), which must stay a device",
+    "CHARCSV": "the same, named `dev.csv`",
+    "GO2LINK": "a symbolic link to `GO2`",
+    "GO2COPY": "a byte-identical copy of `GO2`",
+    "GZBAD": "a `.csv.gz` whose bytes after the gzip header are random",
+    "GZTRUNC": "the first half of a gzipped `CSVOK`",
+    "BINCSV": "a `.csv` of random bytes",
+    "CSVABC": "`CSVOK`'s first rows with the third return `abc`",
+    "CSVBLANK": "a CSV whose second return is empty",
+    "CSVHUGE": "a CSV whose second return is `1e308`",
+    "CSVINF": "a CSV whose first return is `inf`",
+    "CSVHEAD": "a CSV with the header `policy,return` and no rows",
+    "IMMUTABLE": "a folder made immutable (`chattr +i`; the rows that need it are skipped where the test cannot)",
+    "IMMCKPT": "`TINYOLD` in a copy of `TINY`'s run cut back to its first checkpoint, whose `checkpoints/` folder is immutable",
+    "NOOPT": "`TINY` without its `optimizer`",
+    "BADOPT": "`TINY` whose `optimizer` is a list",
+    "BADRNG": "`TINY` whose `rng['torch']` is a number",
+    "BADPARTS": "`TINY` without `optimizer`, with `learning_rate` -1 and `algo_state` a string",
+    "BADGROUPS": "`TINY` whose optimiser state has its parameter group twice",
+    "BADMOMENTS": "`TINY` whose optimiser moments of the first parameter have shape (3,)",
 }
 # fmt: on
 
@@ -379,6 +468,7 @@ def files(tmp_path_factory) -> dict[str, str]:
     )
     (d / "link.csv").symlink_to(d / "log.csv")
     export_onnx(tiny, d / "policy.onnx", verbose=False)
+    extra = _special_files(d, ck, go2, tiny, runs)
     held = {
         "HELD": d / "held",
         "HELDRUNS": d / "heldruns",
@@ -421,17 +511,106 @@ def files(tmp_path_factory) -> dict[str, str]:
         "CSVLINK": str(d / "link.csv"),
         "ONNX": str(d / "policy.onnx"),
         **{k: str(v) for k, v in held.items()},
+        **extra,
     }
     holder.kill()
     holder.wait()
+    for folder in (d / "immutable", d / "immruns" / "t" / "checkpoints"):
+        subprocess.run(["chattr", "-i", str(folder)], capture_output=True)
 
 
-def _tree(root: Path) -> dict[str, tuple[float, bytes]]:
-    return {
-        str(p.relative_to(root)): (p.stat().st_mtime, p.read_bytes())
-        for p in root.rglob("*")
-        if p.is_file() and not p.is_symlink()
-    }
+def _special_files(d: Path, ck: dict, go2: str, tiny: Path, runs: Path) -> dict[str, str]:
+    """The fixture's FIFOs, devices, links, damaged data files and checkpoints (see NAMES)."""
+    import gzip
+    import shutil
+    import stat
+
+    out: dict[str, str] = {}
+    os.mkfifo(d / "fifo.pt")
+    (d / "dangling.pt").symlink_to(d / "gone.pt")
+    for key, name in (("CHARONNX", "dev.onnx"), ("CHARCSV", "dev.csv")):
+        try:
+            os.mknod(d / name, stat.S_IFCHR | 0o666, os.makedev(1, 3))
+        except (PermissionError, OSError):
+            (d / name).symlink_to("/dev/null")
+        out[key] = str(d / name)
+    (d / "go2link.pt").symlink_to(go2)
+    shutil.copyfile(go2, d / "go2copy.pt")
+    (d / "gzbad.csv.gz").write_bytes(b"\x1f\x8b\x08\x00\x00\x00\x00\x00" + os.urandom(256))
+    good = gzip.compress((d / "log.csv").read_bytes())
+    (d / "gztrunc.csv.gz").write_bytes(good[: len(good) // 2])
+    (d / "bin.csv").write_bytes(bytes(range(128, 256)) * 8)
+    (d / "abc.csv").write_text("policy,return\na,1\nb,2\na,abc\nb,3\n")
+    (d / "blank.csv").write_text("policy,return\na,1\nb,\n")
+    (d / "huge.csv").write_text("policy,return\na,1\nb,1e308\n")
+    (d / "inf.csv").write_text("policy,return\na,inf\nb,1\n")
+    (d / "head.csv").write_text("policy,return\n")
+    imm = d / "immutable"
+    imm.mkdir()
+    # a copy of TINY's run at its first checkpoint, its checkpoints/ immutable
+    run = d / "immruns" / "t"
+    (run / "checkpoints").mkdir(parents=True)
+    shutil.copyfile(runs / "t" / "config.json", run / "config.json")
+    shutil.copyfile(runs / "t" / "checkpoints" / "ckpt_000001.pt", run / "checkpoints" / "last.pt")
+    immutable = all(
+        subprocess.run(["chattr", "+i", str(f)], capture_output=True).returncode == 0
+        for f in (imm, run / "checkpoints")
+    )
+    out["IMMUTABLE"] = str(imm) if immutable else ""
+    out["IMMCKPT"] = str(run / "checkpoints" / "last.pt") if immutable else ""
+
+    def variant(name: str, drop: tuple[str, ...] = (), **change) -> str:
+        c = {k: v for k, v in {**ck, **change}.items() if k not in drop}
+        torch.save(c, d / name)
+        return str(d / name)
+
+    opt = ck["optimizer"]
+    first = opt["param_groups"][0]["params"][0]
+    moments = {**opt["state"][first], "exp_avg": torch.zeros(3), "exp_avg_sq": torch.zeros(3)}
+    out.update(
+        PIPE=str(d / "fifo.pt"),
+        DANGLING=str(d / "dangling.pt"),
+        GO2LINK=str(d / "go2link.pt"),
+        GO2COPY=str(d / "go2copy.pt"),
+        GZBAD=str(d / "gzbad.csv.gz"),
+        GZTRUNC=str(d / "gztrunc.csv.gz"),
+        BINCSV=str(d / "bin.csv"),
+        CSVABC=str(d / "abc.csv"),
+        CSVBLANK=str(d / "blank.csv"),
+        CSVHUGE=str(d / "huge.csv"),
+        CSVINF=str(d / "inf.csv"),
+        CSVHEAD=str(d / "head.csv"),
+        NOOPT=variant("noopt.pt", drop=("optimizer",)),
+        BADOPT=variant("badopt.pt", optimizer=[1, 2]),
+        BADRNG=variant("badrng.pt", rng={**ck["rng"], "torch": 5}),
+        BADPARTS=variant("badparts.pt", drop=("optimizer",), learning_rate=-1.0, algo_state="cvar"),
+        BADGROUPS=variant(
+            "badgroups.pt",
+            optimizer={**opt, "param_groups": opt["param_groups"] + opt["param_groups"]},
+        ),
+        BADMOMENTS=variant(
+            "badmoments.pt", optimizer={**opt, "state": {**opt["state"], first: moments}}
+        ),
+    )
+    return out
+
+
+def _tree(root: Path) -> dict[str, tuple]:
+    """Every entry under ``root``: a regular file's mtime and bytes, a link's target, and the
+    kind of anything else (a FIFO or a device must stay one)."""
+    import stat
+
+    out: dict[str, tuple] = {}
+    for p in root.rglob("*"):
+        st = os.lstat(p)
+        key = str(p.relative_to(root))
+        if stat.S_ISLNK(st.st_mode):
+            out[key] = ("link", os.readlink(p))
+        elif stat.S_ISREG(st.st_mode):
+            out[key] = (st.st_mtime, p.read_bytes())
+        elif not stat.S_ISDIR(st.st_mode):
+            out[key] = ("kind", stat.S_IFMT(st.st_mode), st.st_rdev)
+    return out
 
 
 def test_the_table_is_complete_and_the_doc_is_generated_from_it():
@@ -487,6 +666,8 @@ def test_bad_input(num, cls, case, cmd, code, frags, files, tmp_path, monkeypatc
     monkeypatch.delenv("RISKLOCO_DEBUG", raising=False)
     if debug:
         monkeypatch.setenv("RISKLOCO_DEBUG", "1")
+    if any(files.get(n) == "" for n in pattern.findall(rest)):
+        pytest.skip("needs an immutable folder (chattr +i as root)")
     fixture_root = Path(files["root"])
     before = _tree(fixture_root)
     if fsize or closed:

@@ -73,7 +73,7 @@ def test_path_checks_name_the_path(tmp_path):
     f.write_text("x")
     with pytest.raises(rio.PathError, match="is a regular file"):
         rio.check_output_dir(f / "sub")
-    with pytest.raises(rio.PathError, match="is a file; give a folder"):
+    with pytest.raises(rio.PathError, match="is a regular file; give a folder"):
         rio.check_output_dir(f)
     with pytest.raises(rio.PathError, match="is a folder"):
         rio.check_output_file(tmp_path)

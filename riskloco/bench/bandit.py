@@ -34,7 +34,10 @@ import numpy as np
 import tyro
 
 import riskloco.bandit as rb
+from riskloco.bench.limits import check_memory
+from riskloco.domains import SEED, Each, Int, Maybe
 from riskloco.io import atomic_write_text
+from riskloco.paths import InputFile
 
 START, END = "<!-- bench:start -->", "<!-- bench:end -->"
 
@@ -46,21 +49,32 @@ __all__ = ["BanditBenchConfig", "bench_bandit"]
 class BanditBenchConfig:
     """Sizes of the bandit benchmark."""
 
-    trials: int = 200
+    trials: Annotated[int, Int(2, 10**6)] = 200
     """independent trials per problem"""
-    horizons: tuple[int, ...] = (500, 2000)
+    horizons: Annotated[tuple[int, ...], Each(Int(10, 10**7))] = (500, 2000)
     """pulls (blocks); 500 blocks of T = 10 steps = the paper's 5000 control steps"""
-    worlds: int = 1000
+    worlds: Annotated[int, Int(1, 10**7)] = 1000
     """M for the batched decision-cost measurement"""
-    history: int = 500
+    history: Annotated[int, Int(0, 10**7)] = 500
     """pulls made before the decision cost is timed"""
-    timing_reps: int = 300
+    timing_reps: Annotated[int, Int(1, 10**6)] = 300
     """timed select+update calls"""
-    seed: int = 0
+    seed: Annotated[int, SEED] = 0
     """seed of the synthetic returns."""
-    write_docs: str | None = None
+    write_docs: Annotated[str | None, Maybe(InputFile(suffixes=(".md",)))] = None
     """a Markdown file (docs/bandits.md in a source checkout) whose table between the bench
     markers is replaced by the new one."""
+
+    def cross_checks(self, flag) -> None:
+        """The arrays fit in memory: the regret runs hold (trials x horizon) returns and
+        choices per bandit, the decision cost (timing_reps x worlds) returns and a window of
+        up to 1000 pulls per world."""
+        regret = 8.0 * self.trials * max(self.horizons, default=0) * 8
+        cost = 8.0 * self.worlds * (self.timing_reps + 1000 + 4 * len(MEANS))
+        check_memory(
+            f"{flag('trials')}, {flag('horizons')}, {flag('worlds')}, {flag('timing_reps')}",
+            regret + cost,
+        )
 
 
 CONFIGS: list[tuple[str, str, dict]] = [

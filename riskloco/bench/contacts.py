@@ -21,9 +21,13 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass, replace
+from typing import Annotated
 
 import numpy as np
 import torch
+
+from riskloco.bench.limits import Count, Policy, Seed, Worlds
+from riskloco.domains import Each, Int, Real
 
 __all__ = ["ContactRow", "contact_benchmark", "run_contacts", "wilson"]
 
@@ -172,12 +176,12 @@ def _print_row(r: ContactRow) -> None:
 
 
 def run_contacts(
-    policy: str | None = None,
-    iterations: tuple[int, ...] = (2, 3, 4),
-    num_envs: int = 64,
-    num_steps: int = 1000,
-    friction: float = 0.4,
-    seed: int = 0,
+    policy: Policy = None,
+    iterations: Annotated[tuple[int, ...], Each(Int(1, 1000))] = (2, 3, 4),
+    num_envs: Worlds = 64,
+    num_steps: Count = 1000,
+    friction: Annotated[float, Real(0.0, 10.0)] = 0.4,
+    seed: Seed = 0,
 ) -> list[ContactRow]:
     """``riskloco bench contacts``: fast (each of ``iterations``) vs accurate contacts under
     ``policy`` (default: the shipped PPO) at a fixed ``friction`` and in the Friction

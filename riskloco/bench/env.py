@@ -21,6 +21,7 @@ from typing import Literal
 
 import torch
 
+from riskloco.bench.limits import Seconds, WorldSizes
 from riskloco.envs.config import VelocityEnvConfig
 from riskloco.envs.velocity import VelocityEnv
 from riskloco.sim import BatchSim
@@ -29,8 +30,8 @@ __all__ = ["bench_env", "env_alone_rate"]
 
 
 def bench_env(
-    sizes: tuple[int, ...] = (256, 1024, 4096),
-    seconds: float = 3.0,
+    sizes: WorldSizes = (256, 1024, 4096),
+    seconds: Seconds = 3.0,
     variant: Literal["fast", "accurate"] = "fast",
 ) -> list[tuple[int, float, float, float, float]]:
     """Env throughput beside the raw physics inside it, on the same trajectories.

@@ -30,9 +30,13 @@ import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Annotated
 
 import torch
+
+from riskloco.bench.limits import Count, Seconds, Worlds
+from riskloco.domains import Maybe, Real
+from riskloco.paths import InputFile
 
 if TYPE_CHECKING:  # pragma: no cover
     from riskloco.rl.config import TrainConfig
@@ -323,12 +327,12 @@ def _peer_share(path: str) -> tuple[float, float, str]:
 
 
 def bench_floor(
-    num_envs: int = 1024,
-    alone_seconds: float = 30.0,
-    repeats: int = 3,
-    peer_json: str | None = None,
-    target_share: float = 0.75,
-    target_ratio: float = 1.5,
+    num_envs: Worlds = 1024,
+    alone_seconds: Seconds = 30.0,
+    repeats: Count = 3,
+    peer_json: Annotated[str | None, Maybe(InputFile(suffixes=(".json",)))] = None,
+    target_share: Annotated[float, Real(0.0, 1.0, lo_open=True)] = 0.75,
+    target_ratio: Annotated[float, Real(0.0, 1e3, lo_open=True)] = 1.5,
 ) -> dict[str, float]:
     """Print the bound on any trainer's throughput for riskloco's default PPO (its nets,
     epochs and minibatches) on this machine, and compare it with the round's targets.

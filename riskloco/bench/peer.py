@@ -24,10 +24,12 @@ import os
 import time
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any
+from typing import Annotated, Any
 
 import torch
 
+from riskloco.bench.limits import AutoThreads, Minutes, OutFolder, Seconds, Seeds, Worlds
+from riskloco.domains import Int, Maybe
 from riskloco.io import atomic_write_json, check_output_dir
 
 __all__ = ["bench_peer", "train_rsl_rl"]
@@ -274,19 +276,19 @@ def _row(r: dict[str, Any]) -> str:
 
 
 def bench_peer(
-    seeds: Sequence[int] = (0,),
-    num_envs: int = 1024,
-    max_minutes: float = 30.0,
-    eval_every: int = 500_000,
-    peer_epochs: int = 5,
-    peer_minibatches: int = 4,
-    peer_threads: int = 0,
-    out: str = "runs/bench_peer",
-    check_worlds: int = 64,
+    seeds: Seeds = (0,),
+    num_envs: Worlds = 1024,
+    max_minutes: Minutes = 30.0,
+    eval_every: Annotated[int, Int(1, 10**13)] = 500_000,
+    peer_epochs: Annotated[int, Int(1, 1000)] = 5,
+    peer_minibatches: Annotated[int, Int(1, 1 << 20)] = 4,
+    peer_threads: AutoThreads = 0,
+    out: OutFolder = "runs/bench_peer",
+    check_worlds: Worlds = 64,
     symmetry: str = "none",
-    epochs: int | None = None,
+    epochs: Annotated[int | None, Maybe(Int(1, 1000))] = None,
     overlap: bool = False,
-    alone_seconds: float = 30.0,
+    alone_seconds: Seconds = 30.0,
 ) -> list[dict[str, Any]]:
     """riskloco's PPO and rsl_rl's PPO on the same Go2 env, back to back, per seed.
 

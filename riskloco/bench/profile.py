@@ -17,9 +17,12 @@ from __future__ import annotations
 
 import time
 from dataclasses import replace
-from typing import Any
+from typing import Annotated, Any
 
 import torch
+
+from riskloco.bench.limits import AutoThreads, Seed, Threads, Worlds
+from riskloco.domains import Int
 
 __all__ = ["bench_profile"]
 
@@ -54,14 +57,14 @@ def _split(h: dict[str, float]) -> dict[str, float]:
 
 
 def bench_profile(
-    num_envs: int = 1024,
-    iterations: int = 12,
-    block: int = 3,
+    num_envs: Worlds = 1024,
+    iterations: Annotated[int, Int(1, 10**5)] = 12,
+    block: Annotated[int, Int(1, 10**5)] = 3,
     algo: str = "ppo",
-    before_epochs: int = 5,
-    before_update_threads: int = 1,
-    seed: int = 0,
-    before_rollout_threads: int = 1,
+    before_epochs: Annotated[int, Int(1, 1000)] = 5,
+    before_update_threads: Threads = 1,
+    seed: Seed = 0,
+    before_rollout_threads: AutoThreads = 1,
 ) -> dict[str, dict[str, float]]:
     """Seconds per training iteration, part by part, before and after.
 

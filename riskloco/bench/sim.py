@@ -23,6 +23,7 @@ import numpy as np
 import torch
 from mujoco import rollout
 
+from riskloco.bench.limits import Count, WorldSizes
 from riskloco.robots import go2
 from riskloco.sim import BatchSim, SimConfig
 
@@ -100,8 +101,8 @@ def model_copy_memory(variant: str, n: int) -> tuple[float, float, float]:
 
 
 def bench_sim(
-    steps: int = 40,
-    sizes: tuple[int, ...] = (256, 1024, 4096),
+    steps: Count = 40,
+    sizes: WorldSizes = (256, 1024, 4096),
     variants: tuple[Literal["fast", "accurate"], ...] = ("fast", "accurate"),
     quick: bool = False,
 ) -> None:

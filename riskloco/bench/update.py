@@ -9,10 +9,10 @@ hurts every point alike) and the implied update cost per 1k env steps.
 from __future__ import annotations
 
 import time
-from collections.abc import Sequence
 
 import torch
 
+from riskloco.bench.limits import Count, Epochs, Hidden, Threads, WorldSizes
 from riskloco.rl.algorithms import make_algorithm
 from riskloco.rl.config import ALGORITHMS, PolicyConfig, PPOConfig, TinyEnvConfig, TrainConfig
 from riskloco.rl.networks import ActorCritic, gaussian_log_prob
@@ -75,12 +75,12 @@ def _compiled(grid, algo: str) -> tuple[list, list[float]]:
 
 
 def bench_update(
-    threads: int = 1,
-    repeats: int = 3,
+    threads: Threads = 1,
+    repeats: Count = 3,
     algo: str = "ppo",
-    sizes: Sequence[int] = (1024, 2048),
-    hidden: Sequence[int] = (128, 256),
-    epochs: Sequence[int] = (5, 3),
+    sizes: WorldSizes = (1024, 2048),
+    hidden: Hidden = (128, 256),
+    epochs: Epochs = (5, 3),
     compile: bool = False,
 ) -> list[tuple[tuple[int, ...], int, int, float]]:
     """Seconds per PPO update on synthetic Go2-sized rollouts (T = 24, obs 48, actions 12).

@@ -15,11 +15,13 @@ import typing
 from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Any
+from typing import Annotated, Any
 
 import torch
 
+from riskloco.bench.limits import Minutes, OutFolder, Seconds, Seed, Worlds
 from riskloco.doctor import versions
+from riskloco.domains import Int, Maybe
 from riskloco.io import atomic_write_json, check_output_dir
 from riskloco.rl.checkpoint import load_policy
 from riskloco.rl.config import (
@@ -29,6 +31,7 @@ from riskloco.rl.config import (
     TrainConfig,
     policy_alpha,
 )
+from riskloco.rl.risk import ALPHA
 from riskloco.rl.runner import Runner, make_train_env, rollout_threads_label, threads_label
 from riskloco.studies.core.walk import walk_metrics
 from riskloco.sweep import Trial
@@ -38,16 +41,16 @@ __all__ = ["time_to_walk", "bench_walk", "trainer_config", "update_threads_label
 
 def bench_walk(
     algos: Sequence[str] = ("ppo", "cvar-ppo"),
-    alpha: float = 0.25,
-    num_envs: int = 1024,
-    max_minutes: float = 30.0,
-    eval_every: int = 500_000,
-    seed: int = 0,
-    out: str = "runs/time_to_walk",
-    check_worlds: int = 64,
-    check_seconds: float = 20.0,
+    alpha: Annotated[float, ALPHA] = 0.25,
+    num_envs: Worlds = 1024,
+    max_minutes: Minutes = 30.0,
+    eval_every: Annotated[int, Int(1, 10**13)] = 500_000,
+    seed: Seed = 0,
+    out: OutFolder = "runs/time_to_walk",
+    check_worlds: Worlds = 64,
+    check_seconds: Seconds = 20.0,
     symmetry: str = "none",
-    epochs: int | None = None,
+    epochs: Annotated[int | None, Maybe(Int(1, 1000))] = None,
     overlap: bool = False,
 ) -> list[dict]:
     """Wall time and env steps until a policy trained from scratch on flat ground walks.

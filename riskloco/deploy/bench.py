@@ -20,9 +20,12 @@ import json
 import sys
 import tempfile
 from pathlib import Path
-from typing import Literal
+from typing import Annotated, Literal
 
 import numpy as np
+
+from riskloco.bench.limits import PolicyFile, Seconds
+from riskloco.domains import Int
 
 __all__ = ["run", "bench_deploy", "main"]
 
@@ -90,9 +93,9 @@ def run(
 
 
 def bench_deploy(
-    seconds: float = 10.0,
-    policy: str | None = None,
-    rt_priority: int = 0,
+    seconds: Seconds = 10.0,
+    policy: PolicyFile = None,
+    rt_priority: Annotated[int, Int(0, 99)] = 0,
     velocity_source: Literal["estimator", "sport", "auto"] = "estimator",
 ) -> None:
     """The deploy loop over DDS against the sim bridge on lo: latency (state in to command

@@ -6,9 +6,15 @@ from __future__ import annotations
 import json
 import logging
 import sys
-from typing import TYPE_CHECKING, Literal
+from typing import TYPE_CHECKING, Annotated, Literal
 
 import tyro
+
+from riskloco.domains import Each, Maybe
+from riskloco.paths import InputFile, OutputFile
+
+#: the path flags of deploy and sim-bridge (riskloco.paths): checked before anything starts
+_POLICY = InputFile(suffixes=(".pt", ".onnx"), what="policy")
 
 if TYPE_CHECKING:
     from riskloco.deploy.runner import DeployConfig
@@ -26,9 +32,9 @@ def _logging() -> None:
 
 
 def deploy(
-    policy: tyro.conf.Positional[str | None] = None,
+    policy: Annotated[tyro.conf.Positional[str | None], Maybe(_POLICY)] = None,
     interface: str | None = None,
-    family: tuple[str, ...] = (),
+    family: Annotated[tuple[str, ...], Each(_POLICY, min_len=0)] = (),
     select: Literal["eb-ucb", "ucb1", "thompson", "sw-eb-ucb", "cvar-ucb"] | None = None,
     block_steps: int = 250,
     domain_id: int = 0,
@@ -47,8 +53,8 @@ def deploy(
     sport_velocity_frame: Literal["world", "body"] = "world",
     velocity_source: Literal["estimator", "sport", "auto"] = "estimator",
     contact_force: float = 20.0,
-    log: str | None = None,
-    record: str | None = None,
+    log: Annotated[str | None, Maybe(OutputFile())] = None,
+    record: Annotated[str | None, Maybe(OutputFile(suffixes=(".npz",)))] = None,
     connect_timeout: float = 10.0,
     rt_priority: int = 0,
     release_sport_mode: bool = False,
@@ -68,7 +74,8 @@ def deploy(
 
     Exit status: 0 after --duration, the remote's B, a stop key, an abort before the ramp or
     a dry run; 1 after a refused check (nothing sent), a watchdog, a tilt or an error (in
-    damping); 130 after a signal (in damping); 2 for bad input.
+    damping); 128 + the signal's number after a signal (in damping: 130 SIGINT, 143 SIGTERM); 2
+    for bad input.
 
     Args:
         policy: a checkpoint (.pt) or an exported policy (.onnx).
@@ -118,6 +125,8 @@ def deploy(
     from riskloco.deploy.runner import DeployConfig
 
     paths = _policy_paths(policy, interface, family, select)
+    if log is None:  # the default event log, checked like a given one
+        OutputFile().check_path("--log", "results/deploy/events.jsonl")
     safety = _safety_config(ramp_s, watchdog_ms, max_tilt_deg, damping_kd)
     cfg = DeployConfig(
         interface=interface,
@@ -214,7 +223,7 @@ def sim_bridge(
     rate_hz: float = 200.0,
     state_hz: float = 500.0,
     duration: float | None = None,
-    record: str | None = None,
+    record: Annotated[str | None, Maybe(OutputFile(suffixes=(".npz",)))] = None,
     start: Literal["lying", "stand"] = "lying",
     sport_mode: str = "",
     sport_velocity_frame: Literal["world", "body"] = "world",

@@ -26,16 +26,18 @@ import sys
 import time
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
-from typing import Any
+from typing import Annotated, Any
 
 import numpy as np
 
+from riskloco.bench.limits import PolicyFile, Seconds
 from riskloco.deploy.estimator import (
     EstimatorConfig,
     Go2LegKinematics,
     VelocityEstimator,
     quat_to_matrix,
 )
+from riskloco.domains import Real
 
 __all__ = ["SensorNoise", "HARSH", "simulate", "variants", "sweep", "bench_estimator", "main"]
 
@@ -248,7 +250,10 @@ def sweep(
 
 
 def bench_estimator(
-    seconds: float = 10.0, vx: float = 0.5, policy: str | None = None, with_sweep: bool = False
+    seconds: Seconds = 10.0,
+    vx: Annotated[float, Real(-1.0, 1.0)] = 0.5,
+    policy: PolicyFile = None,
+    with_sweep: bool = False,
 ) -> dict:
     """The figures of docs/deploy.md's estimator section: every variant's RMS error with the
     policy on the true velocity and on the fused estimate, clean and with

@@ -476,7 +476,8 @@ def _quiet_runtime() -> None:
 
 
 class _Stop(KeyboardInterrupt):
-    """A stop signal (:data:`STOP_SIGNALS`): damping, then the run ends (exit 130)."""
+    """A stop signal (:data:`STOP_SIGNALS`): damping, then the run ends (exit 128 + the
+    signal's number: 130 for SIGINT, 143 for SIGTERM)."""
 
     def __init__(self, name: str):
         super().__init__(name)
@@ -796,7 +797,9 @@ class Deployer:
                 if self.safety.sent_anything
                 else "nothing was sent"
             )
-            raise KeyboardInterrupt(f"{error.name}: {done}")
+            stop = KeyboardInterrupt(f"{error.name}: {done}")
+            stop.signum = int(getattr(signal, error.name, signal.SIGINT))  # type: ignore[attr-defined]
+            raise stop  # the CLI exits 128 + the signal's number
         if error is not None:
             raise error
         return summary

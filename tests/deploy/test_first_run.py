@@ -12,7 +12,8 @@ its own, a third participant on the wire checking every LowCmd_):
   damping) and the remote (START, A, the sticks from LowState_.wireless_remote,
   rt/wirelesscontroller as the fallback, B: damping);
 * every stop signal (SIGHUP, SIGINT, SIGTERM, SIGQUIT) sent to the deploy process: damping on
-  the wire within 100 ms, held in full although the same signal comes again, exit 130; Ctrl-Z
+  the wire within 100 ms, held in full although the same signal comes again, exit 128 + the
+  signal; Ctrl-Z
   (SIGTSTP) ends the run too instead of freezing it.
 """
 
@@ -405,7 +406,7 @@ def test_a_signal_ends_in_damping_held_in_full(
         finally:
             if p.poll() is None:
                 p.kill()
-    assert rc == 130, err[-2000:]
+    assert rc == 128 + int(sig), err[-2000:]  # 130 SIGINT, 143 SIGTERM, 129 SIGHUP, ...
     assert f"interrupted: {name}: damping sent and held 1.0 s" in err
     damp = _held_damping(w, t_sig)
     print(f"{name}: first damping {1e3 * (damp[0] - t_sig):.1f} ms after the signal, held "
@@ -439,7 +440,9 @@ def test_ctrl_z_ends_the_run_instead_of_freezing_it(tmp_path, ppo_onnx, shared_b
     finally:
         if p.poll() is None:
             p.kill()
-    assert rc == 130 and "interrupted: SIGTSTP: nothing was sent" in err, err[-2000:]
+    assert rc == 128 + signal.SIGTSTP and "interrupted: SIGTSTP: nothing was sent" in err, err[
+        -2000:
+    ]
     ev = _events(log)
     intr = next(e for e in ev if e["event"] == "interrupt")
     assert intr["signal"] == "SIGTSTP" and intr["sent"] == "nothing"

@@ -9,6 +9,7 @@ from dataclasses import dataclass
 from typing import Annotated, Literal
 
 from riskloco.domains import SEED, Checked, Each, Int, Maybe, Real, Text
+from riskloco.paths import Checkpoint, OutputDir
 
 __all__ = ["TrainingStudy", "RobustnessStudy", "HardwareStudy", "BanditStudy", "RiskStudy"]
 
@@ -43,9 +44,9 @@ class TrainingStudy(Checked):
     """parallel Go2 worlds per run."""
     workers: Annotated[int, _WORKERS] = 1
     """runs trained in parallel (Ray) when > 1."""
-    out: Annotated[str, _TEXT] = "results/training"
+    out: Annotated[str, OutputDir()] = "results/training"
     """folder for the curves CSV, the figure and training.md."""
-    runs: Annotated[str, _TEXT] = "runs/training_study"
+    runs: Annotated[str, OutputDir()] = "runs/training_study"
     """folder for the training runs (a finished run is skipped when the study is rerun)."""
 
 
@@ -54,7 +55,7 @@ class RobustnessStudy(Checked):
     """The robustness study: a family evaluated in the nominal world and the paper's eight
     perturbed ones; mean and CVaR of return with intervals."""
 
-    checkpoints: Annotated[tuple[str, ...], Each(_TEXT, min_len=0)] = ()
+    checkpoints: Annotated[tuple[str, ...], Each(Checkpoint(), min_len=0)] = ()
     """checkpoints of the family; empty = the shipped family."""
     scenarios: Annotated[str, _TEXT] = "all"
     """'all' (nominal + the paper's eight), 'paper', 'hardware' or a comma list."""
@@ -65,7 +66,7 @@ class RobustnessStudy(Checked):
     """CVaR level of the reported tail, in (0, 1]."""
     variant: Variant = "fast"
     """contact model to evaluate on."""
-    out: Annotated[str, _TEXT] = "results/robustness"
+    out: Annotated[str, OutputDir()] = "results/robustness"
     """output folder."""
 
 
@@ -74,7 +75,7 @@ class HardwareStudy(Checked):
     """The hardware study as sim-to-sim scenes: flat ground, a ramp, grass with hidden cones;
     success, time and falls per policy and scene."""
 
-    checkpoints: Annotated[tuple[str, ...], Each(_TEXT, min_len=0)] = ()
+    checkpoints: Annotated[tuple[str, ...], Each(Checkpoint(), min_len=0)] = ()
     """checkpoints; empty = the shipped family."""
     scenes: Annotated[str, _TEXT] = "flat,ramp,grass"
     """comma-separated scenes."""
@@ -82,7 +83,7 @@ class HardwareStudy(Checked):
     """trials per policy and scene."""
     variant: Variant = "fast"
     """contact model."""
-    out: Annotated[str, _TEXT] = "results/hardware"
+    out: Annotated[str, OutputDir()] = "results/hardware"
     """output folder."""
 
 
@@ -91,7 +92,7 @@ class BanditStudy(Checked):
     """The bandit study: online selection among K policies (Algorithm 2), several trials per
     scene; selection probability over time and regret."""
 
-    checkpoints: Annotated[tuple[str, ...], Each(_TEXT, min_len=0)] = ()
+    checkpoints: Annotated[tuple[str, ...], Each(Checkpoint(), min_len=0)] = ()
     """checkpoints of the arms; empty = the paper's arms of the shipped family (CVaR-PPO at
     alpha 0.05 and 0.25, and PPO)."""
     scenes: Annotated[str, _TEXT] = "flat,ramp,grass"
@@ -114,7 +115,7 @@ class BanditStudy(Checked):
     (s - window, s])."""
     variant: Variant = "fast"
     """contact model."""
-    out: Annotated[str, _TEXT] = "results/bandit"
+    out: Annotated[str, OutputDir()] = "results/bandit"
     """output folder."""
 
 
@@ -123,9 +124,9 @@ class RiskStudy(Checked):
     """The dose-response study: PPO and CVaR-PPO at several alphas, equal
     budgets, the same worlds; does the lower tail order with alpha?"""
 
-    out: Annotated[str, Text()] = "runs/risk_study"
+    out: Annotated[str, OutputDir()] = "runs/risk_study"
     """study folder: runs/<algo>_a<alpha>_s<seed>/ (PPO: runs/ppo_s<seed>/) and the report."""
-    runs: Annotated[str | None, Maybe(Text())] = None
+    runs: Annotated[str | None, Maybe(OutputDir())] = None
     """the folder of the study's runs (none: <out>/runs): another study folder scores the
     same runs, e.g. under a second protocol with --no-train."""
     alphas: Annotated[tuple[float, ...], Each(Real(0.0, 1.0, lo_open=True, hi_open=True))] = (
@@ -173,7 +174,7 @@ class RiskStudy(Checked):
     spawn_steps: Annotated[int, Int(1, 10**6)] = 50
     """control steps after a reset that count as the spawn (50 = 1 s at 50 Hz): a fall within
     them is a spawn fall (the screen's guard)."""
-    records: Annotated[str | None, Maybe(Text())] = None
+    records: Annotated[str | None, Maybe(OutputDir())] = None
     """folder that receives each finished run's small records (config.json, metrics.csv, DONE,
     WARM_START) as <records>/<run>/ as soon as the run is finished, for committing while a long
     study goes on (checkpoints stay out); none: no copies."""

@@ -26,6 +26,7 @@ import time
 import warnings
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -307,6 +308,7 @@ def load_policies(items: Sequence[Any], *, check_go2: bool = True) -> list[tuple
         raise ValueError(
             "no checkpoint given; pass one or more .pt files written by `riskloco train`"
         )
+    _refuse_same_files(items)
     loaded = [load_policy_item(it) for it in items]
     if check_go2 and any(isinstance(getattr(p, "env_spec", None), dict) for p, _ in loaded):
         from riskloco.envs import GO2_ENV_ID
@@ -315,6 +317,28 @@ def load_policies(items: Sequence[Any], *, check_go2: bool = True) -> list[tuple
         for pol, src in loaded:
             check_policy_fits(pol, src, GO2_ENV_ID, n_obs, n_act)
     return loaded
+
+
+def _refuse_same_files(items: Sequence[Any]) -> None:
+    """The same checkpoint given twice (the same path, a link to it or a byte-identical copy:
+    compared by content) would count its episodes twice: refused, naming both."""
+    import hashlib
+
+    seen: dict[str, str] = {}
+    for it in items:
+        if not isinstance(it, str | os.PathLike):
+            continue
+        try:
+            digest = hashlib.sha256(Path(it).read_bytes()).hexdigest()
+        except OSError:
+            continue  # named by the loader, with the reason
+        if digest in seen:
+            raise ValueError(
+                f"checkpoint {it} is the same checkpoint as {seen[digest]} (the same content, "
+                f"sha256 {digest[:12]}): its episodes would be counted twice; give each "
+                "checkpoint once"
+            )
+        seen[digest] = str(it)
 
 
 def checked_family(checkpoints: Sequence[str]) -> list[str]:
@@ -518,6 +542,9 @@ def run_evaluate(
                 _store_part(i, pol, source, o, proto, names, variant, seed, part)
             frames.append(part)
             paths.update(_write_evaluation(frames, o, alphas, proto, variant, seed, len(loaded)))
+        stale = _remove_stale_parts(
+            o, [_part_paths(i, pol, o) for i, (pol, _) in enumerate(loaded)]
+        )
         eps = pd.concat(frames, ignore_index=True)
         summ = pd.read_csv(paths["summary"])
         if progress:
@@ -526,6 +553,11 @@ def run_evaluate(
                 f"wrote {o}/episodes.csv, summary.csv, summary.md "
                 f"(per-policy parts in {o / 'parts'})"
             )
+            if stale:
+                print(
+                    f"removed {len(stale)} part file(s) of an earlier evaluation in {o} that "
+                    "this one replaced (its episodes.csv and summaries are rewritten)"
+                )
         return {"episodes": eps, "summary": summ, "paths": paths}
 
 
@@ -550,6 +582,25 @@ def _evaluate_inputs(
     for scen in names:
         check_scenario(scen)
     return alphas, names
+
+
+def _remove_stale_parts(out: Any, kept: list[tuple[Any, Any]]) -> list[Path]:
+    """Remove the part files in ``<out>/parts`` that are not this evaluation's (an earlier
+    evaluation into the same folder, whose episodes.csv and summaries this one has just
+    replaced): a folder holds one evaluation. Called with the folder's lock held, after the
+    new tables are written. Returns the files removed."""
+    from riskloco.io import is_temporary
+
+    keep = {Path(p).name for pair in kept for p in pair}
+    parts = Path(out) / "parts"
+    gone = []
+    if parts.is_dir():
+        for f in sorted(parts.iterdir()):
+            if f.is_file() and f.suffix in (".csv", ".json") and f.name not in keep:
+                if not is_temporary(f):
+                    f.unlink(missing_ok=True)
+                    gone.append(f)
+    return gone
 
 
 def _part_paths(i: int, pol: Any, out: Any) -> tuple[Any, Any]:
