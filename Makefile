@@ -13,7 +13,7 @@ LOCK    := requirements.lock
 TORCH   ?= torch==2.13.0
 EXTRAS  := dev,ray,peers
 
-.PHONY: demo test test-slow test-latest install-check lint format install render-deps clean bench robot-deps robot-deps-optional lock doctor
+.PHONY: demo test test-slow test-cluster test-latest install-check lint format install render-deps clean bench robot-deps robot-deps-optional lock doctor
 
 $(STAMP): pyproject.toml Makefile $(LOCK)
 	@test -x $(BIN)/python || $(PY) -m venv $(VENV)
@@ -117,6 +117,10 @@ install-check:
 
 test-slow: $(STAMP)
 	$(BIN)/python -m pytest -q -m slow
+
+# A sweep across two Ray nodes started as separate processes, one killed mid-trial (about 2 min)
+test-cluster: $(STAMP)
+	$(BIN)/python -m pytest -q -s -m cluster tests/sweep/test_cluster.py
 
 bench: $(STAMP)
 	$(BIN)/riskloco bench env
