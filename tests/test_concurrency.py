@@ -5,8 +5,10 @@ lost. Two ``evaluate`` into one folder, two sweeps on one root, and a ``train`` 
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
+import signal
 import subprocess
 import sys
 import time
@@ -50,6 +52,17 @@ def _wait_for(path: Path, proc: subprocess.Popen, log: Path, timeout: float = 12
         time.sleep(0.05)
 
 
+@contextlib.contextmanager
+def _paused(proc: subprocess.Popen):
+    """``proc`` stopped (SIGSTOP) for the block, holding what it holds: the second command
+    surely meets the first mid-work, however fast the first is."""
+    proc.send_signal(signal.SIGSTOP)
+    try:
+        yield
+    finally:
+        proc.send_signal(signal.SIGCONT)
+
+
 def test_two_evaluates_into_one_folder(tmp_path):
     """The second, started while the first holds the folder, is refused before it writes;
     the first finishes with every one of its episodes."""
@@ -60,7 +73,8 @@ def test_two_evaluates_into_one_folder(tmp_path):
     first = _spawn(args, tmp_path, tmp_path / "first.log")
     try:
         _wait_for(tmp_path / "ev" / ".lock", first, tmp_path / "first.log")
-        rc, text = _run(args, tmp_path)
+        with _paused(first):
+            rc, text = _run(args, tmp_path)
         assert rc == 2, text
         assert "in use by another riskloco evaluate" in text and f"pid {first.pid}" in text, text
         assert first.wait(timeout=300) == 0, (tmp_path / "first.log").read_text()
@@ -72,15 +86,17 @@ def test_two_evaluates_into_one_folder(tmp_path):
     assert not (tmp_path / "ev" / ".lock").exists()
 
 
+@pytest.mark.slow
 def test_two_sweeps_on_one_root(tmp_path):
     """A second sweep on a root a sweep is running is refused (exit 2, naming --root's holder);
     the first one's trials all finish and are recorded."""
-    args = ["sweep", "--env", "tiny", "--algos", "ppo", "--seeds", "2", "--steps", "3840"]
+    args = ["sweep", "--env", "tiny", "--algos", "ppo", "--seeds", "2", "--steps", "1920"]
     args += ["--num-envs", "8", "--root", "sw"]
     first = _spawn(args, tmp_path, tmp_path / "first.log")
     try:
         _wait_for(tmp_path / "sw" / ".lock", first, tmp_path / "first.log")
-        rc, text = _run(args, tmp_path)
+        with _paused(first):
+            rc, text = _run(args, tmp_path)
         assert rc == 2, text
         assert "in use by another riskloco sweep" in text and "--root" in text, text
         assert first.wait(timeout=300) == 0, (tmp_path / "first.log").read_text()
@@ -111,8 +127,11 @@ def test_train_beside_an_evaluate_of_the_same_run(tmp_path):
         rc, text = _run(["export", str(last), "--out", "p.onnx"], tmp_path)
         assert rc == 0, text
         if proc.poll() is None:  # still training: its folder is its own
-            rc, text = _run([*ev, "--out", "runs/r"], tmp_path)
-            assert rc == 2 and "in use by another training" in text, text
+            with _paused(proc):
+                rc, text = _run([*ev, "--out", "runs/r"], tmp_path)
+                assert rc == 2 and "in use by another training" in text, text
+                rc, text = _run(["train", "--resume", str(last), "--steps", "100000"], tmp_path)
+                assert rc == 2 and "in use by another training" in text, text
         assert proc.wait(timeout=600) == 0, (tmp_path / "train.log").read_text()
     finally:
         if proc.poll() is None:
@@ -120,3 +139,28 @@ def test_train_beside_an_evaluate_of_the_same_run(tmp_path):
     iters = pd.read_csv(tmp_path / "runs" / "r" / "metrics.csv")["iteration"].tolist()
     assert iters == list(range(1, 61))
     assert len(pd.read_csv(tmp_path / "ev" / "episodes.csv")) > 0
+
+
+@pytest.mark.parametrize(
+    "sig, code",
+    [(signal.SIGTERM, 143), pytest.param(signal.SIGINT, 130, marks=pytest.mark.slow)],
+    ids=["SIGTERM", "SIGINT"],
+)
+def test_a_signal_exits_128_plus_its_number(tmp_path, sig, code):
+    """A signal to a training: it saves a checkpoint and exits 128 + the signal's number
+    (SIGTERM 143, SIGINT 130), the status a shell gives a process the signal killed, so
+    scripts tell a stop from a failure (1) and from bad input (2)."""
+    run, log = tmp_path / "runs" / "r", tmp_path / "train.log"
+    args = ["train", "env:tiny", "--env.num-envs", "8", "--ppo.num-steps", "8"]
+    args += ["--steps", "10000000", "--runner.save-interval", "1", "--runner.log-dir"]
+    args += ["runs", "--runner.run-name", "r", "--runner.no-progress", "--runner.no-tensorboard"]
+    proc = _spawn(args, tmp_path, log)
+    try:
+        _wait_for(run / "checkpoints" / "ckpt_000002.pt", proc, log)
+        proc.send_signal(sig)
+        assert proc.wait(timeout=120) == code, log.read_text()
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert "interrupted" in log.read_text()
+    assert (run / "checkpoints" / "last.pt").exists()
