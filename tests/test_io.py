@@ -328,3 +328,38 @@ def test_an_output_that_is_an_input_is_refused(tmp_path):
         with pytest.raises(rio.PathError, match="is the input file"):
             rio.check_not_input(out, [f])
     rio.check_not_input(tmp_path / "other.csv", [f])
+
+
+# -- data files read like checkpoints -----------------------------------------------------------
+
+
+def test_read_table_names_the_file_the_row_and_the_column(tmp_path):
+    import gzip
+
+    from riskloco.domains import Real
+
+    ret = {"return": Real(-1e9, 1e9)}
+    good = tmp_path / "ok.csv.gz"
+    good.write_bytes(gzip.compress(b"policy,return\na,1.5\nb,-2\n"))
+    df = rio.read_table(good, "CSV", columns=("policy",), numeric=ret, text=("policy",))
+    assert df["return"].tolist() == [1.5, -2.0] and df["policy"].tolist() == ["a", "b"]
+    cases = {
+        b"policy,return\na,1\nb,x\n": r"row 2 \(line 3\), column 'return': 'x' is not a number",
+        b"policy,return\na,1e308\n": r"row 1 \(line 2\), column 'return': '1e308' is outside",
+        b"policy,return\na,nan\n": r"'nan' is not finite",
+        b"policy,score\na,1\n": r"missing 'return'",
+        b"policy,return\n": r"has a header but no rows",
+    }
+    for i, (data, msg) in enumerate(cases.items()):
+        p = tmp_path / f"c{i}.csv"
+        p.write_bytes(data)
+        with pytest.raises(rio.PathError, match=rf"^CSV {p}: .*{msg}"):
+            rio.read_table(p, "CSV", columns=("policy",), numeric=ret)
+    cut = tmp_path / "cut.csv.gz"
+    cut.write_bytes(good.read_bytes()[:20])
+    with pytest.raises(rio.PathError, match=rf"^CSV {cut}: is a truncated gzip file"):
+        rio.read_table(cut, "CSV", numeric=ret)
+    bad = tmp_path / "bad.csv.gz"
+    bad.write_bytes(b"\x1f\x8b\x08\x00\x00\x00\x00\x00" + bytes(range(256)))
+    with pytest.raises(rio.PathError, match=rf"^CSV {bad}: is a corrupt gzip file"):
+        rio.read_table(bad, "CSV", numeric=ret)
