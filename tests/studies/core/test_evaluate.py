@@ -308,6 +308,15 @@ def test_run_evaluate_writes_each_policy_as_it_finishes_and_reuses_it(family, tm
     again = ev.run_evaluate(ckpts, "nominal,push", TINY, out=tmp_path, progress=True)
     assert "reused" in capsys.readouterr().out
     pd.testing.assert_frame_equal(again["summary"], res["summary"])
+    # a later evaluation of other policies into the folder replaces the earlier one whole:
+    # no part of the earlier one is left beside its own (its episodes.csv is rewritten)
+    ev.run_evaluate(ckpts[1:], "nominal,push", TINY, out=tmp_path, progress=True)
+    assert "removed 4 part file(s) of an earlier evaluation" in capsys.readouterr().out
+    assert sorted(p.name for p in (tmp_path / "parts").iterdir()) == [
+        "000_alpha_0.05_s1.csv",
+        "000_alpha_0.05_s1.json",
+    ]
+    assert set(pd.read_csv(tmp_path / "episodes.csv")["policy"]) == {"alpha=0.05"}
     # another seed of the eval env is other work: not reused
     third = ev.run_evaluate(ckpts[:1], "nominal", TINY, out=tmp_path / "b", seed=1, progress=False)
     assert len(third["episodes"]) > 0
