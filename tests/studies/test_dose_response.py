@@ -206,7 +206,7 @@ def test_bad_input_and_wrong_folders(tmp_path):
     with pytest.raises(ValueError, match="folder name says ppo"):
         run_state(wrong, RunSpec("ppo", 1.0, 0), STEPS)
     (tmp_path / "afile").write_text("x")
-    with pytest.raises(ValueError, match="is a file"):
+    with pytest.raises(ValueError, match="is a regular file; give a folder"):
         run_risk_study(RiskStudy(out=str(tmp_path / "afile")), base=base_cfg(), progress=False)
     assert json.loads(json.dumps(RunSpec("ppo", 1.0, 3).name)) == "ppo_s3"
 

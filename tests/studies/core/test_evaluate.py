@@ -228,10 +228,25 @@ def test_evaluate_rejects_bad_input(family):
         evaluate([], ["nominal"], TINY, progress=False)
 
 
-def test_same_policy_twice_warns(family):
+def test_same_checkpoint_twice_is_refused_and_the_same_run_twice_warns(family, tmp_path):
+    """The same checkpoint (its path twice, or a byte-identical copy) would count its episodes
+    twice: refused before any simulation. Two policies of one training run (a loaded object
+    beside its file here) are pooled as one seed, with a warning."""
+    import shutil
+
+    from riskloco.rl.checkpoint import load_policy
+
     proto = EvalProtocol("t", num_envs=2, num_steps=10, episode_steps=10)
+    with pytest.raises(ValueError, match="is the same checkpoint as .*counted twice"):
+        evaluate([family["ppo"], str(family["ppo"])], ["nominal"], proto, progress=False)
+    copy = tmp_path / "copy.pt"
+    shutil.copyfile(family["ppo"], copy)
+    with pytest.raises(ValueError, match=r"copy\.pt is the same checkpoint as .*same content"):
+        evaluate([family["ppo"], copy], ["nominal"], proto, progress=False)
     with pytest.warns(UserWarning, match="pooled as one seed"):
-        ep = evaluate([family["ppo"], str(family["ppo"])], ["nominal"], proto, progress=False)
+        ep = evaluate(
+            [load_policy(family["ppo"]), str(family["ppo"])], ["nominal"], proto, progress=False
+        )
     assert len(ep) == 4
 
 
@@ -253,7 +268,7 @@ def test_run_evaluate_checks_everything_before_simulating(family, tmp_path, monk
     cases = [
         (dict(cvar_alpha=(0.1, 1.5)), "--cvar-alpha 1.5"),
         (dict(cvar_alpha=()), "--cvar-alpha"),
-        (dict(out=afile), "is a file"),
+        (dict(out=afile), "is a regular file; give a folder"),
         (dict(out=afile / "sub"), "regular file"),
         (dict(scenarios="moon"), "unknown scenario"),
         (dict(checkpoints=good + [str(bad_ckpt)]), "checkpoint .*corrupt.pt is corrupt"),
