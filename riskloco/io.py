@@ -40,6 +40,16 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
+from riskloco.paths import (
+    PathError,
+    input_dir_problem,
+    input_file_problem,
+    kind_of,
+    output_dir_problem,
+    output_file_problem,
+    problem_text,
+)
+
 __all__ = [
     "PathError",
     "WriteError",
@@ -63,11 +73,6 @@ __all__ = [
     "is_temporary",
     "read_table",
 ]
-
-
-class PathError(ValueError):
-    """A path given by the user cannot be used (missing, a folder, under a regular file, not
-    writable, ...). The message names the path and what is allowed."""
 
 
 class WriteError(OSError):
@@ -238,8 +243,6 @@ def _refuse_special(path: Path) -> None:
         return
     if stat.S_ISREG(st.st_mode) or stat.S_ISLNK(st.st_mode):
         return
-    from riskloco.paths import kind_of
-
     raise PathError(
         f"{path} is {kind_of(st.st_mode)}; an output replaces only a regular file, nothing written"
     )
@@ -446,8 +449,6 @@ def check_input_file(path: str | Path, what: str = "file", suffixes: tuple[str, 
     """``path`` must be an existing, readable, non-empty regular file (with one of
     ``suffixes`` when given). Raises :class:`PathError` naming ``what`` and the path, with one
     message per problem (:func:`riskloco.paths.input_file_problem`)."""
-    from riskloco.paths import input_file_problem, problem_text
-
     bad = input_file_problem(path, suffixes)
     if bad is not None:
         raise PathError(problem_text(what, path, bad))
@@ -456,8 +457,6 @@ def check_input_file(path: str | Path, what: str = "file", suffixes: tuple[str, 
 
 def check_input_dir(path: str | Path, what: str = "folder") -> Path:
     """``path`` must be an existing, readable folder; :class:`PathError` naming it otherwise."""
-    from riskloco.paths import input_dir_problem, problem_text
-
     bad = input_dir_problem(path)
     if bad is not None:
         raise PathError(problem_text(what, path, bad))
@@ -475,8 +474,6 @@ def check_output_dir(path: str | Path, what: str = "--out") -> Path:
     """``path`` must be a folder that exists or can be created and written: not a regular
     file, a device or a dangling link, not under a file, in a place where files can be made.
     Creates nothing (a probe file is made and removed)."""
-    from riskloco.paths import output_dir_problem, problem_text
-
     bad = output_dir_problem(path)
     if bad is not None:
         raise PathError(problem_text(what, path, bad))
@@ -489,8 +486,6 @@ def check_output_file(
     """``path`` must be a file that can be (over)written: a new name or an existing regular
     file (never a folder, a FIFO, a device), its folder creatable and writable, with one of
     ``suffixes`` when given. Creates nothing."""
-    from riskloco.paths import output_file_problem, problem_text
-
     bad = output_file_problem(path, suffixes)
     if bad is not None:
         raise PathError(problem_text(what, path, bad))

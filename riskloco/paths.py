@@ -31,7 +31,7 @@ The kinds:
 
 Every problem has one message, which names the flag and the path (:func:`problem_text`):
 ``--out /dev/null: is a character device; an output replaces only a regular file``. The
-messages are raised as :class:`riskloco.io.PathError` (a ``ValueError``: exit status 2, the
+messages are raised as :class:`PathError` (a ``ValueError``: exit status 2, the
 user can name another path).
 """
 
@@ -47,6 +47,7 @@ from pathlib import Path
 from riskloco.domains import Text
 
 __all__ = [
+    "PathError",
     "PathDomain",
     "InputFile",
     "Checkpoint",
@@ -61,6 +62,12 @@ __all__ = [
     "output_dir_problem",
     "problem_text",
 ]
+
+
+class PathError(ValueError):
+    """A path given by the user cannot be used (missing, a folder, under a regular file, not
+    writable, ...). The message names the path and what is allowed. (Also
+    :class:`riskloco.io.PathError`.)"""
 
 
 def kind_of(mode: int) -> str:
@@ -289,10 +296,8 @@ class PathDomain(Text):
         raise NotImplementedError
 
     def check_path(self, label: str, value: str) -> None:
-        """Raise :class:`riskloco.io.PathError` naming ``label`` and ``value`` when the file
+        """Raise :class:`PathError` naming ``label`` and ``value`` when the file
         system refuses it."""
-        from riskloco.io import PathError
-
         bad = self.problem(value)
         if bad is not None:
             raise PathError(problem_text(label, value, bad))

@@ -136,7 +136,15 @@ def test_cycle_finder_finds_a_cycle():
 #: subpackage of riskloco; the package's own ``__init__`` (which registers the envs) is the
 #: entry point, above every floor.
 LAYERS: list[tuple[str, ...]] = [
-    ("domains", "io", "doctor", "progress", "paper"),  # no riskloco imports but these
+    (
+        "domains",
+        "paths",
+        "limits",
+        "io",
+        "doctor",
+        "progress",
+        "paper",
+    ),  # no riskloco imports but these
     ("robots",),  # the Go2's constants and model
     ("sim",),  # batched MuJoCo
     ("envs",),  # the MDP

@@ -34,9 +34,9 @@ import numpy as np
 import tyro
 
 import riskloco.bandit as rb
-from riskloco.bench.limits import check_memory
 from riskloco.domains import SEED, Each, Int, Maybe
 from riskloco.io import atomic_write_text
+from riskloco.limits import check_memory
 from riskloco.paths import InputFile
 
 START, END = "<!-- bench:start -->", "<!-- bench:end -->"

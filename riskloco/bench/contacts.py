@@ -26,8 +26,8 @@ from typing import Annotated
 import numpy as np
 import torch
 
-from riskloco.bench.limits import Count, Policy, Seed, Worlds
 from riskloco.domains import Each, Int, Real
+from riskloco.limits import Count, Policy, Seed, Worlds
 
 __all__ = ["ContactRow", "contact_benchmark", "run_contacts", "wilson"]
 

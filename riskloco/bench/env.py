@@ -21,9 +21,9 @@ from typing import Literal
 
 import torch
 
-from riskloco.bench.limits import Seconds, WorldSizes
 from riskloco.envs.config import VelocityEnvConfig
 from riskloco.envs.velocity import VelocityEnv
+from riskloco.limits import Seconds, WorldSizes
 from riskloco.sim import BatchSim
 
 __all__ = ["bench_env", "env_alone_rate"]

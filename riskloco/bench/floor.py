@@ -34,8 +34,8 @@ from typing import TYPE_CHECKING, Annotated
 
 import torch
 
-from riskloco.bench.limits import Count, Seconds, Worlds
 from riskloco.domains import Maybe, Real
+from riskloco.limits import Count, Seconds, Worlds
 from riskloco.paths import InputFile
 
 if TYPE_CHECKING:  # pragma: no cover

@@ -28,9 +28,9 @@ from typing import Annotated, Any
 
 import torch
 
-from riskloco.bench.limits import AutoThreads, Minutes, OutFolder, Seconds, Seeds, Worlds
 from riskloco.domains import Int, Maybe
 from riskloco.io import atomic_write_json, check_output_dir
+from riskloco.limits import AutoThreads, Minutes, OutFolder, Seconds, Seeds, Worlds
 
 __all__ = ["bench_peer", "train_rsl_rl"]
 

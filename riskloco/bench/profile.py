@@ -21,8 +21,8 @@ from typing import Annotated, Any
 
 import torch
 
-from riskloco.bench.limits import AutoThreads, Seed, Threads, Worlds
 from riskloco.domains import Int
+from riskloco.limits import AutoThreads, Seed, Threads, Worlds
 
 __all__ = ["bench_profile"]
 

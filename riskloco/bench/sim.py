@@ -23,7 +23,7 @@ import numpy as np
 import torch
 from mujoco import rollout
 
-from riskloco.bench.limits import Count, WorldSizes
+from riskloco.limits import Count, WorldSizes
 from riskloco.robots import go2
 from riskloco.sim import BatchSim, SimConfig
 

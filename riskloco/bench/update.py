@@ -12,7 +12,7 @@ import time
 
 import torch
 
-from riskloco.bench.limits import Count, Epochs, Hidden, Threads, WorldSizes
+from riskloco.limits import Count, Epochs, Hidden, Threads, WorldSizes
 from riskloco.rl.algorithms import make_algorithm
 from riskloco.rl.config import ALGORITHMS, PolicyConfig, PPOConfig, TinyEnvConfig, TrainConfig
 from riskloco.rl.networks import ActorCritic, gaussian_log_prob

@@ -19,10 +19,10 @@ from typing import Annotated, Any
 
 import torch
 
-from riskloco.bench.limits import Minutes, OutFolder, Seconds, Seed, Worlds
 from riskloco.doctor import versions
 from riskloco.domains import Int, Maybe
 from riskloco.io import atomic_write_json, check_output_dir
+from riskloco.limits import Minutes, OutFolder, Seconds, Seed, Worlds
 from riskloco.rl.checkpoint import load_policy
 from riskloco.rl.config import (
     ALGORITHMS,

@@ -24,8 +24,8 @@ from typing import Annotated, Literal
 
 import numpy as np
 
-from riskloco.bench.limits import PolicyFile, Seconds
 from riskloco.domains import Int
+from riskloco.limits import PolicyFile, Seconds
 
 __all__ = ["run", "bench_deploy", "main"]
 

@@ -30,7 +30,6 @@ from typing import Annotated, Any
 
 import numpy as np
 
-from riskloco.bench.limits import PolicyFile, Seconds
 from riskloco.deploy.estimator import (
     EstimatorConfig,
     Go2LegKinematics,
@@ -38,6 +37,7 @@ from riskloco.deploy.estimator import (
     quat_to_matrix,
 )
 from riskloco.domains import Real
+from riskloco.limits import PolicyFile, Seconds
 
 __all__ = ["SensorNoise", "HARSH", "simulate", "variants", "sweep", "bench_estimator", "main"]
 

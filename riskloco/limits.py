@@ -1,7 +1,7 @@
-"""The domains of the benchmarks' flags, bounded by what this machine can hold: thread counts
-by its cores, world counts by the training's limit and by its memory, durations > 0. Checked
-by the command line before the first measurement (:func:`riskloco.domains.check_params`),
-each message naming the flag a user types."""
+"""The domains of the benchmarks' flags (``riskloco bench ...``), bounded by what this machine
+can hold: thread counts by its cores, world counts by the training's limit and by its memory,
+durations > 0. Checked by the command line before the first measurement
+(:func:`riskloco.domains.check_params`), each message naming the flag a user types."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""Every benchmark flag declares its domain, bounded by this machine (riskloco.bench.limits),
+"""Every benchmark flag declares its domain, bounded by this machine (riskloco.limits),
 and a value outside it is refused before the first measurement, naming the flag."""
 
 from __future__ import annotations
@@ -11,8 +11,8 @@ import typing
 import pytest
 
 from riskloco import domains as D
+from riskloco import limits as L
 from riskloco.bench import BENCHMARKS, load
-from riskloco.bench import limits as L
 from riskloco.cli import main
 
 
@@ -84,3 +84,9 @@ def test_a_value_outside_is_refused_before_any_measurement(
     err = capsys.readouterr().err
     assert err.startswith(f"riskloco bench: error: {flag}") and "Traceback" not in err, err
     assert not list(tmp_path.iterdir())
+
+
+def test_the_world_bound_is_the_trainings():
+    from riskloco.rl.config import MAX_NUM_ENVS
+
+    assert L.MAX_WORLDS == MAX_NUM_ENVS  # limits sits below rl: the number is kept twice
