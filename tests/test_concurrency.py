@@ -1,7 +1,9 @@
 """Two commands on one output, run as real processes at the same time: the second is refused
 (exit 2, naming the output and the holder) or waits its turn, and nothing the first writes is
 lost. Two ``evaluate`` into one folder, two sweeps on one root, and a ``train`` beside an
-``evaluate`` / ``export`` of the same run (whose checkpoint is rewritten while it is read)."""
+``evaluate`` / ``export`` of the same run (whose checkpoint is rewritten while it is read);
+behind the ``slow`` marker (about a minute together; ``make test-slow``), the exit status of
+a signal in the default run."""
 
 from __future__ import annotations
 
@@ -63,6 +65,7 @@ def _paused(proc: subprocess.Popen):
         proc.send_signal(signal.SIGCONT)
 
 
+@pytest.mark.slow
 def test_two_evaluates_into_one_folder(tmp_path):
     """The second, started while the first holds the folder, is refused before it writes;
     the first finishes with every one of its episodes."""
