@@ -9,7 +9,11 @@ asked for now. So a sweep run again after a crash, with more seeds or with more 
 exactly the trials that are done; a trial interrupted before its end resumes from its
 ``last.pt`` when the config matches. A trial that raises is retried (``max_retries``) and
 reported in ``sweep.json`` while the others go on; a trial whose DONE marker matches is always
-recorded as finished, whatever a try of it raised.
+recorded as finished, whatever a try of it raised. On Ray a trial whose node is lost (the
+machine gone, every process of it killed) is retried on another node (``max_retries`` counts
+such failures too) and resumes from the ``last.pt`` it saved, so it ends once, with every
+iteration recorded once and the same result as a local sweep
+(``tests/sweep/test_cluster.py``: two ``ray start`` nodes, one killed mid-trial).
 
 One sweep per folder: the sweep holds the folder's lock (:func:`riskloco.io.output_lock`) while
 it runs, so a second sweep on the same root is refused at once instead of racing the first. A
