@@ -304,8 +304,10 @@ class _StopSignals:
         self._old: dict[int, Any] = {}
 
     def _handler(self, signum, frame):
-        if self.signum is not None:  # second signal: abort now
-            raise KeyboardInterrupt(f"second {signal.Signals(signum).name}: aborted")
+        if self.signum is not None:  # second signal: abort now (exit 128 + signum)
+            stop = KeyboardInterrupt(f"second {signal.Signals(signum).name}: aborted")
+            stop.signum = signum  # type: ignore[attr-defined]
+            raise stop
         self.signum = signum
 
     def __enter__(self) -> _StopSignals:
