@@ -13,7 +13,7 @@ LOCK    := requirements.lock
 TORCH   ?= torch==2.13.0
 EXTRAS  := dev,ray,peers
 
-.PHONY: demo test test-slow test-warp warp-deps gpu-check test-latest install-check lint format install render-deps clean bench robot-deps robot-deps-optional lock doctor
+.PHONY: demo test test-slow test-warp test-cluster warp-deps gpu-check test-latest install-check lint format install render-deps clean bench robot-deps robot-deps-optional lock doctor
 
 $(STAMP): pyproject.toml Makefile $(LOCK)
 	@test -x $(BIN)/python || $(PY) -m venv $(VENV)
@@ -132,6 +132,10 @@ test-warp: warp-deps
 # it says so and exits 3. See docs/warp.md.
 gpu-check: warp-deps
 	$(BIN)/python scripts/gpu_check.py --out benchmarks/gpu_check
+
+# A sweep across two Ray nodes started as separate processes, one killed mid-trial (about 2 min)
+test-cluster: $(STAMP)
+	$(BIN)/python -m pytest -q -s -m cluster tests/sweep/test_cluster.py
 
 bench: $(STAMP)
 	$(BIN)/riskloco bench env

@@ -21,6 +21,9 @@ holder's pid instead of racing the first.
 
 The ``check_*`` functions validate paths before any work starts and raise :class:`PathError`
 (a ``ValueError``: the CLI turns it into exit status 2) naming the path and what is wrong.
+:func:`read_table` reads a data file (CSV, plain or gzipped) the way a checkpoint is read: a
+corrupt or truncated file names the file, a bad value its file, row and column, and a value
+outside its column's domain is refused.
 """
 
 from __future__ import annotations
@@ -36,6 +39,16 @@ from collections.abc import Iterable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
+
+from riskloco.paths import (
+    PathError,
+    input_dir_problem,
+    input_file_problem,
+    kind_of,
+    output_dir_problem,
+    output_file_problem,
+    problem_text,
+)
 
 __all__ = [
     "PathError",
@@ -54,15 +67,12 @@ __all__ = [
     "fsync_dir",
     "file_mode",
     "check_input_file",
+    "check_input_dir",
     "check_output_dir",
     "check_output_file",
     "is_temporary",
+    "read_table",
 ]
-
-
-class PathError(ValueError):
-    """A path given by the user cannot be used (missing, a folder, under a regular file, not
-    writable, ...). The message names the path and what is allowed."""
 
 
 class WriteError(OSError):
@@ -195,6 +205,7 @@ def atomic_path(path: str | Path) -> Iterator[Path]:
     ``path`` is left as it was. The parent folder is created. A failed write (a full disk, the
     file-size limit, permissions) raises :class:`WriteError` naming ``path`` and the cause."""
     path = Path(path)
+    _refuse_special(path)
     existed = path.exists()
     try:
         _make_parent(path)
@@ -208,6 +219,7 @@ def atomic_path(path: str | Path) -> Iterator[Path]:
         _check_complete(Path(tmp))
         os.chmod(tmp, file_mode())
         _fsync_file(tmp)
+        _refuse_special(path)  # made since the start? still never replaced
         os.replace(tmp, path)
         fsync_dir(path.parent)
     except BaseException as e:
@@ -218,6 +230,22 @@ def atomic_path(path: str | Path) -> Iterator[Path]:
         if cause is None or isinstance(e, WriteError):
             raise
         raise WriteError(path, cause[1], cause[0], existed) from e
+
+
+def _refuse_special(path: Path) -> None:
+    """An output replaces only a regular file (or a link, itself replaced): a folder, a FIFO,
+    a device or a socket at ``path`` raises :class:`PathError` and nothing is written."""
+    import stat
+
+    try:
+        st = os.lstat(path)
+    except OSError:
+        return
+    if stat.S_ISREG(st.st_mode) or stat.S_ISLNK(st.st_mode):
+        return
+    raise PathError(
+        f"{path} is {kind_of(st.st_mode)}; an output replaces only a regular file, nothing written"
+    )
 
 
 def _check_complete(tmp: Path) -> None:
@@ -417,31 +445,22 @@ def _acquire(lock: Path, target: Path, what: str, hint: str) -> int:
 # -- checks made before any work starts ------------------------------------------------------
 
 
-def _suffix_ok(p: Path, suffixes: tuple[str, ...]) -> bool:
-    """No ``suffixes`` given, or ``p`` ends in one of them (one suffix, or two: ".csv.gz")."""
-    if not suffixes:
-        return True
-    return p.suffix.lower() in suffixes or "".join(p.suffixes[-2:]).lower() in suffixes
-
-
 def check_input_file(path: str | Path, what: str = "file", suffixes: tuple[str, ...] = ()) -> Path:
     """``path`` must be an existing, readable, non-empty regular file (with one of
-    ``suffixes`` when given). Raises :class:`PathError` naming it."""
-    p = Path(path)
-    if not p.exists():
-        raise PathError(f"{what} not found: {p}")
-    if p.is_dir():
-        hint = f" (expected a {'/'.join(suffixes)} file)" if suffixes else ""
-        raise PathError(f"{what} {p} is a folder, not a file{hint}")
-    if not p.is_file():
-        raise PathError(f"{what} {p} is not a regular file")
-    if not os.access(p, os.R_OK):
-        raise PathError(f"{what} {p} is not readable (permission denied)")
-    if p.stat().st_size == 0:
-        raise PathError(f"{what} {p} is empty (0 bytes)")
-    if not _suffix_ok(p, suffixes):
-        raise PathError(f"{what} {p} must be a {' or '.join(suffixes)} file")
-    return p
+    ``suffixes`` when given). Raises :class:`PathError` naming ``what`` and the path, with one
+    message per problem (:func:`riskloco.paths.input_file_problem`)."""
+    bad = input_file_problem(path, suffixes)
+    if bad is not None:
+        raise PathError(problem_text(what, path, bad))
+    return Path(path)
+
+
+def check_input_dir(path: str | Path, what: str = "folder") -> Path:
+    """``path`` must be an existing, readable folder; :class:`PathError` naming it otherwise."""
+    bad = input_dir_problem(path)
+    if bad is not None:
+        raise PathError(problem_text(what, path, bad))
+    return Path(path)
 
 
 def _first_existing(p: Path) -> Path:
@@ -453,32 +472,24 @@ def _first_existing(p: Path) -> Path:
 
 def check_output_dir(path: str | Path, what: str = "--out") -> Path:
     """``path`` must be a folder that exists or can be created and written: not a regular
-    file, not under one, in a writable place. Creates nothing."""
-    p = Path(path)
-    if p.exists() and not p.is_dir():
-        raise PathError(f"{what} {p} is a file; give a folder")
-    base = _first_existing(p.absolute())
-    if not base.is_dir():
-        raise PathError(f"{what} {p}: {base} is a regular file, so no folder can be made under it")
-    if not os.access(base, os.W_OK | os.X_OK):
-        raise PathError(f"{what} {p}: {base} is not writable (permission denied)")
-    return p
+    file, a device or a dangling link, not under a file, in a place where files can be made.
+    Creates nothing (a probe file is made and removed)."""
+    bad = output_dir_problem(path)
+    if bad is not None:
+        raise PathError(problem_text(what, path, bad))
+    return Path(path)
 
 
 def check_output_file(
     path: str | Path, what: str = "--out", suffixes: tuple[str, ...] = ()
 ) -> Path:
-    """``path`` must be a file that can be (over)written: not a folder, its folder creatable
-    and writable, with one of ``suffixes`` when given. Creates nothing."""
-    p = Path(path)
-    if p.is_dir():
-        raise PathError(f"{what} {p} is a folder; give a file name")
-    if not _suffix_ok(p, suffixes):
-        raise PathError(f"{what} {p} must end in {' or '.join(suffixes)}")
-    if p.exists() and not os.access(p, os.W_OK):
-        raise PathError(f"{what} {p} is not writable (permission denied)")
-    check_output_dir(p.parent if str(p.parent) else Path("."), what=f"{what} {p}: folder")
-    return p
+    """``path`` must be a file that can be (over)written: a new name or an existing regular
+    file (never a folder, a FIFO, a device), its folder creatable and writable, with one of
+    ``suffixes`` when given. Creates nothing."""
+    bad = output_file_problem(path, suffixes)
+    if bad is not None:
+        raise PathError(problem_text(what, path, bad))
+    return Path(path)
 
 
 def check_not_input(out: str | Path, inputs: Iterable[str | Path], what: str = "--out") -> None:
@@ -496,3 +507,127 @@ def check_not_input(out: str | Path, inputs: Iterable[str | Path], what: str = "
                 f"{what} {o} is the input file {p}: writing it would overwrite the input; "
                 f"give another {what}"
             )
+
+
+# -- data files read like checkpoints ----------------------------------------------------------
+
+
+def _read_text(path: Path, label: str) -> str:
+    """The text of a CSV file (gunzipped for ``.gz``): :class:`PathError` naming the file when
+    it is corrupt, truncated or not text."""
+    import zlib
+
+    raw = path.read_bytes()
+    if path.suffix.lower() == ".gz":
+        try:
+            raw = gzip.decompress(raw)
+        except (OSError, EOFError, zlib.error) as e:
+            what = "truncated" if isinstance(e, EOFError) else "corrupt"
+            raise PathError(
+                f"{label} {path}: is a {what} gzip file ({str(e) or type(e).__name__}); "
+                "nothing was read from it"
+            ) from None
+    try:
+        return raw.decode("utf-8")
+    except UnicodeDecodeError as e:
+        raise PathError(
+            f"{label} {path}: is not a text CSV (byte {e.start} is not UTF-8); nothing was "
+            "read from it"
+        ) from None
+
+
+def read_table(
+    path: str | Path,
+    label: str = "CSV",
+    *,
+    columns: Iterable[str] = (),
+    numeric: dict[str, Any] | None = None,
+    text: Iterable[str] = (),
+) -> Any:
+    """A CSV (``.csv`` or ``.csv.gz``) as a pandas DataFrame, checked like a checkpoint.
+
+    Args:
+        path: the file; label: what it is in messages (a flag, ``CSV``).
+        columns: columns that must be present.
+        numeric: column -> :class:`riskloco.domains.Domain` (e.g. ``Real(-1e9, 1e9)``): every
+            cell must be a number inside it (an empty cell, ``abc``, ``inf``, ``1e308`` for a
+            return are refused).
+        text: columns read as strings.
+
+    Raises:
+        PathError (a ValueError) naming the file: corrupt or truncated gzip, not text, not a
+        parsable CSV, no rows, a missing column; for a bad cell the file, the row (1-based,
+        the header is line 1, so row r is line r + 1) and the column, the value and what the
+        column allows.
+    """
+    import io as _stdio
+
+    import pandas as pd
+
+    p = Path(path)
+    check_input_file(p, label, suffixes=(".csv", ".csv.gz"))
+    body = _read_text(p, label)
+    try:
+        df = pd.read_csv(_stdio.StringIO(body), dtype=str, keep_default_na=False)
+    except pd.errors.EmptyDataError:
+        raise PathError(f"{label} {p}: has no header and no rows") from None
+    except (ValueError, pd.errors.ParserError) as e:
+        first = str(e).strip().splitlines()[-1][:200] if str(e).strip() else type(e).__name__
+        raise PathError(f"{label} {p}: is not a readable CSV ({first})") from None
+    need = (
+        list(columns)
+        + [c for c in (numeric or {}) if c not in columns]
+        + [c for c in text if c not in columns]
+    )
+    missing = [c for c in need if c not in df.columns]
+    if missing:
+        raise PathError(
+            f"{label} {p}: needs the column(s) {', '.join(map(repr, need))}; missing "
+            f"{', '.join(map(repr, missing))} (found {', '.join(map(repr, df.columns))})"
+        )
+    if df.empty:
+        raise PathError(f"{label} {p}: has a header but no rows")
+    for col, dom in (numeric or {}).items():
+        df[col] = _numeric_column(df[col], dom, p, label, col)
+    for col in text:
+        df[col] = df[col].astype(str)
+    return df
+
+
+def _numeric_column(cells: Any, dom: Any, path: Path, label: str, col: str) -> Any:
+    """``cells`` (strings) as floats, each inside ``dom``; PathError naming the first bad
+    cell's row and column."""
+    import numpy as np
+    import pandas as pd
+
+    values = pd.to_numeric(cells.str.strip(), errors="coerce").astype(float)
+    arr = values.to_numpy()
+    ok = np.isfinite(arr)
+    lo, hi = getattr(dom, "lo", -np.inf), getattr(dom, "hi", np.inf)
+    with np.errstate(invalid="ignore"):
+        ok &= (arr >= lo) & (arr <= hi)
+    if not ok.all():
+        i = int(np.flatnonzero(~ok)[0])
+        cell = cells.iloc[i]
+        why = (
+            "is not a number"
+            if not np.isfinite(arr[i]) and _not_number(cell)
+            else (
+                f"is outside the column's range ({dom.describe()})"
+                if np.isfinite(arr[i])
+                else f"is not finite (the column allows {dom.describe()})"
+            )
+        )
+        raise PathError(
+            f"{label} {path}: row {i + 1} (line {i + 2}), column {col!r}: {cell!r} {why}; "
+            f"{int((~ok).sum())} bad cell(s) in the column"
+        )
+    return values
+
+
+def _not_number(cell: str) -> bool:
+    try:
+        float(cell)
+    except ValueError:
+        return True
+    return False

@@ -28,6 +28,7 @@ import torch
 
 from riskloco.envs.config import VelocityEnvConfig
 from riskloco.envs.velocity import VelocityEnv
+from riskloco.limits import Seconds, WorldSizes
 from riskloco.sim.engine import make_engine
 
 __all__ = ["bench_env", "env_alone_rate", "where_line"]
@@ -55,8 +56,8 @@ def where_line(backend: str, device: str) -> str:
 
 
 def bench_env(
-    sizes: tuple[int, ...] = (256, 1024, 4096),
-    seconds: float = 3.0,
+    sizes: WorldSizes = (256, 1024, 4096),
+    seconds: Seconds = 3.0,
     variant: Literal["fast", "accurate"] = "fast",
     backend: Literal["mujoco", "warp"] = "mujoco",
     device: str = "cpu",

@@ -30,13 +30,13 @@ from riskloco.domains import (
     Maybe,
     Pair,
     Real,
-    Text,
     check_tree,
 )
 from riskloco.envs.config import Go2EnvConfig, RobotEnvConfig
 from riskloco.envs.gym_config import GymEnvConfig
 from riskloco.envs.tasks import get_task, tasks
 from riskloco.envs.tiny import RiskChoiceEnvConfig, TinyEnvConfig
+from riskloco.paths import Checkpoint, OutputDir
 from riskloco.rl.risk import ALPHA, LagrangianConfig
 from riskloco.sim.config import DEVICE
 
@@ -328,12 +328,12 @@ class RunnerConfig(Checked):
 
     save_interval: Annotated[int, Int(1)] = 50
     """save a numbered checkpoint (and last.pt) every this many iterations, and at the end."""
-    log_dir: Annotated[str, Text()] = "runs"
+    log_dir: Annotated[str, OutputDir()] = "runs"
     """folder holding the run folders."""
     run_name: Annotated[str | None, Maybe(FolderName())] = None
     """run folder name under log_dir; default {algo}_a{alpha}_s{seed}_{date-time with
     microseconds}_{random}, unique."""
-    resume: Annotated[str | None, tyro.conf.arg(aliases=("--resume",)), Maybe(Text())] = None
+    resume: Annotated[str | None, tyro.conf.arg(aliases=("--resume",)), Maybe(Checkpoint())] = None
     """checkpoint to resume from: continues the run as it was configured (its config comes from
     the checkpoint; only flags given here override) and writes into the checkpoint's run folder
     unless --runner.run-name is given."""

@@ -26,6 +26,7 @@ import time
 import warnings
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -311,7 +312,9 @@ def load_policies(items: Sequence[Any], *, check_go2: bool = True) -> list[tuple
         )
     from riskloco.rl.checkpoint import expand_alpha_specs
 
-    loaded = [load_policy_item(it) for it in expand_alpha_specs(list(items))]
+    items = expand_alpha_specs(list(items))
+    _refuse_same_files(items)
+    loaded = [load_policy_item(it) for it in items]
     if check_go2 and any(isinstance(getattr(p, "env_spec", None), dict) for p, _ in loaded):
         n_obs, n_act = go2_sizes()
         for pol, src in loaded:
@@ -335,6 +338,33 @@ def policy_env_config(pol: Any) -> VelocityEnvConfig:
     from riskloco.envs.tasks import get_task
 
     return get_task(policy_env_id(pol)).config_class()
+
+
+def _refuse_same_files(items: Sequence[Any]) -> None:
+    """The same checkpoint given twice (the same path, a link to it or a byte-identical copy:
+    compared by content; an alpha-conditioned one at the same alpha) would count its
+    episodes twice: refused, naming both. One conditioned checkpoint at several alphas is
+    several policies."""
+    import hashlib
+
+    from riskloco.rl.checkpoint import split_alpha_spec
+
+    seen: dict[tuple[str, float | None], str] = {}
+    for it in items:
+        if not isinstance(it, str | os.PathLike):
+            continue
+        try:
+            path, alpha = split_alpha_spec(it)
+            digest = (hashlib.sha256(Path(path).read_bytes()).hexdigest(), alpha)
+        except (OSError, ValueError):
+            continue  # named by the loader, with the reason
+        if digest in seen:
+            raise ValueError(
+                f"checkpoint {it} is the same checkpoint as {seen[digest]} (the same content, "
+                f"sha256 {digest[0][:12]}): its episodes would be counted twice; give each "
+                "checkpoint once"
+            )
+        seen[digest] = str(it)
 
 
 def checked_family(checkpoints: Sequence[str]) -> list[str]:
@@ -541,6 +571,9 @@ def run_evaluate(
                 _store_part(i, pol, source, o, proto, names, variant, seed, part)
             frames.append(part)
             paths.update(_write_evaluation(frames, o, alphas, proto, variant, seed, len(loaded)))
+        stale = _remove_stale_parts(
+            o, [_part_paths(i, pol, o) for i, (pol, _) in enumerate(loaded)]
+        )
         eps = pd.concat(frames, ignore_index=True)
         summ = pd.read_csv(paths["summary"])
         if progress:
@@ -549,6 +582,11 @@ def run_evaluate(
                 f"wrote {o}/episodes.csv, summary.csv, summary.md "
                 f"(per-policy parts in {o / 'parts'})"
             )
+            if stale:
+                print(
+                    f"removed {len(stale)} part file(s) of an earlier evaluation in {o} that "
+                    "this one replaced (its episodes.csv and summaries are rewritten)"
+                )
         return {"episodes": eps, "summary": summ, "paths": paths}
 
 
@@ -573,6 +611,25 @@ def _evaluate_inputs(
     for scen in names:
         check_scenario(scen)
     return alphas, names
+
+
+def _remove_stale_parts(out: Any, kept: list[tuple[Any, Any]]) -> list[Path]:
+    """Remove the part files in ``<out>/parts`` that are not this evaluation's (an earlier
+    evaluation into the same folder, whose episodes.csv and summaries this one has just
+    replaced): a folder holds one evaluation. Called with the folder's lock held, after the
+    new tables are written. Returns the files removed."""
+    from riskloco.io import is_temporary
+
+    keep = {Path(p).name for pair in kept for p in pair}
+    parts = Path(out) / "parts"
+    gone = []
+    if parts.is_dir():
+        for f in sorted(parts.iterdir()):
+            if f.is_file() and f.suffix in (".csv", ".json") and f.name not in keep:
+                if not is_temporary(f):
+                    f.unlink(missing_ok=True)
+                    gone.append(f)
+    return gone
 
 
 def _part_paths(i: int, pol: Any, out: Any) -> tuple[Any, Any]:
