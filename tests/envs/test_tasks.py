@@ -50,7 +50,7 @@ def test_the_tables_are_the_registry():
     assert ENV_CONFIGS == {t.id: t.config_class for t in named}
     assert [ENV_SUBCOMMANDS[t.config_class] for t in named] == [t.name for t in named]
     assert ENV_CONFIGS[GO2_ENV_ID] is Go2EnvConfig
-    assert train_dist_names() == ("nominal", "perturbed")
+    assert train_dist_names() == ("nominal", "perturbed", "robust")
 
 
 def test_robot_tasks_worlds_and_distributions():
