@@ -129,7 +129,11 @@ def task_argv(argv: Sequence[str]) -> list[str]:
     from riskloco.envs.tasks import tasks as registered
 
     names = {t.id: f"env:{t.name}" for t in registered() if t.config_class is not None}
-    return [names.get(a, a) for a in argv]
+    out = list(argv)
+    for i, a in enumerate(out):
+        if a in names and (i == 0 or out[i - 1] != "--env.id"):  # not env:gym's --env.id value
+            out[i] = names[a]
+    return out
 
 
 def train(argv: list[str], prog: str = "riskloco train") -> None:

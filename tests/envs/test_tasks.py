@@ -102,6 +102,8 @@ def test_train_takes_a_task_id_and_a_checkpoint_reads_it_back():
 
     argv = task_argv([GO1_ENV_ID, "--env.num-envs", "8"])
     assert argv[0] == "env:go1"
+    # a gymnasium id's value is left alone (env:gym refuses a riskloco id itself)
+    assert task_argv(["env:gym", "--env.id", TINY_ENV_ID]) == ["env:gym", "--env.id", TINY_ENV_ID]
     cfg = tyro.cli(TrainConfig, args=argv, config=(tyro.conf.CascadeSubcommandArgs,))
     assert cfg.env.id == GO1_ENV_ID and cfg.env.num_envs == 8 and cfg.env.robot == "go1"
     cfg.validate()
