@@ -105,6 +105,8 @@ _HIP_POS = np.array(
 _THIGH_Y = np.array([0.0955, -0.0955, 0.0955, -0.0955])
 _CALF_Z = -0.213
 _FOOT_POS = np.array([-0.002, 0.0, -0.213])
+#: the leg chain :func:`foot_positions` walks (riskloco.sim.device has its torch twin)
+LEG_GEOMETRY = {"hip_pos": _HIP_POS, "thigh_y": _THIGH_Y, "calf_z": _CALF_Z, "foot_pos": _FOOT_POS}
 
 
 def foot_positions(qpos: np.ndarray) -> np.ndarray:

@@ -8,7 +8,7 @@ import re
 from dataclasses import dataclass, field
 from typing import Annotated, Any
 
-from riskloco.domains import SEED, Checked, Domain, Each, Int, Maybe, OneOf, Real
+from riskloco.domains import SEED, Checked, Each, Int, Maybe, OneOf, Real, Text
 from riskloco.robots.go2 import FAST_ITERATIONS, FOOT_FRICTION, VARIANTS, MotorConfig
 
 SCENE_KINDS = ("plane", "rough", "incline", "ramp", "grass")
@@ -35,9 +35,11 @@ def check_gains(kp, kd) -> None:
         )
 
 
-class DeviceName(Domain):
+@dataclass(frozen=True, repr=False)
+class DeviceName(Text):
     """A torch device name: ``cpu``, ``cuda`` or ``cuda:N`` (whether the machine has it is
-    checked where the device is used: :func:`riskloco.sim.engine.resolve_device`)."""
+    checked where the device is used: :func:`riskloco.sim.engine.resolve_device`). A kind of
+    :class:`~riskloco.domains.Text`: every text it refuses, this refuses too."""
 
     def ok(self, v: Any) -> bool:
         return isinstance(v, str) and re.fullmatch(r"cpu|cuda(:[0-9]+)?", v) is not None

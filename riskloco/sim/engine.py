@@ -17,9 +17,8 @@ are live views in the engine's own array type (a NumPy array for ``mujoco``, a t
 tensor on ``engine.device`` for ``warp``): read them, write state through
 :meth:`Engine.reset_worlds` and :meth:`Engine.add_base_velocity`.
 
-The torch kinematics below (:func:`quat_rotate_inverse_t`, :func:`foot_positions_t`) are the
-device-side twins of ``riskloco.sim.batch``'s NumPy ones, for engines whose state lives on a
-GPU.
+``resolve_device`` and the torch kinematics (``riskloco.sim.device``, re-exported here) are
+shared by the engines, the env and the learner.
 """
 
 from __future__ import annotations
@@ -27,6 +26,13 @@ from __future__ import annotations
 from typing import TYPE_CHECKING, Any, Protocol, runtime_checkable
 
 import torch
+
+from riskloco.sim.device import (
+    foot_positions_t,
+    quat_rotate_inverse_t,
+    quat_rotate_t,
+    resolve_device,
+)
 
 if TYPE_CHECKING:
     import mujoco
@@ -157,38 +163,6 @@ class Engine(Protocol):
     def close(self) -> None: ...
 
 
-def resolve_device(device: str, flag: str = "--env.sim.device") -> torch.device:
-    """``cpu``, ``cuda`` or ``cuda:N`` as a torch.device, checked against the machine.
-
-    Raises ValueError naming ``flag`` when the text is not a device or names a CUDA device
-    this machine lacks.
-    """
-    text = str(device).strip().lower()
-    try:
-        dev = torch.device(text)
-    except (RuntimeError, ValueError):
-        raise ValueError(f"{flag} must be cpu, cuda or cuda:N, got {device!r}") from None
-    if dev.type == "cpu":
-        if dev.index not in (None, 0):
-            raise ValueError(f"{flag} must be cpu, cuda or cuda:N, got {device!r}")
-        return torch.device("cpu")
-    if dev.type != "cuda":
-        raise ValueError(f"{flag} must be cpu, cuda or cuda:N, got {device!r}")
-    if not torch.cuda.is_available():
-        raise ValueError(
-            f"{flag} {device!r} asks for a CUDA GPU, but torch sees none on this machine "
-            f"(torch {torch.__version__}, CUDA build: {torch.version.cuda or 'no'}); "
-            f"use {flag} cpu"
-        )
-    count = torch.cuda.device_count()
-    index = 0 if dev.index is None else dev.index
-    if index >= count:
-        raise ValueError(
-            f"{flag} {device!r}: this machine has {count} CUDA device(s) (cuda:0..cuda:{count - 1})"
-        )
-    return torch.device("cuda", index)
-
-
 def make_engine(cfg: SimConfig, num_worlds: int, seed: int = 0) -> Engine:
     """The engine ``cfg.backend`` names, with ``num_worlds`` worlds on ``cfg.device``."""
     if cfg.backend == "mujoco":
@@ -207,45 +181,3 @@ def make_engine(cfg: SimConfig, num_worlds: int, seed: int = 0) -> Engine:
     raise ValueError(  # SimConfig's domain already refuses this; a guard for direct callers
         f"--env.sim.backend must be one of {', '.join(BACKENDS)}, got {cfg.backend!r}"
     )
-
-
-# ---------------------------------------------------------------- torch kinematics
-
-
-def quat_rotate_t(q: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
-    """R(q) v for unit quaternions q[..., 4] (w, x, y, z) and v[..., 3] (torch)."""
-    w = q[..., :1]
-    u = q[..., 1:4]
-    t = 2.0 * torch.linalg.cross(u, v.expand_as(u))
-    return v + w * t + torch.linalg.cross(u, t)
-
-
-def quat_rotate_inverse_t(q: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
-    """R(q)^T v for unit quaternions q[..., 4] (w, x, y, z) and v[..., 3] (torch)."""
-    w = q[..., :1]
-    u = -q[..., 1:4]
-    t = 2.0 * torch.linalg.cross(u, v.expand_as(u))
-    return v + w * t + torch.linalg.cross(u, t)
-
-
-def foot_positions_t(qpos: torch.Tensor) -> torch.Tensor:
-    """World positions [N, 4, 3] of the foot sphere centres from qpos[N, 19] (torch; the
-    same hip-thigh-calf chain as ``riskloco.sim.batch.foot_positions``)."""
-    from riskloco.sim.batch import _CALF_Z, _FOOT_POS, _HIP_POS, _THIGH_Y
-
-    dev, dt = qpos.device, qpos.dtype
-    q = qpos[:, 7:19].reshape(-1, 4, 3)
-    ch, sh = torch.cos(q[..., 0]), torch.sin(q[..., 0])
-    ct, st = torch.cos(q[..., 1]), torch.sin(q[..., 1])
-    cc, sc = torch.cos(q[..., 2]), torch.sin(q[..., 2])
-    fx, fz = float(_FOOT_POS[0]), float(_FOOT_POS[2])
-    x1 = fx * cc + fz * sc
-    z1 = _CALF_Z - fx * sc + fz * cc
-    x2 = x1 * ct + z1 * st
-    y2 = torch.as_tensor(_THIGH_Y, dtype=dt, device=dev).expand_as(x2)
-    z2 = -x1 * st + z1 * ct
-    hip = torch.as_tensor(_HIP_POS, dtype=dt, device=dev)
-    p = torch.stack([x2, y2 * ch - z2 * sh, y2 * sh + z2 * ch], dim=-1) + hip
-    quat = qpos[:, None, 3:7]
-    quat = quat / torch.linalg.norm(quat, dim=-1, keepdim=True).clamp_min(1e-12)
-    return qpos[:, None, 0:3] + quat_rotate_t(quat.expand(-1, 4, 4), p)

@@ -47,7 +47,7 @@ from riskloco.domains import check_count
 from riskloco.robots import go2
 from riskloco.sim.batch import MAX_ABS_QVEL, BatchSim, SimFrame
 from riskloco.sim.config import KD_RANGE, KP_RANGE, SimConfig, check_gains
-from riskloco.sim.engine import foot_positions_t, quat_rotate_inverse_t, resolve_device
+from riskloco.sim.device import foot_positions_t, quat_rotate_inverse_t, resolve_device
 
 __all__ = ["WarpSim", "import_warp", "buffer_sizes", "versions"]
 
@@ -171,13 +171,12 @@ class WarpSim:
         if not isinstance(cfg, SimConfig):
             raise TypeError(f"cfg must be a SimConfig, got {type(cfg).__name__}")
         check_count("num_worlds", num_worlds)
-        wp, mjw = import_warp()
-        self._wp, self._mjw = wp, mjw
+        self._wp, self._mjw = import_warp()
         self.device = resolve_device(cfg.device)
         self._wp_device = "cpu" if self.device.type == "cpu" else f"cuda:{self.device.index}"
         self.cfg = cfg
         self.seed = int(seed)
-        self.num_worlds = N = int(num_worlds)
+        self.num_worlds = int(num_worlds)
         self.dt = float(cfg.dt)
         self.decimation = int(cfg.decimation)
         self.control_dt = self.dt * self.decimation
@@ -198,7 +197,13 @@ class WarpSim:
         contact_adr = [sens(f"{f}_contact") for f in go2.FOOT_NAMES] + [sens("base_contact")]
         tau_adr = [sens(f"{j}_torque") for j in go2.JOINT_NAMES]
         self._tau_idx = torch.as_tensor(tau_adr, device=self.device)
+        self._build(contact_adr, tau_adr)
+        self._bind()
+        self._init_state()
 
+    def _build(self, contact_adr: list[int], tau_adr: list[int]) -> None:
+        """The Warp model (per-world fields), data and the engine's own buffers."""
+        wp, mjw, m, N = self._wp, self._mjw, self.model, self.num_worlds
         with wp.ScopedDevice(self._wp_device):
             self._m = mjw.put_model(m, batch_sizes={f: N for f in PER_WORLD_FIELDS})
             self._m.opt.warn_overflow = 0  # overflows are read per world below, not printed
@@ -210,6 +215,10 @@ class WarpSim:
             self._ctrl_seq_wp = wp.zeros((N, self.decimation, go2.NUM_CTRL), dtype=wp.float32)
             self._stream = wp.get_stream() if self.device.type == "cuda" else None
         self._k = _kernels(wp)
+
+    def _bind(self) -> None:
+        """Zero-copy torch views of the Warp arrays the engine reads and writes."""
+        wp, mjw = self._wp, self._mjw
         d, t = self._d, wp.to_torch
         self._qpos, self._qvel, self._ctrl = t(d.qpos), t(d.qvel), t(d.ctrl)
         self._warm, self._sensordata, self._overflow = (
@@ -234,7 +243,9 @@ class WarpSim:
         )
         """the overflow flags that end an episode (an iteration cap reached is not one)."""
 
-        dev = self.device
+    def _init_state(self) -> None:
+        """Every world at the default pose, the config's gains, the model's parameters."""
+        cfg, m, N, dev = self.cfg, self.model, self.num_worlds, self.device
         self._default_qpos = _dev(self._host._default_qpos, dev)
         self._qpos[:] = self._default_qpos
         self._qvel[:] = 0.0
