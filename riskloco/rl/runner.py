@@ -620,10 +620,13 @@ class Runner:
         return actions if self.env_device == self.device else actions.to(self.env_device)
 
     def _to_learner(self, out: tuple) -> tuple:
-        """An env step's outputs on the learner's device (tensors of ``info`` too)."""
-        if self.env_device == self.device:
-            return out
+        """An env step's outputs on the learner's device (the final observations of ``info``
+        too; its episode statistics, a few numbers for the logs, on the CPU)."""
         obs, cobs, rew, term, trunc, info = out
+        if self.env_device.type != "cpu" and "episode" in info:
+            info = {**info, "episode": _tree_to(info["episode"], torch.device("cpu"))}
+        if self.env_device == self.device:
+            return obs, cobs, rew, term, trunc, info
         dev = self.device
         info = {k: _tree_to(v, dev) if k in ("final_critic_obs", "final_obs") else v
                 for k, v in info.items()}  # fmt: skip
