@@ -13,7 +13,6 @@ from typing import TYPE_CHECKING
 import torch
 
 from riskloco.envs.mdp.terms import EventTerm
-from riskloco.robots.go2 import INIT_BASE_HEIGHT
 
 if TYPE_CHECKING:
     from riskloco.envs.config import VelocityEnvConfig
@@ -81,7 +80,7 @@ def reset_robot_state(
     xy = (torch.rand(n, 2, generator=g, device=dev) * 2 - 1) * xy_range
     qpos[:, :2] = xy
     yaw = yaw_range[0] + (yaw_range[1] - yaw_range[0]) * torch.rand(n, generator=g, device=dev)
-    qpos[:, 2] = INIT_BASE_HEIGHT if env.flat_ground else env.sim.spawn_height(xy)
+    qpos[:, 2] = env.robot.spawn_height if env.flat_ground else env.sim.spawn_height(xy)
     qpos[:, 3] = torch.cos(yaw / 2)
     qpos[:, 6] = torch.sin(yaw / 2)
     jnoise = (torch.rand(n, 12, generator=g, device=dev) * 2 - 1) * joint_pos_noise
