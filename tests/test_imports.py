@@ -162,7 +162,15 @@ LAYERS: list[tuple[str, ...]] = [
 #: subpackage of riskloco.studies.
 STUDY_LAYERS: list[tuple[str, ...]] = [
     ("core",),  # configs, evaluation, statistics, effects, the walking check, writers
-    ("training", "robustness", "hardware", "bandit_study", "dose_response", "registry"),
+    (
+        "training",
+        "robustness",
+        "hardware",
+        "bandit_study",
+        "dose_response",
+        "alpha_study",
+        "registry",
+    ),
     ("pipeline",),  # reproduce, the report, the demo
 ]
 

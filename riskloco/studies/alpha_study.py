@@ -534,45 +534,59 @@ def convergence(cfg: ConvergenceStudy) -> dict[str, Path]:
     mean return and fall rate against env steps, the slope of the last window, and the plateau
     step (:func:`plateau_step`); CSV, PNG and Markdown in ``out``. Checkpoints already
     evaluated (same bytes) are reused from ``out/parts``."""
-    import hashlib
-
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    from riskloco.envs.velocity import VelocityEnv
     from riskloco.io import atomic_write_csv, atomic_write_text
-    from riskloco.rl.checkpoint import load_checkpoint, load_policy
-    from riskloco.studies.core.common import load_part, store_part
-    from riskloco.studies.core.evaluate import PROTOCOLS, eval_env_config, rollout_returns
 
     run_dir, out = Path(cfg.run), Path(cfg.out)
     ckpts = sorted((run_dir / "checkpoints").glob("ckpt_*.pt"))[:: cfg.every]
     if not ckpts:
         raise ValueError(f"--run {run_dir}: no numbered checkpoints in {run_dir}/checkpoints")
-    proto = PROTOCOLS["long"].per_part(cfg.worlds)
-    rows = []
-    for ck in ckpts:
-        key = {"sha256": hashlib.sha256(ck.read_bytes()).hexdigest(), "worlds": cfg.worlds,
-               "alpha": cfg.alpha, "eval_seed": cfg.eval_seed}  # fmt: skip
-        part = out / "parts" / ck.stem
-        df = load_part(part.with_suffix(".csv"), part.with_suffix(".json"), key)
-        if df is None:
-            pol = load_policy(ck, cfg.alpha)
-            env = VelocityEnv(eval_env_config("nominal", proto, "fast", cfg.eval_seed))
-            try:
-                df = rollout_returns(pol, env, proto.num_steps, first_only=True)
-            finally:
-                env.close()
-            store_part(part.with_suffix(".csv"), part.with_suffix(".json"), key, df)
-        steps = int(load_checkpoint(ck)["env_steps"])
-        rows.append({"env_steps": steps, "mean": df["return"].mean(),
-                     "fall_rate": df["terminated"].mean(), "checkpoint": ck.name})  # fmt: skip
-        print(f"convergence: {ck.name} at {steps:,} steps: nominal mean {rows[-1]['mean']:.2f}")
-    table = pd.DataFrame(rows).sort_values("env_steps")
+    table = pd.DataFrame([_checkpoint_row(cfg, ck, out / "parts") for ck in ckpts])
+    table = table.sort_values("env_steps")
     plat = plateau_step(table["env_steps"], table["mean"], cfg.window, cfg.threshold)
     paths = {"csv": atomic_write_csv(table, out / "convergence.csv")}
+    paths["png"] = _plot_convergence(table, plat, out / "convergence.png", run_dir.name, cfg.worlds)
+    paths["report"] = atomic_write_text(
+        out / "convergence.md", _convergence_md(table, plat, cfg, run_dir.name)
+    )
+    return paths
+
+
+def _checkpoint_row(cfg: ConvergenceStudy, ck: Path, parts: Path) -> dict[str, Any]:
+    """One checkpoint on ``cfg.worlds`` nominal worlds (its episodes cached under ``parts``)."""
+    import hashlib
+
+    from riskloco.envs.velocity import VelocityEnv
+    from riskloco.rl.checkpoint import load_checkpoint, load_policy
+    from riskloco.studies.core.common import load_part, store_part
+    from riskloco.studies.core.evaluate import PROTOCOLS, eval_env_config, rollout_returns
+
+    proto = PROTOCOLS["long"].per_part(cfg.worlds)
+    key = {"sha256": hashlib.sha256(ck.read_bytes()).hexdigest(), "worlds": cfg.worlds,
+           "alpha": cfg.alpha, "eval_seed": cfg.eval_seed}  # fmt: skip
+    part = parts / ck.stem
+    df = load_part(part.with_suffix(".csv"), part.with_suffix(".json"), key)
+    if df is None:
+        pol = load_policy(ck, cfg.alpha)
+        env = VelocityEnv(eval_env_config("nominal", proto, "fast", cfg.eval_seed))
+        try:
+            df = rollout_returns(pol, env, proto.num_steps, first_only=True)
+        finally:
+            env.close()
+        store_part(part.with_suffix(".csv"), part.with_suffix(".json"), key, df)
+    steps = int(load_checkpoint(ck)["env_steps"])
+    row = {"env_steps": steps, "mean": float(df["return"].mean()),
+           "fall_rate": float(df["terminated"].mean()), "checkpoint": ck.name}  # fmt: skip
+    print(f"convergence: {ck.name} at {steps:,} steps: nominal mean {row['mean']:.2f}")
+    return row
+
+
+def _plot_convergence(table: pd.DataFrame, plat: float, png: Path, name: str, worlds: int) -> Path:
+    """Nominal mean and falls against env steps, the plateau dashed; written atomically."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
     fig, ax = plt.subplots(1, 2, figsize=(9, 3.4))
     ax[0].plot(table["env_steps"] / 1e6, table["mean"], "o-")
     ax[0].set(xlabel="env steps (M)", ylabel="nominal mean return (20 s)")
@@ -581,19 +595,22 @@ def convergence(cfg: ConvergenceStudy) -> dict[str, Path]:
     if np.isfinite(plat):
         for a in ax:
             a.axvline(plat / 1e6, color="k", ls="--", lw=0.8)
-    fig.suptitle(f"{run_dir.name}: {cfg.worlds} nominal worlds per checkpoint")
+    fig.suptitle(f"{name}: {worlds} nominal worlds per checkpoint")
     fig.tight_layout()
-    png = out / "convergence.png"
-    out.mkdir(parents=True, exist_ok=True)
+    png.parent.mkdir(parents=True, exist_ok=True)
     tmp = png.with_name(png.name + ".tmp.png")
     fig.savefig(tmp, dpi=110)
     plt.close(fig)
     tmp.replace(png)
-    paths["png"] = png
-    last = table.tail(max(3, int(cfg.window // max(1.0, table["env_steps"].diff().median()))))
+    return png
+
+
+def _convergence_md(table: pd.DataFrame, plat: float, cfg: ConvergenceStudy, name: str) -> str:
+    step = max(1.0, float(table["env_steps"].diff().median())) if len(table) > 1 else 1.0
+    last = table.tail(max(3, int(cfg.window // step)))
     slope = np.polyfit(last["env_steps"] / 1e6, last["mean"], 1)[0] if len(last) >= 2 else math.nan
     md = [
-        f"# Convergence of {run_dir.name}",
+        f"# Convergence of {name}",
         "",
         f"{len(table)} checkpoints, {cfg.worlds} nominal worlds each (protocol long). Plateau "
         f"(slope over {cfg.window / 1e6:g}M steps below {100 * cfg.threshold:g}% of the return "
@@ -608,8 +625,7 @@ def convergence(cfg: ConvergenceStudy) -> dict[str, Path]:
             for r in table.itertuples()
         ),  # fmt: skip
     ]
-    paths["report"] = atomic_write_text(out / "convergence.md", "\n".join(md) + "\n")
-    return paths
+    return "\n".join(md) + "\n"
 
 
 # ------------------------------------------------------------------------------ the screen, re-read
