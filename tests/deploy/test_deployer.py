@@ -213,7 +213,7 @@ def test_a_run_goes_through_every_phase_and_records_its_blocks(tmp_path, monkeyp
 
     rec = np.load(tmp_path / "rec.npz")
     n = summary["ticks"]
-    assert n == len(rec["t"]) == len(dep.latencies) and summary["latency_ms"]["max"] > 0
+    assert n == len(rec["t"]) == len(dep.recorder.latencies) and summary["latency_ms"]["max"] > 0
     assert rec["obs"].shape == (n, 48) and rec["action"].shape == (n, 12)
     walking = rec["source"] == "estimator"
     assert set(rec["state"][~walking]) <= {"ramp", "running"} and "ramp" in rec["state"]

@@ -247,9 +247,9 @@ def _deployer(source: str):
     cfg = DeployConfig(velocity_source=source)
     dep = Deployer(cfg, [LoadedPolicy(zero, "zero", 25.0, 0.5, 0.25, 100.0)], events=EventLog())
     dep.safety.state = "running"
-    dep.sport, dep.low = _Reader(), _Reader()
-    dep.estimator.v_b = [0.3, 0.1, 0.0]
-    return dep
+    dep.link.sport, dep.link.low = _Reader(), _Reader()
+    dep.link.estimator.v_b = [0.3, 0.1, 0.0]
+    return dep.link, dep.control.velocity, dep.safety, dep.events
 
 
 def _sport_msg(v):
@@ -262,40 +262,40 @@ def test_velocity_source_sport_estimator_and_auto():
     error; auto: sport while fresh, the estimator when it stops, back when it returns, each
     change logged with its reason."""
     now = 100.0
-    dep = _deployer("sport")
-    dep.sport.sample, dep.sport.arrival = _sport_msg([0.5, 0.0, 0.0]), now - 0.01
-    v, v_est, v_sport = dep._velocity(now)
+    link, velocity, safety, events = _deployer("sport")
+    link.sport.sample, link.sport.arrival = _sport_msg([0.5, 0.0, 0.0]), now - 0.01
+    v, v_est, v_sport = velocity(now)
     np.testing.assert_allclose(v, [0.5, 0.0, 0.0])
     np.testing.assert_allclose(v_est, [0.3, 0.1, 0.0])
-    v, _, _ = dep._velocity(now + 0.2)  # 210 ms old
-    assert v is None and dep.safety.damping_reason == "watchdog"
-    damp = dep.events.named("damping")[0]
+    v, _, _ = velocity(now + 0.2)  # 210 ms old
+    assert v is None and safety.damping_reason == "watchdog"
+    damp = events.named("damping")[0]
     assert damp["topic"] == "rt/sportmodestate" and "--velocity-source" in damp["hint"]
 
-    dep = _deployer("estimator")
-    dep.sport.sample, dep.sport.arrival = _sport_msg([0.5, 0.0, 0.0]), now
-    v, _, v_sport = dep._velocity(now)
+    link, velocity, safety, _ = _deployer("estimator")
+    link.sport.sample, link.sport.arrival = _sport_msg([0.5, 0.0, 0.0]), now
+    v, _, v_sport = velocity(now)
     np.testing.assert_allclose(v, [0.3, 0.1, 0.0])
     np.testing.assert_allclose(v_sport, [0.5, 0.0, 0.0])
-    dep.low.hook_error = "ValueError: boom"
-    v, _, _ = dep._velocity(now)
-    assert v is None and dep.safety.damping_reason == "estimator"
+    link.low.hook_error = "ValueError: boom"
+    v, _, _ = velocity(now)
+    assert v is None and safety.damping_reason == "estimator"
 
-    dep = _deployer("auto")
-    v, _, _ = dep._velocity(now)  # no sport-mode message ever
+    link, velocity, safety, events = _deployer("auto")
+    v, _, _ = velocity(now)  # no sport-mode message ever
     np.testing.assert_allclose(v, [0.3, 0.1, 0.0])
-    dep.sport.sample, dep.sport.arrival = _sport_msg([0.5, 0.0, 0.0]), now + 1.0
-    v, _, _ = dep._velocity(now + 1.0)
+    link.sport.sample, link.sport.arrival = _sport_msg([0.5, 0.0, 0.0]), now + 1.0
+    v, _, _ = velocity(now + 1.0)
     np.testing.assert_allclose(v, [0.5, 0.0, 0.0])
-    v, _, _ = dep._velocity(now + 1.2)  # the topic stopped: the estimator, no damping
+    v, _, _ = velocity(now + 1.2)  # the topic stopped: the estimator, no damping
     np.testing.assert_allclose(v, [0.3, 0.1, 0.0])
-    assert dep.safety.state == "running"
-    ev = dep.events.named("velocity_source")
+    assert safety.state == "running"
+    ev = events.named("velocity_source")
     assert [e["source"] for e in ev] == ["estimator", "sport", "estimator"]
     assert ev[0]["reason"] == "no rt/sportmodestate yet"
     assert ev[1]["reason"] == "rt/sportmodestate arrives"
     assert ev[2]["reason"] == "rt/sportmodestate is 200 ms old"
-    assert dep.source_switches == 2
+    assert velocity.switches == 2
 
 
 def test_deploy_config_rejects_an_unknown_source():

@@ -289,40 +289,43 @@ def test_deploy_blocks_are_the_selector_s_schedule():
     HardwareReward of its steps, updates the bandit (BlockSchedule), logs the block, and
     the next arm starts from the last action."""
     from riskloco.bandit.selector import BlockSchedule
+    from riskloco.deploy.control import Tick
     from riskloco.deploy.robot import RobotState
-    from riskloco.deploy.runner import DeployConfig, Deployer, _Tick
+    from riskloco.deploy.runner import DeployConfig, Deployer
 
     lp = load_deploy_policy(PPO)
     dep = Deployer(DeployConfig(), [lp, lp], select="eb-ucb", block_steps=3)
-    assert isinstance(dep.schedule, BlockSchedule) and dep.schedule.bandit is dep.bandit
+    blocks, loop = dep.bandit_blocks, dep.control
+    assert isinstance(blocks.schedule, BlockSchedule) and blocks.schedule.bandit is blocks.bandit
+    assert loop.blocks is blocks and blocks.reward is dep.reward
     dep.events.echo = False
-    dep.arm = dep._select()
+    loop.arm = blocks.start()
     rng = np.random.default_rng(3)
     want, rewards = [], []
     for step in range(7):
         s = _signals(rng)
         st = SimpleNamespace(gyro=s["gyro"], tau_est=s["tau_est"], quat=np.array([1.0, 0, 0, 0]))
         rs = RobotState(s["v_b"], s["gyro"], s["grav"], np.zeros(12), np.zeros(12))
-        tick = _Tick(0.0, 0.0, st, command=s["cmd"])
-        ctrl = dep.controllers[dep.arm]
+        tick = Tick(0.0, 0.0, st, command=s["cmd"])
+        ctrl = loop.controllers[loop.arm]
         ctrl.last_action = s["action"].astype(np.float32)
-        dep._prev_action = s["last_action"].astype(np.float32)
+        loop.prev_action = s["last_action"].astype(np.float32)
         rewards.append(
             dep.reward(
                 cmd=s["cmd"], v_b=s["v_b"], gyro=s["gyro"], grav=s["grav"],
                 action=ctrl.last_action.astype(np.float64),
-                last_action=dep._prev_action.astype(np.float64), tau_est=s["tau_est"],
+                last_action=loop.prev_action.astype(np.float64), tau_est=s["tau_est"],
             )
         )  # fmt: skip
-        arm_before = dep.arm
-        dep._bandit_step(tick, rs)
+        arm_before = loop.arm
+        loop._block_step(tick, rs)
         if (step + 1) % 3 == 0:
             want.append((arm_before, sum(rewards[-3:])))
             np.testing.assert_array_equal(
-                dep.controllers[dep.arm].last_action, s["action"].astype(np.float32)
+                loop.controllers[loop.arm].last_action, s["action"].astype(np.float32)
             )
     assert [(b["arm"], b["steps"]) for b in dep.blocks] == [(a, 3) for a, _ in want]
     assert [b["return"] for b in dep.blocks] == [r for _, r in want]
-    assert dep.blocks[-1]["counts"] == np.asarray(dep.bandit.counts).tolist()
-    assert sum(dep.bandit.counts) == 2 and dep.schedule.steps == 1
+    assert dep.blocks[-1]["counts"] == np.asarray(blocks.bandit.counts).tolist()
+    assert sum(blocks.bandit.counts) == 2 and blocks.schedule.steps == 1
     assert [e["event"] for e in dep.events.events].count("block_start") == 3
