@@ -283,3 +283,52 @@ def test_a_dry_run_sends_nothing_and_a_lost_state_refuses(tmp_path, monkeypatch)
     with pytest.raises(DeployRefused, match="no rt/lowstate on interface 'lo'.*nothing was"):
         dep.run()
     assert robot.writer.cmds == [] and dep.outcome == "refused"
+
+
+def test_an_exception_or_a_signal_ends_in_damping_held(tmp_path, monkeypatch):
+    """A policy that raises on its 6th call: damping (``exception``), held, the error
+    re-raised. SIGTERM during the run: damping (``interrupt``), held, then KeyboardInterrupt
+    with the signal's number; a second signal during the hold is only logged."""
+    import os
+    import signal
+
+    calls = {"n": 0}
+
+    def broken(obs):
+        calls["n"] += 1
+        if calls["n"] > 5:
+            raise FloatingPointError("policy blew up")
+        return np.zeros((1, 12), np.float32)
+
+    robot = _Robot()
+    robot.patch(monkeypatch)
+    pol = LoadedPolicy(broken, "broken", 25.0, 0.5, 0.25, 100.0)
+    dep = Deployer(_cfg(tmp_path, record=None, duration_s=None), [pol], events=EventLog(echo=False))
+    with pytest.raises(FloatingPointError, match="blew up"):
+        dep.run()
+    assert dep.outcome == "exception" and dep.safety.damping_reason == "exception"
+    assert dep.hold_s >= 0.1 and np.all(robot.writer.cmds[-1]["kp"] == 0)
+    assert "FloatingPointError" in dep.events.named("damping")[0]["error"]
+
+    robot = _Robot()
+    robot.patch(monkeypatch)
+    cfg = _cfg(tmp_path, record=None, duration_s=None, damping_hold_s=0.3)
+    dep = Deployer(cfg, [_policy("a", 0.0)], events=EventLog(echo=False))
+    pid = os.getpid()
+
+    def signal_twice():
+        while dep.control.policy_started_at is None:
+            time.sleep(0.01)
+        os.kill(pid, signal.SIGTERM)
+        while not dep.events.named("damping"):
+            time.sleep(0.01)
+        os.kill(pid, signal.SIGINT)
+
+    threading.Thread(target=signal_twice, daemon=True).start()
+    with pytest.raises(KeyboardInterrupt, match="SIGTERM: damping sent and held") as e:
+        dep.run()
+    assert e.value.signum == signal.SIGTERM
+    assert dep.outcome == "interrupt" and dep.hold_s >= 0.3
+    assert [x["signal"] for x in dep.events.named("signal_ignored")] == ["SIGINT"]
+    assert dep.summary()["signal"] == "SIGTERM"
+    assert signal.getsignal(signal.SIGTERM) is not dep._on_signal  # handlers restored
