@@ -322,7 +322,7 @@ def _load_checkpoint(p: Path, alpha: float | None = None) -> tuple[Any, dict[str
     return pol, d, pol.name or p.stem
 
 
-# ------------------------------------------------------------------------------ loop
+# ------------------------------------------------------------------------------ the run
 
 
 def _quiet_runtime() -> None:
