@@ -162,7 +162,7 @@ LAYERS: list[tuple[str, ...]] = [
 #: subpackage of riskloco.studies.
 STUDY_LAYERS: list[tuple[str, ...]] = [
     ("core",),  # configs, evaluation, statistics, effects, the walking check, writers
-    ("training", "robustness", "hardware", "bandit_study", "dose_response", "registry"),
+    ("training", "robustness", "hardware", "bandit_study", "dose_response", "risk", "registry"),
     ("pipeline",),  # reproduce, the report, the demo
 ]
 

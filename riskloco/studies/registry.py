@@ -44,7 +44,7 @@ STUDIES: dict[str, Study] = {
     "robustness": Study(RobustnessStudy, "riskloco.studies.robustness:run"),
     "hardware": Study(HardwareStudy, "riskloco.studies.hardware:run"),
     "bandit": Study(BanditStudy, "riskloco.studies.bandit_study:run"),
-    "risk": Study(RiskStudy, "riskloco.studies.dose_response:run"),
+    "risk": Study(RiskStudy, "riskloco.studies.risk.study:run"),
     "alpha": Study(AlphaStudy, "riskloco.studies.alpha_study:run"),
     "convergence": Study(ConvergenceStudy, "riskloco.studies.alpha_study:convergence"),
     "reread": Study(ScreenReread, "riskloco.studies.alpha_study:screen_reread"),

@@ -72,7 +72,7 @@ def test_the_screens_ppo_hash_is_stable():
     from pathlib import Path
 
     from riskloco.rl.config import Go2EnvConfig
-    from riskloco.studies.dose_response import RunSpec, _train_config
+    from riskloco.studies.risk.runs import RunSpec, _train_config
 
     base = TrainConfig(env=Go2EnvConfig(num_envs=1024), total_steps=8_000_000)
     cfg = _train_config(base, RunSpec("ppo", 1.0, 0), Path("runs"), 8_000_000, False)

@@ -212,7 +212,7 @@ def test_screen_reread_gives_the_followups_paired_interval(tmp_path):
 
 
 def test_every_world_draws_its_own_bootstrap():
-    from riskloco.studies.dose_response import world_replicates
+    from riskloco.studies.risk import world_replicates
 
     rows = []
     for part in ("push", "delay"):

@@ -14,7 +14,7 @@ import pytest
 from riskloco.rl.config import PolicyConfig, PPOConfig, RunnerConfig, TinyEnvConfig, TrainConfig
 from riskloco.studies.core.configs import RiskStudy
 from riskloco.studies.core.evaluate import EvalProtocol
-from riskloco.studies.dose_response import (
+from riskloco.studies.risk import (
     METRICS,
     RECORD_FILES,
     RunSpec,
@@ -214,7 +214,7 @@ def test_bad_input_and_wrong_folders(tmp_path):
 def test_go2_conditions_are_nominal_and_the_eight_perturbations():
     from riskloco.envs.scenarios import PAPER_SCENARIOS
     from riskloco.rl.config import Go2EnvConfig
-    from riskloco.studies.dose_response import eval_conditions
+    from riskloco.studies.risk import eval_conditions
 
     conds = eval_conditions(Go2EnvConfig(num_envs=4), EvalProtocol("t", 16, 20, 10), "fast", 3)
     assert [p for p, *_ in conds["nominal"]] == ["nominal"] and conds["nominal"][0][2] == 16
@@ -233,7 +233,7 @@ def test_missing_cvar_runs_share_their_seeds_ppo_warmup(tmp_path):
     runs start from it (the sweep's shared warm-up) and are marked with the config hash."""
     from riskloco.rl.config import RiskConfig
     from riskloco.rl.risk import LagrangianConfig
-    from riskloco.studies.dose_response import run_specs, train_runs
+    from riskloco.studies.risk import run_specs, train_runs
 
     b = base_cfg()
     b = replace(
@@ -266,7 +266,7 @@ def test_per_seed_table_is_written_by_the_study(study):
 def test_finished_runs_records_are_copied_for_committing(study, tmp_path):
     # train_runs(records=...) on the finished study: each run with a DONE marker gets its
     # small records (no checkpoint) byte for byte; the pre-trained run without one gets none
-    from riskloco.studies.dose_response import train_runs
+    from riskloco.studies.risk import train_runs
 
     out, _paths = study
     specs = run_specs((0.05, 0.25), 2)
@@ -289,7 +289,7 @@ def test_finished_runs_records_are_copied_for_committing(study, tmp_path):
 
 
 def test_evaluation_parts_are_reused_only_while_their_key_matches(study, monkeypatch):
-    import riskloco.studies.dose_response as dr
+    import riskloco.studies.risk.evaluation as dr
 
     out, paths = study
     runs = pd.read_csv(paths["runs"])
@@ -350,3 +350,15 @@ def test_an_interim_report_skips_the_unfinished_runs_and_lists_them(tmp_path):
     assert again["report"].parent == other and not (other / "runs").exists()
     assert list(pd.read_csv(again["runs"])["run"]) == ["ppo_s0"]
     assert sorted(p.relative_to(tmp_path) for p in (tmp_path / "runs").rglob("*")) == runs_before
+
+
+def test_the_former_module_re_exports_the_study():
+    # riskloco.studies.dose_response is the package riskloco.studies.risk under its old name
+    import riskloco.studies.dose_response as old
+    import riskloco.studies.risk as risk
+    from riskloco.studies.registry import STUDIES
+
+    assert old.__all__ == risk.__all__
+    for name in risk.__all__:
+        assert getattr(old, name) is getattr(risk, name), name
+    assert STUDIES["risk"].load() is old.run

@@ -16,15 +16,15 @@ from riskloco.rl.config import PolicyConfig, PPOConfig, RunnerConfig, TinyEnvCon
 from riskloco.rl.risk import LagrangianConfig
 from riskloco.studies.core.configs import RiskStudy
 from riskloco.studies.core.evaluate import EvalProtocol
-from riskloco.studies.dose_response import (
+from riskloco.studies.risk import (
     RunSpec,
-    _spec_mismatch,
     run_risk_study,
     run_specs,
     run_state,
     screen_decision,
     spec_config,
 )
+from riskloco.studies.risk.runs import _spec_mismatch
 
 BATCH = 16 * 8
 STEPS = 4 * BATCH
@@ -231,7 +231,7 @@ def test_frontier_is_written_and_agrees_with_its_worlds(screen):
 def test_frontier_counts_a_member_that_falls_less_in_every_world():
     """Synthetic episodes: the member falls in 2 of 40 worlds per scenario (one at the spawn),
     PPO in 20 (ten at the spawn); the same nominal return."""
-    from riskloco.studies.dose_response import screen_frontier
+    from riskloco.studies.risk import screen_frontier
 
     specs = run_specs([0.25], 1, ["step-baseline@perturbed"], ["perturbed"])
     rows = []

@@ -53,11 +53,11 @@ from riskloco.policies import shipped_family
 from riskloco.progress import Progress
 from riskloco.rl.config import Go2EnvConfig, PolicyConfig, PPOConfig, RunnerConfig, TrainConfig
 from riskloco.studies.bandit_study import paper_arms, run_bandit_study
-from riskloco.studies.core.configs import TrainingStudy
+from riskloco.studies.core.configs import RiskStudy, TrainingStudy
 from riskloco.studies.core.evaluate import get_protocol
-from riskloco.studies.dose_response import RiskStudy, run_risk_study, run_specs
 from riskloco.studies.hardware import TASKS, run_hardware
 from riskloco.studies.pipeline.report import write_report
+from riskloco.studies.risk import run_risk_study, run_specs
 from riskloco.studies.robustness import run_robustness
 from riskloco.studies.training import run_training_study
 from riskloco.sweep import is_finished, make_grid, run_sweep
