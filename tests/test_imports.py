@@ -162,7 +162,16 @@ LAYERS: list[tuple[str, ...]] = [
 #: subpackage of riskloco.studies.
 STUDY_LAYERS: list[tuple[str, ...]] = [
     ("core",),  # configs, evaluation, statistics, effects, the walking check, writers
-    ("training", "robustness", "hardware", "bandit_study", "dose_response", "risk", "registry"),
+    (
+        "training",
+        "robustness",
+        "hardware",
+        "bandit_study",
+        "dose_response",
+        "risk",
+        "alpha_study",
+        "registry",
+    ),
     ("pipeline",),  # reproduce, the report, the demo
 ]
 

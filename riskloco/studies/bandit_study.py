@@ -470,6 +470,7 @@ def run(cfg: BanditStudy) -> dict[str, Path]:
             confidence=cfg.confidence,
             reward_range=cfg.reward_range,
             prob_window=cfg.prob_window,
+            reference_steps=cfg.reference_steps,
         )
 
 

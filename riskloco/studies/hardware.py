@@ -52,6 +52,7 @@ __all__ = [
     "run_task",
     "run",
     "run_hardware",
+    "scaled_tasks",
     "hardware_table",
     "hardware_markdown",
 ]
@@ -327,8 +328,16 @@ def run(cfg: HardwareStudy) -> dict[str, Path]:
     """The hardware study as sim-to-sim scenes: flat ground, a ramp, grass with hidden cones."""
     check_output_dir(cfg.out)
     ckpts = checked_family(cfg.checkpoints)
+    tasks = scaled_tasks(cfg.time_limit_scale) if cfg.time_limit_scale != 1.0 else None
     with output_lock(cfg.out, label="riskloco study hardware"):
-        return run_hardware(ckpts, cfg.out, comma_list(cfg.scenes), cfg.trials, cfg.variant)
+        return run_hardware(
+            ckpts, cfg.out, comma_list(cfg.scenes), cfg.trials, cfg.variant, tasks=tasks
+        )
+
+
+def scaled_tasks(scale: float) -> dict[str, HardwareTask]:
+    """:data:`TASKS` with every time limit times ``scale``."""
+    return {k: replace(v, time_limit_s=v.time_limit_s * scale) for k, v in TASKS.items()}
 
 
 def run_hardware(

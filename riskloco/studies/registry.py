@@ -22,7 +22,7 @@ from riskloco.studies.core.configs import (
     TrainingStudy,
 )
 
-__all__ = ["Study", "STUDIES"]
+__all__ = ["Study", "STUDIES", "run_study"]
 
 
 @dataclass(frozen=True)
@@ -49,3 +49,17 @@ STUDIES: dict[str, Study] = {
     "convergence": Study(ConvergenceStudy, "riskloco.studies.alpha_study:convergence"),
     "reread": Study(ScreenReread, "riskloco.studies.alpha_study:screen_reread"),
 }
+
+
+def run_study(name: str, cfg: Any) -> dict[str, Path]:
+    """Study ``name``'s ``run(cfg)`` with its typed config ``cfg``, as ``riskloco study NAME``
+    runs it (the pipeline's steps, :mod:`riskloco.studies.pipeline`). Raises ValueError for
+    a name not in :data:`STUDIES` or a config of another study."""
+    if name not in STUDIES:
+        raise ValueError(f"unknown study {name!r}; valid: {', '.join(STUDIES)}")
+    study = STUDIES[name]
+    if not isinstance(cfg, study.config):
+        raise ValueError(
+            f"study {name!r} takes a {study.config.__name__}, got {type(cfg).__name__}"
+        )
+    return study.load()(cfg)

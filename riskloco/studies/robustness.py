@@ -54,7 +54,9 @@ def run(cfg: RobustnessStudy) -> dict[str, Path]:
     check_output_dir(cfg.out)
     ckpts = checked_family(cfg.checkpoints)
     with output_lock(cfg.out, label="riskloco study robustness"):
-        return run_robustness(ckpts, names, cfg.out, cfg.protocol, cfg.cvar_alpha, cfg.variant)
+        return run_robustness(
+            ckpts, names, cfg.out, cfg.protocol, cfg.cvar_alpha, cfg.variant, reuse=cfg.reuse
+        )
 
 
 def run_robustness(

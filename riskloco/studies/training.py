@@ -64,7 +64,8 @@ def run(cfg: TrainingStudy) -> dict[str, Path]:
 
 def run_training_study(study: TrainingStudy, base_cfg=None) -> dict[str, Path]:
     """``study``: a :class:`riskloco.studies.core.configs.TrainingStudy`; ``base_cfg`` overrides the
-    TrainConfig every run starts from (its algo, alpha, seed and run folder are set per run)."""
+    TrainConfig every run starts from (its algo, alpha, seed and run folder are set per run;
+    default: ``study.base``)."""
     from riskloco.rl.config import ALGORITHMS
     from riskloco.sweep import run_sweep
 
@@ -75,7 +76,7 @@ def run_training_study(study: TrainingStudy, base_cfg=None) -> dict[str, Path]:
     if study.seeds < 1:
         raise ValueError(f"seeds must be >= 1, got {study.seeds}")
     trials = study_trials(algos, study.alpha, study.seeds)
-    base = base_cfg or base_config(study.num_envs, study.steps)
+    base = base_cfg or study.base or base_config(study.num_envs, study.steps)
     root = Path(study.runs)
     run_sweep(base, trials, root, backend="ray" if study.workers > 1 else "local")
     curves = collect_curves(root, trials)

@@ -13,7 +13,16 @@ from riskloco.studies.registry import STUDIES
 
 
 def test_every_study_is_one_config_and_one_run_of_it():
-    assert set(STUDIES) == {"training", "robustness", "hardware", "bandit", "risk"}
+    assert set(STUDIES) == {
+        "training",
+        "robustness",
+        "hardware",
+        "bandit",
+        "risk",
+        "alpha",
+        "convergence",
+        "reread",
+    }
     for name, study in STUDIES.items():
         assert dataclasses.is_dataclass(study.config) and issubclass(study.config, Checked), name
         run = study.load()

@@ -1,12 +1,16 @@
 """Typed configurations of the studies (what ``riskloco study NAME`` parses; every field is a
 flag with its docstring as help). Each study's ``run(cfg) -> paths`` lives in its module of
-:mod:`riskloco.studies` (training, robustness, hardware, bandit_study, dose_response), and
-:data:`riskloco.studies.registry.STUDIES` names them."""
+:mod:`riskloco.studies` (training, robustness, hardware, bandit_study, risk, alpha_study), and
+:data:`riskloco.studies.registry.STUDIES` names them. A field typed ``tyro.conf.Suppress`` is
+not a flag: the pipeline (:mod:`riskloco.studies.pipeline`) sets it, e.g. the TrainConfig a
+study's runs start from."""
 
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Annotated, Literal
+from typing import Annotated, Any, Literal
+
+import tyro
 
 from riskloco.domains import SEED, Checked, Each, Int, Maybe, Real, Text
 from riskloco.paths import Checkpoint, OutputDir
@@ -48,6 +52,10 @@ class TrainingStudy(Checked):
     """folder for the curves CSV, the figure and training.md."""
     runs: Annotated[str, OutputDir()] = "runs/training_study"
     """folder for the training runs (a finished run is skipped when the study is rerun)."""
+    base: tyro.conf.Suppress[Any] = None
+    """not a flag: the TrainConfig every run starts from (its algo, alpha, seed and run
+    folder are set per run); None: the Go2 task at num_envs worlds, the rest at its
+    defaults."""
 
 
 @dataclass(frozen=True)
@@ -68,6 +76,9 @@ class RobustnessStudy(Checked):
     """contact model to evaluate on."""
     out: Annotated[str, OutputDir()] = "results/robustness"
     """output folder."""
+    reuse: bool = True
+    """reuse the policies' evaluations cached in the output folder by an earlier run with the
+    same settings (--no-reuse: evaluate every policy again)."""
 
 
 @dataclass(frozen=True)
@@ -85,6 +96,8 @@ class HardwareStudy(Checked):
     """contact model."""
     out: Annotated[str, OutputDir()] = "results/hardware"
     """output folder."""
+    time_limit_scale: Annotated[float, Real(0.0, 100.0, lo_open=True)] = 1.0
+    """factor on every scene's time limit (below 1: shorter trials, e.g. a smoke run)."""
 
 
 @dataclass(frozen=True)
@@ -113,6 +126,9 @@ class BanditStudy(Checked):
     prob_window: Annotated[int, Int(1, 10**9)] = 500
     """control steps over which selection probabilities are averaged (the blocks ending in
     (s - window, s])."""
+    reference_steps: Annotated[int | None, Maybe(Int(1, 10**9))] = None
+    """control steps of each arm's reference run alone (the arm means and the regret's best
+    arm); none: total_steps."""
     variant: Variant = "fast"
     """contact model."""
     out: Annotated[str, OutputDir()] = "results/bandit"
@@ -178,6 +194,10 @@ class RiskStudy(Checked):
     """folder that receives each finished run's small records (config.json, metrics.csv, DONE,
     WARM_START) as <records>/<run>/ as soon as the run is finished, for committing while a long
     study goes on (checkpoints stay out); none: no copies."""
+    base: tyro.conf.Suppress[Any] = None
+    """not a flag: the TrainConfig the missing runs start from (its algo, alpha, seed, budget
+    and run folder are set per run); None: the Go2 task at num_envs worlds, the rest at its
+    defaults."""
 
 
 @dataclass(frozen=True)

@@ -9,15 +9,43 @@ Markdown report with figures. Everything it prints is measured in this run.
 from __future__ import annotations
 
 import time
+from collections.abc import Sequence
 from pathlib import Path
 
-from riskloco.envs.scenarios import parse_scenarios
 from riskloco.io import atomic_write_text
 from riskloco.policies import manifest, shipped_family
-from riskloco.studies.bandit_study import paper_arms, run_bandit_study
-from riskloco.studies.robustness import run_robustness
+from riskloco.studies.bandit_study import paper_arms
+from riskloco.studies.core.configs import BanditStudy, RobustnessStudy
+from riskloco.studies.registry import run_study
 
-__all__ = ["run_demo"]
+__all__ = ["bandit_config", "robustness_config", "run_demo"]
+
+
+def robustness_config(out: Path, checkpoints: Sequence[str]) -> RobustnessStudy:
+    """The demo's robustness study: ``checkpoints`` in the nominal world and the paper's eight
+    on the demo protocol, into ``out/robustness``, measured in this run (not reused from an
+    earlier demo)."""
+    return RobustnessStudy(
+        checkpoints=tuple(checkpoints),
+        scenarios="all",
+        protocol="demo",
+        out=str(out / "robustness"),
+        reuse=False,
+    )
+
+
+def bandit_config(out: Path, arms: Sequence[str]) -> BanditStudy:
+    """The demo's bandit study: EB-UCB over ``arms`` on flat ground and the ramp, 7 trials of
+    2500 control steps (T = 10), each arm's reference run 500 steps, into ``out/bandit``."""
+    return BanditStudy(
+        checkpoints=tuple(arms),
+        scenes="flat,ramp",
+        trials=7,
+        block_steps=10,
+        total_steps=2500,
+        reference_steps=500,
+        out=str(out / "bandit"),
+    )
 
 
 def run_demo(
@@ -39,9 +67,7 @@ def run_demo(
         "\n[1/3] robustness: mean and CVaR of return in the nominal and the paper's eight scenarios"
     )
     t0 = time.perf_counter()
-    rob = run_robustness(
-        ckpts, parse_scenarios("all"), o / "robustness", protocol="demo", reuse=False
-    )  # measured in this run, not reused from an earlier demo
+    rob = run_study("robustness", robustness_config(o, ckpts))
     t_rob = time.perf_counter() - t0
     print(
         "\n[2/3] online selection with EB-UCB (T = 10 control steps) on flat ground and on the ramp"
@@ -49,15 +75,7 @@ def run_demo(
     t0 = time.perf_counter()
     arms = paper_arms(ckpts)
     print(f"  arms (the paper's): {', '.join(Path(c).stem for c in arms)}")
-    ban = run_bandit_study(
-        arms,
-        o / "bandit",
-        scenes=("flat", "ramp"),
-        trials=7,
-        block_steps=10,
-        total_steps=2500,
-        reference_steps=500,
-    )
+    ban = run_study("bandit", bandit_config(o, arms))
     t_ban = time.perf_counter() - t0
     clip = None
     if video:

@@ -52,14 +52,19 @@ from riskloco.paper import (
 from riskloco.policies import shipped_family
 from riskloco.progress import Progress
 from riskloco.rl.config import Go2EnvConfig, PolicyConfig, PPOConfig, RunnerConfig, TrainConfig
-from riskloco.studies.bandit_study import paper_arms, run_bandit_study
-from riskloco.studies.core.configs import RiskStudy, TrainingStudy
+from riskloco.studies.bandit_study import paper_arms
+from riskloco.studies.core.configs import (
+    BanditStudy,
+    HardwareStudy,
+    RiskStudy,
+    RobustnessStudy,
+    TrainingStudy,
+)
 from riskloco.studies.core.evaluate import get_protocol
-from riskloco.studies.hardware import TASKS, run_hardware
+from riskloco.studies.hardware import TASKS
 from riskloco.studies.pipeline.report import write_report
-from riskloco.studies.risk import run_risk_study, run_specs
-from riskloco.studies.robustness import run_robustness
-from riskloco.studies.training import run_training_study
+from riskloco.studies.registry import run_study
+from riskloco.studies.risk import run_specs
 from riskloco.sweep import is_finished, make_grid, run_sweep
 
 __all__ = [
@@ -365,38 +370,49 @@ class _Steps:
 def _study_steps(
     sc: Scale, o: Path, ckpts: list[str], workers: int
 ) -> dict[str, Callable[[], dict]]:
-    """The study steps of :data:`STEPS` (all but ``family`` and ``report``), by name, each a
-    call of one study."""
+    """The study steps of :data:`STEPS` (all but ``family`` and ``report``), by name, each
+    one study's ``run(cfg)`` (:func:`run_study`) with its typed config at the scale's
+    budgets, built when the step runs."""
     study, study_base = training_setup(sc, o, workers)
     risk, risk_base = risk_setup(sc, o)
-    tasks = {
-        k: replace(v, time_limit_s=v.time_limit_s * sc.hardware_limit_scale)
-        for k, v in TASKS.items()
-    }
+    family = tuple(ckpts)
 
     def hardware(variant: str) -> dict:
-        return run_hardware(
-            ckpts, o / "hardware", trials=sc.hardware_trials, variant=variant, tasks=tasks
+        cfg = HardwareStudy(
+            checkpoints=family,
+            trials=sc.hardware_trials,
+            variant=variant,
+            out=str(o / "hardware"),
+            time_limit_scale=sc.hardware_limit_scale,
         )
+        return run_study("hardware", cfg)
+
+    def robustness() -> dict:
+        cfg = RobustnessStudy(
+            checkpoints=family,
+            scenarios=sc.scenarios,
+            protocol=sc.protocol,
+            out=str(o / "robustness"),
+        )
+        return run_study("robustness", cfg)
 
     def bandit() -> dict:
-        return run_bandit_study(
-            paper_arms(ckpts),
-            o / "bandit",
+        cfg = BanditStudy(
+            checkpoints=tuple(paper_arms(ckpts)),
             trials=sc.bandit_trials,
             total_steps=sc.bandit_steps,
             reference_steps=sc.bandit_reference_steps,
+            out=str(o / "bandit"),
         )
+        return run_study("bandit", cfg)
 
     return {
-        "training": lambda: run_training_study(study, base_cfg=study_base),
-        "robustness": lambda: run_robustness(
-            ckpts, parse_scenarios(sc.scenarios), o / "robustness", protocol=sc.protocol
-        ),
+        "training": lambda: run_study("training", replace(study, base=study_base)),
+        "robustness": robustness,
         "hardware_fast": lambda: hardware("fast"),
         "hardware_accurate": lambda: hardware("accurate"),
         "bandit": bandit,
-        "risk": lambda: run_risk_study(risk, base=risk_base),
+        "risk": lambda: run_study("risk", replace(risk, base=risk_base)),
     }
 
 

@@ -62,8 +62,8 @@ def run_risk_study(
     ``risk_screen_frontier_worlds.csv`` and ``risk_screen_frontier.png``/``.svg`` too).
     Returns the paths by kind.
 
-    ``base``: the TrainConfig the missing runs start from (default: the Go2 task with
-    ``study.num_envs`` worlds, everything else at its defaults, as ``riskloco train`` has
+    ``base``: the TrainConfig the missing runs start from (default: ``study.base``, else the
+    Go2 task with ``study.num_envs`` worlds, everything else at its defaults, as ``riskloco train`` has
     it); ``protocol`` overrides ``study.protocol`` (e.g. a tiny :class:`EvalProtocol`).
     Every input is checked before any training or simulation.
     """
@@ -123,6 +123,7 @@ def _checked_inputs(
         raise ValueError(f"--n-boot must be >= 100, got {study.n_boot}")
     proto = get_protocol(protocol or study.protocol)
     out = check_out_dir(study.out)
+    base = study.base if base is None else base
     if base is None:
         base = TrainConfig(env=Go2EnvConfig(num_envs=study.num_envs), total_steps=study.steps)
     base = replace(base, total_steps=study.steps)

@@ -11,6 +11,7 @@ import pytest
 import riskloco.studies.pipeline.reproduce as rp
 from riskloco.cli import main
 from riskloco.studies.pipeline.reproduce import STEPS, run_reproduce
+from riskloco.studies.registry import STUDIES
 
 
 def test_reproduce_smoke(tmp_path):
@@ -49,7 +50,7 @@ def recorded(monkeypatch, tmp_path):
     calls: list[str] = []
 
     def recorder(name: str):
-        def fn(*args, **kwargs):
+        def fn():
             calls.append(name)
             p = tmp_path / "out" / f"{name}.txt"
             p.parent.mkdir(parents=True, exist_ok=True)
@@ -58,8 +59,11 @@ def recorded(monkeypatch, tmp_path):
 
         return fn
 
-    def hardware(*args, variant: str, **kwargs):
-        return recorder(f"hardware_{variant}")()
+    def study(name, cfg):
+        # every study step is one study's run(cfg): the hardware study runs once per variant
+        step = f"hardware_{cfg.variant}" if name == "hardware" else name
+        assert isinstance(cfg, STUDIES[name].config), (name, cfg)
+        return recorder(step)()
 
     def family(spec, root, scale, address, workers, log=print, train=True):
         calls.append("family" if train else "family (as found)")
@@ -70,12 +74,8 @@ def recorded(monkeypatch, tmp_path):
         return Path(out) / "REPORT.md"
 
     monkeypatch.setattr(rp, "family_checkpoints", family)
-    monkeypatch.setattr(rp, "run_training_study", recorder("training"))
-    monkeypatch.setattr(rp, "run_robustness", recorder("robustness"))
-    monkeypatch.setattr(rp, "run_hardware", hardware)
+    monkeypatch.setattr(rp, "run_study", study)
     monkeypatch.setattr(rp, "paper_arms", lambda ckpts: list(ckpts))
-    monkeypatch.setattr(rp, "run_bandit_study", recorder("bandit"))
-    monkeypatch.setattr(rp, "run_risk_study", recorder("risk"))
     monkeypatch.setattr(rp, "write_report", report)
     return calls
 
@@ -151,3 +151,32 @@ def test_the_help_names_every_step():
     only = cm.reproduce.__doc__.split("only:")[1]
     for s in STEPS:
         assert s in only, s
+
+
+def test_each_step_is_a_study_run_with_the_scales_config(monkeypatch, tmp_path):
+    # the configs the pipeline hands each study's run(cfg): the scale's budgets, the base
+    # TrainConfigs of training_setup / risk_setup, the family as the checkpoints
+    seen: dict[str, object] = {}
+    monkeypatch.setattr(rp, "paper_arms", lambda ckpts: list(ckpts)[:2])
+    sc = rp.SCALES["smoke"]
+    steps = rp._study_steps(sc, tmp_path, ["a.pt", "b.pt", "c.pt"], 1)
+    monkeypatch.setattr(rp, "run_study", lambda name, cfg: seen.setdefault(name, cfg) and {})
+    for name in ("training", "robustness", "hardware_fast", "bandit", "risk"):
+        steps[name]()
+    study, base = rp.training_setup(sc, tmp_path)
+    assert seen["training"].base == base and seen["training"].steps == study.steps
+    risk, risk_base = rp.risk_setup(sc, tmp_path)
+    assert seen["risk"].base == risk_base and seen["risk"].out == risk.out
+    assert seen["robustness"].checkpoints == ("a.pt", "b.pt", "c.pt")
+    assert seen["robustness"].scenarios == sc.scenarios
+    assert seen["robustness"].protocol == sc.protocol
+    hw = seen["hardware"]
+    assert hw.variant == "fast" and hw.trials == sc.hardware_trials
+    assert hw.time_limit_scale == sc.hardware_limit_scale
+    bandit = seen["bandit"]
+    assert bandit.checkpoints == ("a.pt", "b.pt")
+    assert (bandit.trials, bandit.total_steps, bandit.reference_steps) == (
+        sc.bandit_trials,
+        sc.bandit_steps,
+        sc.bandit_reference_steps,
+    )
