@@ -527,6 +527,32 @@ def plateau_step(steps: Sequence[float], values: Sequence[float], window: float,
     return math.nan
 
 
+def _convergence_figure(table: pd.DataFrame, plat: float, title: str, png: Path) -> Path:
+    """:func:`convergence`'s figure: the nominal mean return and fall rate against env steps,
+    the plateau marked where there is one; written atomically to ``png``."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(1, 2, figsize=(9, 3.4))
+    ax[0].plot(table["env_steps"] / 1e6, table["mean"], "o-")
+    ax[0].set(xlabel="env steps (M)", ylabel="nominal mean return (20 s)")
+    ax[1].plot(table["env_steps"] / 1e6, 100 * table["fall_rate"], "o-", color="C3")
+    ax[1].set(xlabel="env steps (M)", ylabel="nominal falls (%)")
+    if np.isfinite(plat):
+        for a in ax:
+            a.axvline(plat / 1e6, color="k", ls="--", lw=0.8)
+    fig.suptitle(title)
+    fig.tight_layout()
+    png.parent.mkdir(parents=True, exist_ok=True)
+    tmp = png.with_name(png.name + ".tmp.png")
+    fig.savefig(tmp, dpi=110)
+    plt.close(fig)
+    tmp.replace(png)
+    return png
+
+
 def convergence(cfg: ConvergenceStudy) -> dict[str, Path]:
     """Where a run's nominal return stops rising (the alpha study's budget).
 
@@ -535,11 +561,6 @@ def convergence(cfg: ConvergenceStudy) -> dict[str, Path]:
     step (:func:`plateau_step`); CSV, PNG and Markdown in ``out``. Checkpoints already
     evaluated (same bytes) are reused from ``out/parts``."""
     import hashlib
-
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
 
     from riskloco.envs.velocity import VelocityEnv
     from riskloco.io import atomic_write_csv, atomic_write_text
@@ -573,23 +594,8 @@ def convergence(cfg: ConvergenceStudy) -> dict[str, Path]:
     table = pd.DataFrame(rows).sort_values("env_steps")
     plat = plateau_step(table["env_steps"], table["mean"], cfg.window, cfg.threshold)
     paths = {"csv": atomic_write_csv(table, out / "convergence.csv")}
-    fig, ax = plt.subplots(1, 2, figsize=(9, 3.4))
-    ax[0].plot(table["env_steps"] / 1e6, table["mean"], "o-")
-    ax[0].set(xlabel="env steps (M)", ylabel="nominal mean return (20 s)")
-    ax[1].plot(table["env_steps"] / 1e6, 100 * table["fall_rate"], "o-", color="C3")
-    ax[1].set(xlabel="env steps (M)", ylabel="nominal falls (%)")
-    if np.isfinite(plat):
-        for a in ax:
-            a.axvline(plat / 1e6, color="k", ls="--", lw=0.8)
-    fig.suptitle(f"{run_dir.name}: {cfg.worlds} nominal worlds per checkpoint")
-    fig.tight_layout()
-    png = out / "convergence.png"
-    out.mkdir(parents=True, exist_ok=True)
-    tmp = png.with_name(png.name + ".tmp.png")
-    fig.savefig(tmp, dpi=110)
-    plt.close(fig)
-    tmp.replace(png)
-    paths["png"] = png
+    title = f"{run_dir.name}: {cfg.worlds} nominal worlds per checkpoint"
+    paths["png"] = _convergence_figure(table, plat, title, out / "convergence.png")
     last = table.tail(max(3, int(cfg.window // max(1.0, table["env_steps"].diff().median()))))
     slope = np.polyfit(last["env_steps"] / 1e6, last["mean"], 1)[0] if len(last) >= 2 else math.nan
     md = [

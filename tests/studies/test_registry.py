@@ -8,6 +8,8 @@ import inspect
 import typing
 from pathlib import Path
 
+import pytest
+
 from riskloco.domains import Checked
 from riskloco.studies.registry import STUDIES
 
@@ -56,3 +58,40 @@ def test_the_cli_lists_and_runs_the_registered_studies(capsys, monkeypatch, tmp_
     assert capsys.readouterr().out == f"report: {out / 'hardware.md'}\n"
     assert main(["study", "hardware", "--trials", "0"]) == 2  # the domain, named by its flag
     assert "--trials" in capsys.readouterr().err
+
+
+def test_the_fields_the_pipeline_sets_reach_the_studies(monkeypatch, tmp_path):
+    # what reproduce and demo used to pass by hand travels in the typed configs now
+    import riskloco.studies.bandit_study as B
+    import riskloco.studies.hardware as H
+    import riskloco.studies.robustness as R
+    from riskloco.studies.core.configs import BanditStudy, HardwareStudy, RobustnessStudy
+    from riskloco.studies.registry import run_study
+
+    got: dict[str, dict] = {}
+
+    def capture(name):
+        def fn(*args, **kwargs):
+            got[name] = kwargs
+            return {}
+
+        return fn
+
+    monkeypatch.setattr(H, "run_hardware", capture("hardware"))
+    monkeypatch.setattr(R, "run_robustness", capture("robustness"))
+    monkeypatch.setattr(B, "run_bandit_study", capture("bandit"))
+    monkeypatch.setattr(B, "paper_arms", lambda ckpts: list(ckpts))
+    run_study("hardware", HardwareStudy(out=str(tmp_path / "h"), time_limit_scale=0.1))
+    assert {k: t.time_limit_s for k, t in got["hardware"]["tasks"].items()} == {
+        k: t.time_limit_s * 0.1 for k, t in H.TASKS.items()
+    }
+    run_study("hardware", HardwareStudy(out=str(tmp_path / "h")))
+    assert got["hardware"]["tasks"] is None  # the scenes' own limits
+    run_study("robustness", RobustnessStudy(out=str(tmp_path / "r"), reuse=False))
+    assert got["robustness"]["reuse"] is False
+    run_study("bandit", BanditStudy(out=str(tmp_path / "b"), reference_steps=500))
+    assert got["bandit"]["reference_steps"] == 500
+    with pytest.raises(ValueError, match="takes a HardwareStudy"):
+        run_study("hardware", BanditStudy())
+    with pytest.raises(ValueError, match="unknown study 'nope'"):
+        run_study("nope", BanditStudy())
