@@ -53,7 +53,7 @@ def run_risk_study(
     protocol: str | EvalProtocol | None = None,
     progress: bool = True,
 ) -> dict[str, Path]:
-    """Run the study (module docstring): train what is missing, evaluate every final policy
+    """Run the study (:mod:`riskloco.studies.risk`): train what is missing, evaluate every final policy
     on the same worlds, write ``risk_runs.csv``, ``risk_episodes.csv``,
     ``risk_summary.csv``, ``risk_comparisons.csv``, ``risk_order.csv``,
     ``risk_dtilde_curves.csv``, ``risk_dtilde_final.csv``, ``risk_tail.png``/``.svg`` and
