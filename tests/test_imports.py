@@ -168,6 +168,7 @@ STUDY_LAYERS: list[tuple[str, ...]] = [
         "hardware",
         "bandit_study",
         "dose_response",
+        "risk",
         "alpha_study",
         "registry",
     ),
