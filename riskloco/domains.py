@@ -288,10 +288,17 @@ SEED = Int(0, SEED_MAX)
 
 
 def _domain_in(hint: Any) -> Domain | None:
+    """The domain a type hint declares: a :class:`Domain` in its ``Annotated`` metadata, or
+    for a ``Literal[...]`` (bare or annotated without a domain) :class:`OneOf` its values, so
+    a choice is checked where it enters like a number (the command line's parser checks it
+    too; a library caller's config is checked by the same rule)."""
     if typing.get_origin(hint) is typing.Annotated:
         for m in hint.__metadata__:
             if isinstance(m, Domain):
                 return m
+        hint = typing.get_args(hint)[0]
+    if typing.get_origin(hint) is typing.Literal:
+        return OneOf(tuple(typing.get_args(hint)))
     return None
 
 

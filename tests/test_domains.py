@@ -122,8 +122,9 @@ def command_params() -> list[tuple[list[str], str, D.Domain | None, Any]]:
                 )
             )
     for study, cls in _study_configs().items():
-        for flag, _, dom, hint, _ in fields_of(cls(), "--"):
-            out.append((["study", study], flag, dom, hint))
+        for flag, _, dom, hint, suppressed in fields_of(cls(), "--"):
+            if not suppressed:  # a suppressed field is no flag (the pipeline's base config)
+                out.append((["study", study], flag, dom, hint))
     return out
 
 
@@ -141,8 +142,8 @@ def test_every_config_field_declares_its_domain():
     for study, cls in _study_configs().items():
         missing += [
             f"study {study} {flag}"
-            for flag, _, dom, hint, _ in fields_of(cls(), "--")
-            if dom is None and not _is_free(hint)
+            for flag, _, dom, hint, suppressed in fields_of(cls(), "--")
+            if dom is None and not _is_free(hint) and not suppressed  # not a flag: the caller's
         ]
     assert not missing, "fields without a domain: " + ", ".join(missing)
     assert len(TRAIN_FIELDS) > 150  # the walk reaches every block (env, sim, scene, motor, ...)
@@ -306,13 +307,19 @@ def _argv_for(prefix: list[str], flag: str, value: Any) -> list[str] | None:
     return [*prefix, flag, *parts]
 
 
+def _choice(hint: Any) -> bool:
+    """A Literal field: its domain is OneOf its values, which the command line's parser (tyro)
+    refuses itself, listing the choices in its own box (the library path is checked above)."""
+    return typing.get_origin(_leaf_type(hint)) is Literal
+
+
 def _cli_cases() -> list[tuple[list[str], str, D.Domain]]:
     cases = []
-    for env, flag, _, dom, _, sup in TRAIN_FIELDS:
-        if dom is not None and not sup and flag != "--env.id":  # a gym id is looked up
-            cases.append((["train", *ENV_ARGS[env][1]], flag, dom))
-    for argv, flag, dom, _ in COMMAND_PARAMS:
-        if dom is not None:
+    for env, flag, _, dom, hint, sup in TRAIN_FIELDS:
+        if dom is not None and not sup and flag != "--env.id" and not _choice(hint):
+            cases.append((["train", *ENV_ARGS[env][1]], flag, dom))  # a gym id is looked up
+    for argv, flag, dom, hint in COMMAND_PARAMS:
+        if dom is not None and not _choice(hint):
             cases.append((argv, flag, dom))
     return cases
 

@@ -428,8 +428,6 @@ class TrainConfig(Checked):
         Every field is checked against the domain it declares (:mod:`riskloco.domains`: one
         walk over the tree, each field named by its flag); what remains here are the rules
         between fields of different blocks."""
-        if self.algo not in ALGORITHMS:
-            raise ValueError(f"--algo must be one of {', '.join(ALGORITHMS)}, got {self.algo!r}")
         e = self.env
         if not isinstance(e, _ENV_TYPES):
             raise ValueError(f"env must be one of {', '.join(t.__name__ for t in _ENV_TYPES)}")
@@ -453,6 +451,12 @@ class TrainConfig(Checked):
         p = self.ppo
         if p.lr_min > p.lr_max:
             raise ValueError(f"--ppo.lr-min ({p.lr_min}) must be <= --ppo.lr-max ({p.lr_max})")
+        r = self.risk
+        if r.estimator != "paper" and (self.algo != "cvar-ppo" or r.dtilde != "segment"):
+            raise ValueError(
+                f"--risk.estimator {r.estimator} is an estimator of --algo cvar-ppo with "
+                f"--risk.dtilde segment (got --algo {self.algo}, --risk.dtilde {r.dtilde})"
+            )
         if p.overlap and self.algo not in OVERLAP_ALGORITHMS:
             raise ValueError(
                 f"--ppo.overlap with --algo {self.algo}: the rollout and the update of "

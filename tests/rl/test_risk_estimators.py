@@ -196,13 +196,16 @@ def test_folded_estimators_are_ppo_while_lambda_is_zero(estimator):
 
 
 def test_folded_estimators_refuse_other_algorithms_and_dtilde():
+    """Checked once, where the values enter: an unknown name by RiskConfig's domain, the rule
+    between fields by TrainConfig.validate() (the algorithm trusts its config)."""
     with pytest.raises(ValueError, match="estimator"):
-        make_algorithm(small_cfg("cvar-ppo", risk={"estimator": "bogus"}), 4, 5, 2, 16)
+        small_cfg("cvar-ppo", risk={"estimator": "bogus"}).validate()
     with pytest.raises(ValueError, match="dtilde segment"):
-        cfg = small_cfg("cvar-ppo", risk={"estimator": "step_baseline", "dtilde": "gae_return"})
-        make_algorithm(cfg, 4, 5, 2, 16)
+        small_cfg(
+            "cvar-ppo", risk={"estimator": "step_baseline", "dtilde": "gae_return"}
+        ).validate()
     with pytest.raises(ValueError, match="cvar-ppo"):
-        make_algorithm(small_cfg("cppo", risk={"estimator": "piece_advantage"}), 4, 5, 2, 16)
+        small_cfg("cppo", risk={"estimator": "piece_advantage"}).validate()
 
 
 # ----------------------------------------------------------------------------- multiplier
@@ -274,3 +277,25 @@ def test_a_fall_the_policy_can_avoid_is_avoided_at_alpha_005():
 
     mean_action, risky = _train("cvar-ppo", 0.05, GO2_SCALE, risk={"estimator": "step_baseline"})
     assert mean_action < 0 and risky < 0.35, (mean_action, risky)
+
+
+def test_the_estimator_registry_and_the_flag_are_one_list():
+    import typing
+
+    from riskloco.rl.algorithms.cvar_ppo import ESTIMATORS, FOLDED_ESTIMATORS
+    from riskloco.rl.config import RiskConfig
+
+    hint = typing.get_type_hints(RiskConfig)["estimator"]
+    assert set(typing.get_args(hint)) == set(ESTIMATORS) == {"paper", *FOLDED_ESTIMATORS}
+
+
+def test_a_folded_estimator_outside_cvar_ppo_is_refused_by_validate():
+    import pytest
+
+    from riskloco.rl.config import RiskConfig, TrainConfig
+
+    with pytest.raises(ValueError, match="is an estimator of --algo cvar-ppo"):
+        TrainConfig(algo="cppo", risk=RiskConfig(estimator="step_baseline")).validate()
+    with pytest.raises(ValueError, match="--risk.dtilde segment"):
+        TrainConfig(risk=RiskConfig(estimator="piece_advantage", dtilde="gae_return")).validate()
+    TrainConfig(risk=RiskConfig(estimator="piece_advantage")).validate()

@@ -47,7 +47,7 @@ from riskloco.rl.losses import (
     ppo_loss,
 )
 from riskloco.rl.networks import ActorCritic, RunningNorm
-from riskloco.rl.risk import check_alpha, cvar, monitor_logs, var
+from riskloco.rl.risk import cvar, monitor_logs, var
 from riskloco.rl.storage import (
     NonFiniteError,
     Rollout,
@@ -118,8 +118,7 @@ class PPO:
     ):
         self.cfg = cfg
         self.num_envs = int(num_envs)
-        check_alpha(cfg.risk.alpha)
-        self._log_alpha = cfg.risk.alpha
+        self._log_alpha = float(cfg.risk.alpha)  # in (0, 1]: the config's domain
         self.init_algorithm_state()
         p, pol = cfg.ppo, cfg.policy
         n_obs, n_cobs = num_obs + self.obs_extra, num_critic_obs + self.obs_extra

@@ -24,7 +24,7 @@ import torch
 from torch import Tensor
 
 from riskloco.rl.algorithms.base import PPO, Processed
-from riskloco.rl.risk import check_alpha, var
+from riskloco.rl.risk import var
 
 __all__ = ["CappedPPO", "capped_increments", "update_cap", "budget_feature"]
 
@@ -64,7 +64,7 @@ class CappedPPO(PPO):
 
     def init_algorithm_state(self) -> None:
         c = self.cfg.capped
-        self._alpha = check_alpha(self.cfg.risk.alpha)
+        self._alpha = float(self.cfg.risk.alpha)  # in (0, 1]: the config's domain
         self.tau = c.tau
         self.cap_min = c.cap_min
         self.cap = math.inf if c.cap_init is None else float(c.cap_init)

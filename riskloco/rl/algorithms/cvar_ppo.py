@@ -33,6 +33,7 @@ before it.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import replace
 from typing import Any
 
@@ -44,7 +45,6 @@ from riskloco.rl.config import GO2_WARMUP_ITERS, warmup_iters
 from riskloco.rl.losses import LagrangianTerm, fold_penalty, folded_grad_ratio
 from riskloco.rl.risk import (
     LagrangianState,
-    check_alpha,
     cvar,
     init_from_batch,
     lagrangian_step,
@@ -62,9 +62,6 @@ __all__ = [
     "shortfall_signal",
     "warmup_iters",
 ]
-
-#: the values of --risk.estimator; the ones after 'paper' fold the term into the advantage
-ESTIMATORS = ("paper", "piece_advantage", "step_baseline")
 
 
 def cvar_penalty(per_step: Tensor, eta: float, adv_std: float | None) -> Tensor:
@@ -143,6 +140,32 @@ def expected_shortfall_baseline(
     return out
 
 
+def _piece_signal(p: Tensor, piece: Tensor, step: Tensor, since: Tensor, eta: float,
+                  gamma: float, max_samples: int) -> Tensor:  # fmt: skip
+    """'piece_advantage': S = (eta - piece)^+ on every step of the piece."""
+    return p
+
+
+def _step_baseline_signal(p: Tensor, piece: Tensor, step: Tensor, since: Tensor, eta: float,
+                          gamma: float, max_samples: int) -> Tensor:  # fmt: skip
+    """'step_baseline': S = (eta - piece)^+ - b, b from :func:`expected_shortfall_baseline`."""
+    disc = gamma ** since.to(step.dtype)
+    past = piece - disc * step
+    return p - expected_shortfall_baseline(eta, past, disc, step, max_samples)
+
+
+#: the estimators that fold the CVaR term into the advantage (A' = A - (lam/alpha) S), by
+#: their --risk.estimator name: ``signal(P, piece, step, since, eta, gamma, max_samples) ->
+#: S[T, N]`` with P = (eta - piece)^+. Add one here (and its name to RiskConfig.estimator's
+#: Literal; a test holds the two equal).
+FOLDED_ESTIMATORS: dict[str, Callable[..., Tensor]] = {
+    "piece_advantage": _piece_signal,
+    "step_baseline": _step_baseline_signal,
+}
+#: the values of --risk.estimator: 'paper' (the separate Lagrangian term) and the folded ones
+ESTIMATORS = ("paper", *FOLDED_ESTIMATORS)
+
+
 def shortfall_signal(
     eta: float,
     piece: Tensor,
@@ -152,25 +175,16 @@ def shortfall_signal(
     estimator: str,
     max_samples: int = 256,
 ) -> tuple[Tensor, Tensor]:
-    """The CVaR term's per-step signal S of the folded estimators (A' = A - (lam/alpha) S).
-
-    'piece_advantage': S = (eta - piece)^+ on every step of the piece; 'step_baseline':
-    S = (eta - piece)^+ - b with b from :func:`expected_shortfall_baseline`.
+    """The CVaR term's per-step signal S of a folded estimator (:data:`FOLDED_ESTIMATORS`).
 
     Args: eta; piece, step[T, N] and since[T, N] from :func:`piece_advantages`; gamma;
     estimator; max_samples (step_baseline).
     Returns: (S[T, N], P[T, N] = (eta - piece)^+), both in return units.
+    Raises: KeyError for a name that is not a folded estimator (its config's domain makes
+    that impossible from a TrainConfig).
     """
     p = torch.clamp(eta - piece, min=0.0)
-    if estimator == "piece_advantage":
-        return p, p
-    if estimator != "step_baseline":
-        raise ValueError(
-            f"a folded estimator is 'piece_advantage' or 'step_baseline', got {estimator!r}"
-        )
-    disc = gamma ** since.to(step.dtype)
-    past = piece - disc * step
-    return p - expected_shortfall_baseline(eta, past, disc, step, max_samples), p
+    return FOLDED_ESTIMATORS[estimator](p, piece, step, since, eta, gamma, max_samples), p
 
 
 class CVaRPPO(PPO):
@@ -179,26 +193,16 @@ class CVaRPPO(PPO):
     term_form: str | None = None
 
     def init_algorithm_state(self) -> None:
+        # the config's domains and TrainConfig.validate() guarantee alpha, the Literal fields
+        # and the estimator's rule between fields (a folded one needs cvar-ppo and segment)
         cfg = self.cfg
-        self._alpha = check_alpha(cfg.risk.alpha)
+        self._alpha = float(cfg.risk.alpha)
         self.lcfg = replace(cfg.risk.lagrangian, lam_warmup_iters=warmup_iters(cfg))
         self.state = LagrangianState.initial(self.lcfg)
-        form = cfg.risk.lagrangian_form
-        if form not in ("pessimistic", "literal"):
-            raise ValueError(f"lagrangian_form must be 'pessimistic' or 'literal', got {form!r}")
         if self.term_form is None:
-            self.term_form = form
+            self.term_form = cfg.risk.lagrangian_form
         self.delta = float(cfg.risk.lagrangian_clip)
         self.estimator = cfg.risk.estimator
-        if self.estimator not in ESTIMATORS:
-            raise ValueError(
-                f"risk.estimator must be one of {', '.join(ESTIMATORS)}, got {self.estimator!r}"
-            )
-        if self.estimator != "paper" and (self.name != "cvar-ppo" or cfg.risk.dtilde != "segment"):
-            raise ValueError(
-                f"risk.estimator {self.estimator!r} is an estimator of --algo cvar-ppo with "
-                f"--risk.dtilde segment (got --algo {self.name}, --risk.dtilde {cfg.risk.dtilde})"
-            )
 
     @property
     def alpha(self) -> float:
@@ -209,21 +213,12 @@ class CVaRPPO(PPO):
         """(samples[M], per_step[T, N]) of the return estimate the constraint uses."""
         if self.cfg.risk.dtilde == "gae_return":
             return ret.reshape(-1), ret
-        if self.cfg.risk.dtilde != "segment":
-            raise ValueError(
-                f"risk.dtilde must be 'segment' or 'gae_return', got {self.cfg.risk.dtilde!r}"
-            )
         return self.segment_dtilde(ro, self.cfg.ppo.gamma)
 
     def penalty_units(self, adv: Tensor) -> float | None:
         """adv.std() under penalty_scale='advantage_std' with normalised advantages, else None."""
         if self.cfg.risk.penalty_scale == "advantage_std" and self.cfg.ppo.normalize_advantage:
             return adv.std().item()
-        if self.cfg.risk.penalty_scale not in ("advantage_std", "none"):
-            raise ValueError(
-                "penalty_scale must be 'advantage_std' or 'none', got "
-                f"{self.cfg.risk.penalty_scale!r}"
-            )
         return None
 
     def process_rollout(self, ro: Rollout, adv: Tensor, ret: Tensor) -> Processed:

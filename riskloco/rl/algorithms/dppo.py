@@ -90,7 +90,7 @@ class DPPO(PPO):
     name = "dppo"
 
     def init_algorithm_state(self) -> None:
-        self._alpha = check_alpha(self.cfg.risk.alpha)
+        self._alpha = float(self.cfg.risk.alpha)  # in (0, 1]: the config's domain
         self.K = int(self.cfg.dppo.num_quantiles)
         self.taus = quantile_taus(self.K)
         self._w = cvar_weights(self.K, self._alpha)
