@@ -18,8 +18,6 @@ PKG = Path(__file__).resolve().parents[1] / "riskloco"
 #: their size when listed: they may shrink, not grow; the reason). Remove an entry when its
 #: module is cut along its seams (issue 32, item 4).
 MODULE_EXCEPTIONS: dict[str, tuple[int, str]] = {
-    "riskloco/studies/bandit_study.py": (986, "the bandit study, not yet cut (issue 32)"),
-    "riskloco/studies/core/evaluate.py": (905, "policy loading and evaluation, not yet cut"),
     "riskloco/bandit/batched.py": (835, "the batched bandits, not yet cut (issue 32)"),
     "riskloco/deploy/sdk.py": (809, "the robot SDK bridge, not yet cut (issue 32)"),
 }
