@@ -20,8 +20,6 @@ PKG = Path(__file__).resolve().parents[1] / "riskloco"
 MODULE_EXCEPTIONS: dict[str, tuple[int, str]] = {
     "riskloco/studies/bandit_study.py": (986, "the bandit study, not yet cut (issue 32)"),
     "riskloco/studies/core/evaluate.py": (905, "policy loading and evaluation, not yet cut"),
-    "riskloco/bandit/batched.py": (835, "the batched bandits, not yet cut (issue 32)"),
-    "riskloco/deploy/sdk.py": (809, "the robot SDK bridge, not yet cut (issue 32)"),
 }
 #: classes over CLASS_LIMIT lines today, as ``path:Class`` -> (ceiling, reason)
 CLASS_EXCEPTIONS: dict[str, tuple[int, str]] = {
