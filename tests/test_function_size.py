@@ -17,14 +17,14 @@ PKG = Path(__file__).resolve().parents[1] / "riskloco"
 #: modules over MODULE_LIMIT lines today: path (from the repository root) -> (the ceiling,
 #: their size when listed: they may shrink, not grow; the reason). Remove an entry when its
 #: module is cut along its seams (issue 32, item 4).
-MODULE_EXCEPTIONS: dict[str, tuple[int, str]] = {
-    "riskloco/bandit/batched.py": (835, "the batched bandits, not yet cut (issue 32)"),
-    "riskloco/deploy/sdk.py": (809, "the robot SDK bridge, not yet cut (issue 32)"),
-}
+MODULE_EXCEPTIONS: dict[str, tuple[int, str]] = {}
 #: classes over CLASS_LIMIT lines today, as ``path:Class`` -> (ceiling, reason)
 CLASS_EXCEPTIONS: dict[str, tuple[int, str]] = {
     "riskloco/rl/algorithms/base.py:PPO": (523, "PPO, the algorithms' base, not yet cut"),
-    "riskloco/sim/warp.py:WarpSim": (429, "the MuJoCo Warp engine (with the robot spec), not yet cut"),
+    "riskloco/sim/warp.py:WarpSim": (
+        429,
+        "the MuJoCo Warp engine (with the robot spec), not yet cut",
+    ),
 }
 
 
