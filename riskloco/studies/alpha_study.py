@@ -514,12 +514,13 @@ def plateau_step(steps: Sequence[float], values: Sequence[float], window: float,
                  threshold: float) -> float:  # fmt: skip
     """The first env step s at which the least-squares slope of ``values`` over the window
     [s - window, s] is below ``threshold`` x |value| per million steps (relative), judged on
-    windows of at least 3 points; NaN when it never is. steps[n], values[n], sorted by step."""
+    windows of at least 3 points spanning at least 80% of it (checkpoints need not fall on its
+    ends); NaN when it never is. steps[n], values[n], sorted by step."""
     x = np.asarray(steps, dtype=np.float64)
     y = np.asarray(values, dtype=np.float64)
     for i in range(len(x)):
         m = (x >= x[i] - window) & (x <= x[i])
-        if m.sum() < 3 or x[i] - x[m].min() < 0.99 * window:
+        if m.sum() < 3 or x[i] - x[m].min() < 0.8 * window:
             continue
         slope = np.polyfit(x[m] / 1e6, y[m], 1)[0]  # per million steps
         if slope < threshold * abs(y[m].mean()):

@@ -235,3 +235,12 @@ def test_the_bandits_arms_can_be_alphas_of_one_checkpoint(finished_runs, tmp_pat
                      reward_range=1.0, out=tmp_path, progress=False)  # fmt: skip
     # two arms, one network: alpha 1 is labelled as the plain algorithm
     assert set(res["history"]["policy"]) == {"alpha-dppo", "alpha-dppo alpha=0.05"}
+
+
+def test_plateau_step_on_checkpoints_that_miss_the_windows_ends():
+    """Checkpoints every 0.983M steps (40 iterations of 1024 x 24): a 5M window holds five
+    intervals, 4.9M, and is judged."""
+    steps = np.arange(1, 31) * 983_040.0
+    values = np.minimum(steps / 1e6, 10.0)
+    p = A.plateau_step(steps, values, window=5e6, threshold=0.005)
+    assert 13e6 <= p <= 16e6, p
