@@ -149,10 +149,13 @@ def train(argv: list[str], prog: str = "riskloco train") -> None:
     `riskloco tasks` lists them); `--resume CKPT` continues a run as it was configured."""
     argv = task_argv(argv)
     resume = _flag_value(argv, ("--resume", "--runner.resume"))
+    # name the flag as the user typed it (the last one given wins, as for its value)
+    typed = [a.split("=")[0] for a in argv if a.split("=")[0] in ("--resume", "--runner.resume")]
+    flag = typed[-1] if typed else "--resume"
     default = saved = ckpt = None
     if resume not in (None, "None"):
-        check_value("--resume", Checkpoint(), resume)  # '' would read the folder '.'
-        Checkpoint().check_path("--resume", resume)
+        check_value(flag, Checkpoint(), resume)  # '' would read the folder '.'
+        Checkpoint().check_path(flag, resume)
         ckpt = load_checkpoint(resume)
         check_resumable(ckpt, resume)
         default = resume_defaults(resume)
