@@ -21,7 +21,9 @@ rebuilt from the same seed for each (common random numbers).
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
+from typing import Annotated, Any
 
+from riskloco.domains import Checked, Int, Text
 from riskloco.envs.config import VelocityEnvConfig, evaluation_config
 from riskloco.envs.scenarios import check_scenario
 
@@ -43,27 +45,28 @@ EPISODE_COLUMNS = (
 )
 
 
+_STEPS = Int(1, 10**9)
+
+
 @dataclass(frozen=True)
-class EvalProtocol:
+class EvalProtocol(Checked):
     """``num_envs`` worlds run ``num_steps`` control steps; episodes time out after
     ``episode_steps`` steps. ``first_only``: only each world's first episode counts (one
-    spawn per world; the episodes begun after a fall are dropped)."""
+    spawn per world; the episodes begun after a fall are dropped). A checked config: every
+    field declares its domain, the rule between two of them is :meth:`cross_checks`."""
 
-    name: str
-    num_envs: int
-    num_steps: int
-    episode_steps: int
+    name: Annotated[str, Text()]
+    num_envs: Annotated[int, Int(1, 1 << 16)]
+    num_steps: Annotated[int, _STEPS]
+    episode_steps: Annotated[int, _STEPS]
     first_only: bool = False
 
-    def __post_init__(self) -> None:
-        for f in ("num_envs", "num_steps", "episode_steps"):
-            v = getattr(self, f)
-            if isinstance(v, bool) or not isinstance(v, int) or v < 1:
-                raise ValueError(f"EvalProtocol.{f} must be an integer >= 1, got {v!r}")
+    def cross_checks(self, flag: Any) -> None:
+        """No protocol whose episodes never end (``flag(name)`` names a field)."""
         if self.episode_steps > self.num_steps:
             raise ValueError(
-                f"EvalProtocol.episode_steps ({self.episode_steps}) must be <= num_steps "
-                f"({self.num_steps}), or no episode would end"
+                f"{flag('episode_steps')} ({self.episode_steps}) must be <= "
+                f"{flag('num_steps')} ({self.num_steps}), or no episode would end"
             )
 
     def describe(self) -> str:

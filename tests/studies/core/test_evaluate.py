@@ -397,3 +397,20 @@ def test_policy_identity_is_a_type(family):
     assert PolicyId("ppo", 1.0, 3).label == "PPO"
     assert PolicyId("cppo", 0.25, 0).label == "cppo alpha=0.25"
     assert PolicyId("scripted", 1.0, 0, name="zero").label == "zero"
+
+
+def test_an_eval_protocol_is_a_checked_config():
+    """Its fields declare their domains (checked when it is built, naming the field) and the
+    rule between two of them is its cross check."""
+    import pytest as _pytest
+
+    from riskloco.domains import DomainError
+    from riskloco.studies.core.protocols import EvalProtocol
+
+    with _pytest.raises(DomainError, match=r"EvalProtocol.num_envs must be an integer in \[1, "):
+        EvalProtocol("x", 0, 10, 5)
+    with _pytest.raises(DomainError, match="EvalProtocol.num_steps"):
+        EvalProtocol("x", 4, True, 5)
+    with _pytest.raises(ValueError, match=r"episode_steps \(50\) must be <= .*num_steps \(10\)"):
+        EvalProtocol("x", 4, 10, 50)
+    assert EvalProtocol("x", 4, 10, 10).per_part(2).num_envs == 2
