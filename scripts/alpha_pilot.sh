@@ -3,12 +3,13 @@
 # study'): seeds 0 and 1 to 40M env steps, a checkpoint every 40 iterations, from a worktree
 # pinned at commit 308970b so that later changes cannot change what it trains; resumable: a
 # rerun continues each seed from its last.pt. Then, per seed:
-#   riskloco study convergence --run $RUNS/ppo_robust_s0 --out results/alpha_study/pilot/s0
-# Usage: scripts/alpha_pilot.sh [WORKTREE] [RUNS]   (started with nohup in the background)
+#   riskloco study convergence --run runs/pilot/ppo_robust_s0 --out results/alpha_study/pilot/s0
+# Usage: scripts/alpha_pilot.sh [WORKTREE] [RUNS]   (defaults: ../riskloco-pilot beside the
+# repository, and runs/pilot; started with nohup in the background)
 set -u
 REPO=$(cd "$(dirname "$0")/.." && pwd)
-WT=${1:-/work/pilot}
-RUNS=${2:-/work/pilot-runs/runs}
+WT=${1:-$REPO/../riskloco-pilot}
+RUNS=${2:-$REPO/runs/pilot}
 [ -d "$WT" ] || git -C "$REPO" worktree add --detach "$WT" 308970b
 cd "$WT"
 export PYTHONPATH=$WT

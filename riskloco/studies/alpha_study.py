@@ -37,6 +37,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+from riskloco.envs.scenarios import PAPER_SCENARIOS
 from riskloco.studies.core.configs import AlphaStudy, ConvergenceStudy, ScreenReread
 from riskloco.studies.core.stats import t95
 
@@ -56,18 +57,7 @@ __all__ = [
 ]
 
 #: the ten shifted worlds of the primary metric: the paper's eight and two scenes
-SHIFTED_WORLDS: tuple[str, ...] = (
-    "brownian",
-    "delay",
-    "rough",
-    "push",
-    "friction",
-    "jitter",
-    "gain",
-    "incline",
-    "ramp",
-    "grass",
-)
+SHIFTED_WORLDS: tuple[str, ...] = (*PAPER_SCENARIOS, "ramp", "grass")
 ARMS = ("ppo", "alpha-dppo")
 EPISODE_SECONDS = 20.0
 

@@ -38,7 +38,7 @@ import torch
 from torch import Tensor
 
 from riskloco.rl.algorithms.base import Processed
-from riskloco.rl.algorithms.dppo import DPPO, sr_lambda_targets
+from riskloco.rl.algorithms.dppo import DPPO
 from riskloco.rl.networks import alpha_feature, quantile_taus
 from riskloco.rl.storage import Rollout, compute_gae
 
@@ -58,6 +58,13 @@ _PROBE_ROWS = 512
 _ALPHA_SEED_OFFSET = 0xA1FA
 
 
+def _tail_counts(num_quantiles: int, alpha: Tensor) -> Tensor:
+    """k[N] = ceil(alpha K) clamped to [1, K] (:func:`riskloco.rl.risk.tail_count`, per env;
+    rounded at 1e-6 first, so a float32 0.2 x 5 is 1, not 2). alpha[N] -> long [N]."""
+    K = int(num_quantiles)
+    return torch.ceil(torch.round(alpha.double() * K * 1e6) / 1e6).clamp(1, K).long()
+
+
 def cvar_weights_batch(num_quantiles: int, alpha: Tensor) -> Tensor:
     """Per-row weights w[N, K] over sorted quantiles with sum_k w * q_sorted = CVaR_alpha_n
     (each row sums to 1): 1/K on the ceil(alpha K) - 1 lowest, the boundary quantile at its
@@ -65,7 +72,7 @@ def cvar_weights_batch(num_quantiles: int, alpha: Tensor) -> Tensor:
     ``dppo.cvar_weights(K, alpha[n])``."""
     K = int(num_quantiles)
     a = alpha.to(torch.float64)
-    k = torch.ceil(torch.round(a * K * 1e6) / 1e6).clamp(1, K)  # tail_count, vectorised
+    k = _tail_counts(K, alpha).to(torch.float64)
     j = torch.arange(K, dtype=torch.float64)
     w = torch.where(j[None] < (k - 1)[:, None], 1.0 / K, 0.0)
     edge = (a - (k - 1) / K)[:, None]
@@ -76,8 +83,7 @@ def cvar_weights_batch(num_quantiles: int, alpha: Tensor) -> Tensor:
 def quantile_var(quantiles: Tensor, alpha: Tensor) -> Tensor:
     """VaR_alpha of equally weighted quantiles: the ceil(alpha K)-th smallest.
     quantiles[N, K], alpha[N] -> [N]."""
-    K = quantiles.shape[-1]
-    k = torch.ceil(torch.round(alpha.double() * K * 1e6) / 1e6).clamp(1, K).long() - 1
+    k = _tail_counts(quantiles.shape[-1], alpha) - 1
     q = torch.sort(quantiles, dim=-1).values
     return q.gather(-1, k.unsqueeze(-1)).squeeze(-1)
 
@@ -186,14 +192,9 @@ class AlphaDPPO(DPPO):
             return torch.zeros(idx.numel(), 0)
         return alpha_feature(self.env_alpha[idx], self.ac.alpha_min).unsqueeze(-1)
 
-    def value_loss_spec(self) -> dict[str, Any]:
-        c = self.ac
-        return {
-            "value_loss": "quantile",
-            "taus": self.taus,
-            "kappa": c.kappa,
-            "quantile_loss": c.loss,
-        }
+    @property
+    def critic_block(self) -> Any:
+        return self.ac
 
     @torch.no_grad()
     def compute_advantages(self) -> None:
@@ -294,17 +295,7 @@ class AlphaDPPO(DPPO):
 
     def process_rollout(self, ro: Rollout, adv: Tensor, ret: Tensor) -> Processed:
         c = self.ac
-        targets = sr_lambda_targets(
-            ro.rewards,
-            ro.terminated,
-            ro.truncated,
-            ro.value_out,
-            ro.final_value_out,
-            ro.last_value_out,
-            self.cfg.ppo.gamma,
-            c.sr_lambda,
-            generator=self.update_rng,
-        )
+        targets = self.quantile_targets(ro)
         if c.loss == "l1":  # sorted once: the L1 loss reads them in order
             targets = torch.sort(targets, dim=-1).values
         if self.conditioned and self.cfg.ppo.normalize_advantage:

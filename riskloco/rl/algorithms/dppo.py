@@ -19,6 +19,8 @@
 
 from __future__ import annotations
 
+from typing import Any
+
 import torch
 from torch import Tensor
 
@@ -110,8 +112,14 @@ class DPPO(PPO):
         """The mean of the quantiles (the critic's expected return) for the monitoring D~."""
         return ro.value_out.mean(-1), ro.final_value_out.mean(-1), ro.last_value_out.mean(-1)
 
+    @property
+    def critic_block(self) -> Any:
+        """The config block of the quantile critic (num_quantiles, sr_lambda, kappa, loss):
+        ``cfg.dppo`` here, alpha-DPPO's own block there."""
+        return self.cfg.dppo
+
     def value_loss_spec(self):
-        d = self.cfg.dppo
+        d = self.critic_block
         return {
             "value_loss": "quantile",
             "taus": self.taus,
@@ -119,8 +127,9 @@ class DPPO(PPO):
             "quantile_loss": d.loss,
         }
 
-    def process_rollout(self, ro, adv, ret):
-        targets = sr_lambda_targets(
+    def quantile_targets(self, ro: Any) -> Tensor:
+        """The rollout's SR(lambda) quantile targets [T, N, K] (:func:`sr_lambda_targets`)."""
+        return sr_lambda_targets(
             ro.rewards,
             ro.terminated,
             ro.truncated,
@@ -128,9 +137,12 @@ class DPPO(PPO):
             ro.final_value_out,
             ro.last_value_out,
             self.cfg.ppo.gamma,
-            self.cfg.dppo.sr_lambda,
+            self.critic_block.sr_lambda,
             generator=self.update_rng,
         )
+
+    def process_rollout(self, ro, adv, ret):
+        targets = self.quantile_targets(ro)
         return Processed(
             adv,
             ret,
