@@ -38,7 +38,7 @@ from typing import Annotated, Literal
 import torch
 from torch import Tensor
 
-from riskloco.domains import Checked, Each, Int, Maybe, Real
+from riskloco.domains import Checked, Each, Int, Maybe, Real, check_value
 
 __all__ = [
     "check_alpha",
@@ -66,12 +66,13 @@ __all__ = [
 ALPHA = Real(0.0, 1.0, lo_open=True)
 
 
-def check_alpha(alpha: float) -> float:
-    """Validate a risk level: alpha must lie in (0, 1]. Returns it as float."""
-    a = float(alpha)
-    if not (0.0 < a <= 1.0) or math.isnan(a):
-        raise ValueError(f"risk level alpha must be in (0, 1], got {alpha!r}")
-    return a
+def check_alpha(alpha: float, label: str = "alpha") -> float:
+    """``alpha`` as a float, or :class:`~riskloco.domains.DomainError` (a ``ValueError``)
+    naming ``label`` unless it is in :data:`ALPHA`, the one rule of a risk level. Called where
+    a level enters without a config that declared its domain (the pure estimators below, a
+    library caller's list); code fed from a checked config does not call it again."""
+    check_value(label, ALPHA, alpha)
+    return float(alpha)
 
 
 def tail_count(n: int, alpha: float) -> int:
@@ -275,13 +276,12 @@ def lagrangian_grads(
 
     Args:
         returns: [N] samples of D (D~ in CVaR-PPO).
-        eta, lam, beta: current scalars; alpha: risk level in (0, 1].
+        eta, lam, beta: current scalars; alpha: risk level in (0, 1] (the config's ALPHA).
     Returns:
         (grad_eta, grad_lam) as floats:
         grad_eta = -lam + lam/alpha * mean(1{D <= eta});
         grad_lam = beta - eta + mean((eta - D)^+) / alpha.
     """
-    alpha = check_alpha(alpha)
     d = returns.reshape(-1)
     below = (d <= eta).float().mean().item()
     shortfall = torch.clamp(eta - d, min=0.0).mean().item()
@@ -398,7 +398,6 @@ def lagrangian_step(
         share_below_eta = mean(1{D <= eta}) at the eta the batch was evaluated at (the one
         the penalty used; it tracks alpha when eta tracks VaR_alpha).
     """
-    alpha = check_alpha(alpha)
     d = returns.detach().reshape(-1).float()
     v = var(d, alpha).item()
     state = init_from_batch(state, d, alpha, cfg)

@@ -87,10 +87,7 @@ def run_robustness(
     from riskloco.studies.core.common import check_out_dir
 
     out = check_out_dir(out_dir)  # before any simulation
-    try:
-        check_alpha(cvar_alpha)
-    except (TypeError, ValueError):
-        raise ValueError(f"cvar_alpha must lie in (0, 1], got {cvar_alpha!r}") from None
+    check_alpha(cvar_alpha, "cvar_alpha")
     proto = get_protocol(protocol)
     scenarios = list(scenarios)
     if progress:

@@ -102,10 +102,7 @@ def make_grid(algos: Sequence[str], alphas: Sequence[float], seeds: Sequence[int
         if algo not in ALGORITHMS:
             raise ValueError(f"unknown algorithm {algo!r}; valid: {', '.join(ALGORITHMS)}")
         for a in sorted({policy_alpha(algo, x) for x in alphas}):  # PPO: one alpha, 1
-            try:
-                check_alpha(a)
-            except ValueError:
-                raise ValueError(f"alpha must be in (0, 1], got {a!r}") from None
+            check_alpha(a)
             for s in seeds:
                 if int(s) < 0:
                     raise ValueError(f"seeds must be >= 0, got {s}")

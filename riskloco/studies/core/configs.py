@@ -14,13 +14,13 @@ import tyro
 
 from riskloco.domains import SEED, Checked, Each, Int, Maybe, Real, Text
 from riskloco.paths import Checkpoint, OutputDir
+from riskloco.rl.risk import ALPHA
 
 __all__ = ["TrainingStudy", "RobustnessStudy", "HardwareStudy", "BanditStudy", "RiskStudy"]
 
 Protocol = Literal["paper", "local", "smoke", "demo", "long"]
 Variant = Literal["fast", "accurate"]
 #: a CVaR level (0, 1]; a bandit's confidence (0, 1)
-_ALPHA = Real(0.0, 1.0, lo_open=True)
 _CONFIDENCE = Real(0.0, 1.0, lo_open=True, hi_open=True)
 #: counts of runs, trials, steps
 _SEEDS = Int(1, 10_000)
@@ -38,7 +38,7 @@ class TrainingStudy(Checked):
 
     algos: Annotated[str, _TEXT] = "ppo,cvar-ppo,cppo,capped-ppo,dppo"
     """comma-separated algorithms to compare."""
-    alpha: Annotated[float, _ALPHA] = 0.25
+    alpha: Annotated[float, ALPHA] = 0.25
     """CVaR level of the risk-aware algorithms, in (0, 1]."""
     seeds: Annotated[int, _SEEDS] = 3
     """seeds per algorithm (runs 0 .. seeds-1)."""
@@ -70,7 +70,7 @@ class RobustnessStudy(Checked):
     protocol: Protocol = "local"
     """'paper' = 1000 worlds x 6000 steps, reset every 100; 'local' = 128 x 1000; 'smoke',
     'demo' are shorter."""
-    cvar_alpha: Annotated[float, _ALPHA] = 0.25
+    cvar_alpha: Annotated[float, ALPHA] = 0.25
     """CVaR level of the reported tail, in (0, 1]."""
     variant: Variant = "fast"
     """contact model to evaluate on."""

@@ -287,10 +287,7 @@ def _evaluate_inputs(
     if not alphas:
         raise ValueError("--cvar-alpha needs at least one level in (0, 1]")
     for a in alphas:
-        try:
-            check_alpha(a)
-        except (ValueError, TypeError) as e:
-            raise ValueError(f"--cvar-alpha {a!r}: must lie in (0, 1] ({e})") from None
+        check_alpha(a, "--cvar-alpha")
     names = parse_scenarios(scenarios) if isinstance(scenarios, str) else list(scenarios)
     if not names:
         raise ValueError("no scenario given")

@@ -266,7 +266,7 @@ def test_run_evaluate_checks_everything_before_simulating(family, tmp_path, monk
     bad_ckpt = tmp_path / "corrupt.pt"
     bad_ckpt.write_bytes(b"not a checkpoint")
     cases = [
-        (dict(cvar_alpha=(0.1, 1.5)), "--cvar-alpha 1.5"),
+        (dict(cvar_alpha=(0.1, 1.5)), r"--cvar-alpha must be a number in \(0, 1\], got 1.5"),
         (dict(cvar_alpha=()), "--cvar-alpha"),
         (dict(out=afile), "is a regular file; give a folder"),
         (dict(out=afile / "sub"), "regular file"),
