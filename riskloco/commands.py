@@ -498,7 +498,7 @@ def play(
     from riskloco.sim.render import check_backend
     from riskloco.studies.core.evaluate import load_policies
 
-    check_scenario(scenario)
+    check_scenario(scenario, "--scenario")
     check_output_file(out, "--out", suffixes=(".mp4", ".gif"))
     if checkpoint is not None:
         check_not_input(out, [checkpoint])

@@ -19,6 +19,7 @@ from hypothesis import strategies as st
 
 from riskloco import domains as D
 from riskloco.cli import main
+from riskloco.envs.config import ScenarioName
 from riskloco.rl.config import (
     GymEnvConfig,
     RiskChoiceEnvConfig,
@@ -231,6 +232,8 @@ def outside(dom: D.Domain, cli: bool = False) -> st.SearchStrategy:
         if all(isinstance(v, int) for v in dom.values):
             return st.integers(-100, 100).filter(lambda v: v not in dom.values)
         return st.sampled_from(["lava", "medium", "x"]).filter(lambda v: v not in dom.values)
+    if isinstance(dom, ScenarioName):
+        return st.sampled_from(["lava", "push+lava", "push+", "", "Push"])
     if isinstance(dom, D.FolderName):
         return st.sampled_from(["", "   ", "a/b", ".hidden", " lead", "trail ", "..", "a\x01b"])
     if isinstance(dom, D.Text):

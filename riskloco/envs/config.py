@@ -14,7 +14,7 @@ from typing import Annotated, Any, ClassVar
 
 import tyro
 
-from riskloco.domains import SEED, Checked, Int, Maybe, Pair, Real, Text, check_tree
+from riskloco.domains import SEED, Checked, Domain, Int, Maybe, Pair, Real, check_tree
 from riskloco.envs.mdp.terms import reward, reward_fields
 from riskloco.envs.tasks import GO2_ENV_ID, get_task
 from riskloco.robots import get_robot
@@ -299,6 +299,37 @@ ROBUST_TRAINING_PERTURBATIONS = PerturbationConfig(
 )
 
 
+@dataclass(frozen=True, repr=False)
+class ScenarioName(Domain):
+    """A scenario of :mod:`riskloco.envs.scenarios` (``riskloco scenarios``), or several
+    joined with '+' (``push+friction``). The one rule of a scenario name: a config field
+    declares it, and every command that takes names checks them with it
+    (:func:`riskloco.envs.scenarios.check_scenario`)."""
+
+    def ok(self, v: Any) -> bool:
+        from riskloco.envs.scenarios import SCENARIOS
+
+        return isinstance(v, str) and all(p in SCENARIOS for p in v.split("+"))
+
+    def culprit(self, v: Any) -> Any:
+        from riskloco.envs.scenarios import SCENARIOS
+
+        bad = [p for p in v.split("+") if p not in SCENARIOS] if isinstance(v, str) else []
+        return bad[0] if bad and bad[0] != v else None
+
+    def describe(self) -> str:
+        from riskloco.envs.scenarios import SCENARIOS
+
+        return (
+            f"a known scenario (valid scenarios: {', '.join(SCENARIOS)}; combine with '+', "
+            "e.g. 'push+friction')"
+        )
+
+
+SCENARIO = ScenarioName()
+"""The domain of a scenario name."""
+
+
 @dataclass(frozen=True)
 class VelocityEnvConfig(Checked):
     """The Go2 velocity-tracking task (the paper's Problem Statement and Training Setup).
@@ -326,10 +357,9 @@ class VelocityEnvConfig(Checked):
     randomization: RandomizationConfig = field(default_factory=RandomizationConfig)
     terminations: TerminationConfig = field(default_factory=TerminationConfig)
     perturbations: PerturbationConfig = field(default_factory=PerturbationConfig)
-    scenario: Annotated[str, Text()] = "nominal"
-    """named perturbation preset applied on top (`riskloco scenarios`; '+' combines). The
-    name is looked up in riskloco.envs.scenarios when the env is built and by
-    TrainConfig.validate (that module builds on this one)."""
+    scenario: Annotated[str, SCENARIO] = "nominal"
+    """named perturbation preset applied on top (`riskloco scenarios`; '+' combines); checked
+    when the config is built, its values in :meth:`resolved`."""
 
     @property
     def control_dt(self) -> float:
@@ -343,6 +373,14 @@ class VelocityEnvConfig(Checked):
         """Raise ``ValueError`` naming the offending value and what is allowed: every field
         of the tree against the domain it declares (named ``prefix`` + its dotted path)."""
         check_tree(self, prefix)
+
+    def resolved(self) -> VelocityEnvConfig:
+        """This config with its scenario's values written into its blocks (perturbations,
+        randomisation, terrain, ...): the world it describes, as the env is built from it.
+        Scenarios set absolute values, so resolving twice gives the same config."""
+        from riskloco.envs.scenarios import apply_scenario
+
+        return apply_scenario(self)
 
 
 #: parallel worlds of a robot task's training env

@@ -192,20 +192,19 @@ def parse_scenarios(spec: str | list[str] | tuple[str, ...]) -> list[str]:
     return list(dict.fromkeys(out))
 
 
-def check_scenario(name: str) -> None:
-    for part in name.split("+"):
-        if part not in SCENARIOS:
-            raise ValueError(
-                f"unknown scenario {part!r}; valid scenarios: {', '.join(SCENARIOS)} "
-                "(combine with '+', e.g. 'push+friction'; 'all' = nominal + the paper's eight; "
-                "'mismatch' = the model-mismatch worlds)"
-            )
+def check_scenario(name: str, label: str = "scenario") -> None:
+    """:class:`~riskloco.domains.DomainError` (a ``ValueError``) naming ``label`` unless
+    ``name`` is in :data:`riskloco.envs.config.SCENARIO` (a scenario, or several joined with
+    '+'), for names that enter without a config field (a command's list, a study's scenes)."""
+    from riskloco.domains import check_value
+    from riskloco.envs.config import SCENARIO
+
+    check_value(label, SCENARIO, name)
 
 
 def apply_scenario(cfg: VelocityEnvConfig) -> VelocityEnvConfig:
-    """Apply the scenario named in ``cfg.scenario``. Scenarios set absolute values, so
-    applying one twice gives the same config."""
-    check_scenario(cfg.scenario)
+    """Apply the scenario named in ``cfg.scenario`` (checked by the config's domain when it
+    was built). Scenarios set absolute values, so applying one twice gives the same config."""
     out = cfg
     for part in cfg.scenario.split("+"):
         out = SCENARIOS[part](out)
@@ -214,8 +213,8 @@ def apply_scenario(cfg: VelocityEnvConfig) -> VelocityEnvConfig:
 
 def world_config(cfg: VelocityEnvConfig, name: str) -> VelocityEnvConfig:
     """The evaluation world ``name`` (a scenario) of a robot's velocity task: ``cfg`` with
-    that scenario named, resolved when the env is built (the robot tasks' ``world``)."""
-    check_scenario(name)
+    that scenario named (its domain checks the name), resolved when the env is built (the
+    robot tasks' ``world``)."""
     return replace(cfg, scenario=name)
 
 

@@ -45,12 +45,10 @@ class VelocityEnv:
     """where the env's tensors live: the engine's device (set per instance)."""
 
     def __init__(self, cfg: VelocityEnvConfig | None = None, **overrides):
-        from riskloco.envs.scenarios import apply_scenario
-
         cfg = cfg or VelocityEnvConfig()
         if overrides:
             cfg = replace(cfg, **overrides)
-        cfg = apply_scenario(cfg)
+        cfg = cfg.resolved()
         cfg.validate()
         self.cfg = cfg
         self.num_envs = cfg.num_envs
@@ -168,13 +166,18 @@ class VelocityEnv:
 
         # the reward scores the command the policy saw; commands resample after it
         reward = self._rewards()
+        # the walk the step made against that command: planar speed and tracking error (m/s)
+        v_xy = f.base_lin_vel_b[:, :2]
+        walk = torch.stack(
+            [torch.norm(v_xy, dim=1), torch.norm(self.commands[:, :2] - v_xy, dim=1)], -1
+        )
         terminated, truncated, why = self.terminations.compute(self)
         diverged = why.get(terminations.diverged.__name__, torch.zeros_like(terminated))
         self.diverged_count += int(diverged.sum())
         done = terminated | truncated
         self.commands_mgr.step()
 
-        info: dict = {}
+        info: dict = {"walk": walk}
         # observations of the state the step ended in (every transform advances once per
         # step); the worlds that ended get their next episode's first observation below
         obs, critic = self._observations()

@@ -434,13 +434,6 @@ class TrainConfig(Checked):
         check_tree(self, "--")
         if isinstance(e, GymEnvConfig):
             e.validate()  # the id must be registered in gymnasium
-        if isinstance(e, RobotEnvConfig):
-            from riskloco.envs.scenarios import check_scenario
-
-            try:
-                check_scenario(e.scenario)
-            except ValueError as err:
-                raise ValueError(f"--env.scenario: {err}") from None
         if not 1 <= self.ppo.num_minibatches <= max(self.batch_size, 1):
             raise DomainError(
                 "--ppo.num-minibatches",

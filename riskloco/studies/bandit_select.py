@@ -66,7 +66,7 @@ def run_select(
     check_counts(block_steps=block_steps, worlds=worlds, calibration_steps=calibration_steps)
     check_at_least_a_block(block_steps, total_steps=total_steps)
     if scenario not in BANDIT_SCENES:
-        check_scenario(scenario)
+        check_scenario(scenario, "--scenario")
     r_spec = resolve_reward_range(reward_range)
     bandit_kwargs(bandit, confidence, None, seed)
     o = check_out_dir(out)

@@ -78,8 +78,7 @@ def bandit_env_config(
     base = evaluation_config(num_envs, seed=seed, variant=variant)
     if scene in BANDIT_SCENES:
         return BANDIT_SCENES[scene](base)
-    check_scenario(scene)
-    return replace(base, scenario=scene)
+    return replace(base, scenario=scene)  # the field's domain checks the name
 
 
 @torch.no_grad()
@@ -292,7 +291,7 @@ def check_study_inputs(
         raise ValueError("--scenes: need at least one scene")
     for scene in scenes:
         if scene not in BANDIT_SCENES:
-            check_scenario(scene)
+            check_scenario(scene, "--scenes")
     n_blocks = total_steps // block_steps
     last_step = n_blocks * block_steps
     return BanditPlan(

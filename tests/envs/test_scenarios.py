@@ -374,3 +374,13 @@ def test_every_named_scenario_builds_and_steps():
         env.reset()
         _, _, rew, *_ = env.step(torch.zeros(2, 12))
         assert torch.isfinite(rew).all(), name
+
+
+def test_a_scenario_is_checked_when_the_config_is_built_and_resolved_on_demand():
+    with pytest.raises(ValueError, match=r"scenario must be a known scenario .*got 'lava' in"):
+        VelocityEnvConfig(scenario="push+lava")
+    cfg = VelocityEnvConfig(scenario="push+friction")
+    world = cfg.resolved()
+    assert world.perturbations.push_interval_s > 0 and world.perturbations != cfg.perturbations
+    assert world.resolved() == world  # scenarios set absolute values
+    assert VelocityEnvConfig().resolved() == VelocityEnvConfig()  # nominal changes nothing

@@ -345,3 +345,18 @@ def test_events_are_declared_with_modes():
         from riskloco.envs.mdp.terms import EventTerm
 
         EventTerm(E.push_by_setting_velocity, "interval")
+
+
+def test_info_walk_is_the_steps_speed_and_tracking_error():
+    """``info["walk"]`` [N, 2]: the planar speed the step ended at and its distance to the
+    command the step was scored against (a command resampled by the step applies later)."""
+    env = make(8)
+    env.reset()
+    for _ in range(5):
+        cmd = env.commands[:, :2].clone()
+        *_, info = env.step(torch.zeros(8, 12))
+        v = env.frame.base_lin_vel_b[:, :2]
+        walk = info["walk"]
+        assert walk.shape == (8, 2)
+        assert torch.allclose(walk[:, 0], torch.norm(v, dim=1))
+        assert torch.allclose(walk[:, 1], torch.norm(cmd - v, dim=1), atol=1e-6)

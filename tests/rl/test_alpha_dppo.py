@@ -391,3 +391,41 @@ def test_onnx_takes_alpha_as_an_input(conditioned_ckpt, tmp_path):
         assert abs(got - want).max() < 1e-4, a
     with pytest.raises(ValueError, match="takes alpha as an input"):
         export_onnx(f"{path}@0.25", tmp_path / "q.onnx", verbose=False)
+
+
+def test_per_bin_speed_and_tracking_error_are_episode_means_of_info_walk():
+    """Each ended episode logs the mean over its steps of ``info["walk"]`` (speed, tracking
+    error); fed the env's own alpha as speed and twice it as error, each bin's speed is its
+    episodes' alpha mean and the error twice that."""
+    cfg = small_cfg("alpha-dppo", num_envs=64, iters=1, num_steps=48)  # episodes: <= 40 steps
+    cfg = replace(cfg, alpha_dppo=AlphaDPPOConfig(num_quantiles=8, switch_share=0.0))
+    r = Runner(tiny_env(cfg), cfg, None)
+    algo, env = r.algo, r.env
+    obs, cobs, _ = env.reset()
+    for _ in range(cfg.ppo.num_steps):
+        a = algo.act(obs, cobs)
+        obs, cobs, rew, term, trunc, info = env.step(a)
+        a_now = algo.env_alpha.clone()
+        info = {**info, "walk": torch.stack([a_now, 2.0 * a_now], -1)}
+        algo.process_env_step(rew, term, trunc, info)
+    rows = torch.cat(algo._ended)
+    logs = algo.alpha_logs()
+    b = alpha_bins_of(rows[:, 0], algo.edges)
+    seen = 0
+    for i in range(algo.ac.alpha_bins):
+        mine = rows[b == i]
+        if mine.shape[0] == 0:
+            assert f"alpha/b{i}/speed" not in logs
+            continue
+        seen += 1
+        assert logs[f"alpha/b{i}/speed"] == pytest.approx(mine[:, 0].mean().item(), rel=1e-5)
+        assert logs[f"alpha/b{i}/tracking_error"] == pytest.approx(
+            2.0 * mine[:, 0].mean().item(), rel=1e-5
+        )
+    assert seen >= 2
+    # an env without info["walk"] (the tiny envs) logs neither
+    algo.compute_returns(cobs)
+    for _ in range(cfg.ppo.num_steps):
+        obs, cobs, rew, term, trunc, info = env.step(algo.act(obs, cobs))
+        algo.process_env_step(rew, term, trunc, info)
+    assert not any(k.endswith("/speed") for k in algo.alpha_logs())

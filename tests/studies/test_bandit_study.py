@@ -187,7 +187,7 @@ def test_bad_arguments_fail_before_running(family, tmp_path):
         run_bandit_study(ck, tmp_path, bandit="nope")
     with pytest.raises(ValueError, match="--total-steps"):
         run_bandit_study(ck, tmp_path, block_steps=10, total_steps=5)
-    with pytest.raises(ValueError, match="unknown scenario"):
+    with pytest.raises(ValueError, match="known scenario"):
         run_bandit_study(ck, tmp_path, scenes=("moon",))
     with pytest.raises(ValueError, match="--trials"):
         run_bandit_study(ck, tmp_path, trials=0)

@@ -20,7 +20,9 @@ with the critic conditioned on alpha as well).
 * **Advantages** are normalised within ``alpha_bins`` log-alpha bins, so the envs of small
   alpha (whose CVaR advantages have their own scale) are not drowned by the rest.
 * **Logs, per alpha bin** (``alpha/b<i>/...``, bin edges in ``alpha/edges``): return and fall
-  share of the episodes that ended; the critic's calibration, the share of episodes (without
+  share of the episodes that ended; their mean planar speed and tracking error (m/s, over the
+  steps of each episode, where the env reports them in ``info["walk"]``, as the velocity task
+  does); the critic's calibration, the share of episodes (without
   a switch) whose discounted Monte-Carlo return fell below the VaR_alpha Z predicted at their
   first state (about alpha when calibrated); and KL(pi(.|s, alpha) || pi(.|s, 1)) on a fixed
   probe batch at alpha 0.05, 0.25 and 0.5.
@@ -156,7 +158,10 @@ class AlphaDPPO(DPPO):
         self.ep_var0 = torch.full((n,), float("nan"))
         self.ep_switched = torch.zeros(n, dtype=torch.bool)
         self.ep_alpha = self.env_alpha.clone()
-        self._ended: list[Tensor] = []  # rows (alpha, return, fell, below VaR or nan)
+        self.ep_len = torch.zeros(n)
+        self.ep_walk = torch.zeros(n, 2)  # summed (speed, tracking error) of the episode
+        # rows (alpha, return, fell, below VaR or nan, mean speed, mean tracking error or nan)
+        self._ended: list[Tensor] = []
         self.probe: Tensor | None = None  # raw env obs [P, O] for the KL logs
 
     def _draw_timers(self, n: int) -> Tensor:
@@ -269,14 +274,20 @@ class AlphaDPPO(DPPO):
         self.ep_ret += rew
         self.ep_disc += self.ep_pow * rew
         self.ep_pow *= self.cfg.ppo.gamma
+        self.ep_len += 1.0
+        walk = info.get("walk")
+        if walk is not None:
+            self.ep_walk += walk.float().reshape(-1, 2)
+        else:
+            self.ep_walk.fill_(float("nan"))
         if not bool(done.any()):
             return
         idx = done.nonzero().squeeze(-1)
         below = (self.ep_disc[idx] < self.ep_var0[idx]).float()
         below = torch.where(self.ep_switched[idx], torch.full_like(below, float("nan")), below)
-        self._ended.append(
-            torch.stack([self.ep_alpha[idx], self.ep_ret[idx], term[idx].float(), below], -1)
-        )
+        walked = self.ep_walk[idx] / self.ep_len[idx].clamp(min=1.0).unsqueeze(-1)
+        head = torch.stack([self.ep_alpha[idx], self.ep_ret[idx], term[idx].float(), below], -1)
+        self._ended.append(torch.cat([head, walked], -1))
         if self.conditioned:
             self.env_alpha[idx] = draw_alphas(
                 idx.numel(), self.ac.alpha_min, self.ac.p_neutral, self.gen
@@ -292,6 +303,8 @@ class AlphaDPPO(DPPO):
         self.ep_var0[idx] = float("nan")
         self.ep_switched[idx] = False
         self.ep_alpha[idx] = self.env_alpha[idx]
+        self.ep_len[idx] = 0.0
+        self.ep_walk[idx] = 0.0
 
     def process_rollout(self, ro: Rollout, adv: Tensor, ret: Tensor) -> Processed:
         c = self.ac
@@ -310,7 +323,8 @@ class AlphaDPPO(DPPO):
     @torch.no_grad()
     def alpha_logs(self) -> dict[str, float]:
         """Per alpha bin: episodes ended since the last update (count, return, fall share,
-        critic calibration); KL to alpha = 1 on the probe batch."""
+        critic calibration, mean speed and tracking error); KL to alpha = 1 on the probe
+        batch."""
         out: dict[str, float] = {}
         if self._ended:
             rows = torch.cat(self._ended)
@@ -328,6 +342,9 @@ class AlphaDPPO(DPPO):
                 if cal.numel():
                     out[f"{key}/below_var"] = cal.mean().item()
                     out[f"{key}/alpha_mean"] = r[:, 0].mean().item()
+                if not bool(torch.isnan(r[:, 4:]).any()):
+                    out[f"{key}/speed"] = r[:, 4].mean().item()
+                    out[f"{key}/tracking_error"] = r[:, 5].mean().item()
         if self.conditioned and self.probe is not None:
             for a in PROBE_ALPHAS:
                 out[f"alpha/kl_{a:g}"] = self.probe_kl(a)
@@ -373,6 +390,8 @@ class AlphaDPPO(DPPO):
                 "ep_var0",
                 "ep_switched",
                 "ep_alpha",
+                "ep_len",
+                "ep_walk",
             )
         }
         st["alpha_gen"] = self.gen.get_state()

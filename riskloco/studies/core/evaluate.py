@@ -105,7 +105,7 @@ def evaluate(
     if not checkpoints or not scenarios:
         raise ValueError("need at least one checkpoint and one scenario")
     for scen in scenarios:
-        check_scenario(scen)
+        check_scenario(scen, "--scenarios")
     loaded = load_policies(checkpoints)
     bar = _as_progress(progress, len(loaded) * len(scenarios) * proto.num_envs * proto.num_steps)
     frames = []
@@ -292,7 +292,7 @@ def _evaluate_inputs(
     if not names:
         raise ValueError("no scenario given")
     for scen in names:
-        check_scenario(scen)
+        check_scenario(scen, "--scenarios")
     return alphas, names
 
 

@@ -25,7 +25,6 @@ from typing import Annotated, Any
 
 from riskloco.domains import Checked, Int, Text
 from riskloco.envs.config import VelocityEnvConfig, evaluation_config
-from riskloco.envs.scenarios import check_scenario
 
 __all__ = ["EPISODE_COLUMNS", "EvalProtocol", "PROTOCOLS", "get_protocol", "eval_env_config"]
 
@@ -110,8 +109,7 @@ def eval_env_config(
     base: VelocityEnvConfig | None = None,
 ) -> VelocityEnvConfig:
     """The evaluation env: the training MDP at full command range, episodes of
-    ``protocol.episode_steps`` steps, in ``scenario``."""
-    check_scenario(scenario)
+    ``protocol.episode_steps`` steps, in ``scenario`` (checked by the config's domain)."""
     protocol = get_protocol(protocol)
     cfg = base or VelocityEnvConfig()
     return evaluation_config(

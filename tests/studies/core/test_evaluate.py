@@ -131,7 +131,7 @@ def test_protocols_and_env_config():
     assert cfg.num_envs == TINY.num_envs and cfg.seed == 3 and cfg.scenario == "push"
     assert cfg.max_episode_steps == TINY.episode_steps
     assert cfg.commands.curriculum is False
-    with pytest.raises(ValueError, match="unknown scenario"):
+    with pytest.raises(ValueError, match="known scenario"):
         eval_env_config("moon", TINY)
 
 
@@ -222,7 +222,7 @@ def test_same_worlds_for_every_policy():
 
 
 def test_evaluate_rejects_bad_input(family):
-    with pytest.raises(ValueError, match="unknown scenario"):
+    with pytest.raises(ValueError, match="known scenario"):
         evaluate([family["ppo"]], ["moon"], TINY, progress=False)
     with pytest.raises(ValueError, match="at least one"):
         evaluate([], ["nominal"], TINY, progress=False)
@@ -270,7 +270,7 @@ def test_run_evaluate_checks_everything_before_simulating(family, tmp_path, monk
         (dict(cvar_alpha=()), "--cvar-alpha"),
         (dict(out=afile), "is a regular file; give a folder"),
         (dict(out=afile / "sub"), "regular file"),
-        (dict(scenarios="moon"), "unknown scenario"),
+        (dict(scenarios="moon"), "known scenario"),
         (dict(checkpoints=good + [str(bad_ckpt)]), "checkpoint .*corrupt.pt is corrupt"),
         (dict(checkpoints=good + [str(tmp_path / "nope.pt")]), "not found"),
         (dict(checkpoints=good + [str(tmp_path)]), "is a folder"),
