@@ -32,8 +32,15 @@ def play_trajectory(
 
     if not seconds > 0:
         raise ValueError(f"seconds must be > 0, got {seconds}")
+    policy = None
+    if checkpoint is not None:
+        from riskloco.rl.checkpoint import load_policy
+        from riskloco.studies.core.policies import policy_env_config
+
+        policy = load_policy(checkpoint)
     cfg = evaluation_config(
         1,
+        base=None if policy is None else policy_env_config(policy),
         seed=seed,
         variant=variant,
         scenario=scenario,
@@ -41,11 +48,7 @@ def play_trajectory(
         scripted_commands=True,
     )
     env = VelocityEnv(cfg)
-    if checkpoint is not None:
-        from riskloco.rl.checkpoint import load_policy
-
-        policy = load_policy(checkpoint)
-    else:
+    if policy is None:
 
         def policy(obs: torch.Tensor) -> torch.Tensor:
             return torch.zeros(obs.shape[0], env.num_actions)

@@ -61,6 +61,7 @@ def run_select(
     from riskloco.bandit.selector import OnlineSelector
     from riskloco.envs.velocity import VelocityEnv
     from riskloco.studies.core.evaluate import load_policies, policy_label, policy_seed
+    from riskloco.studies.core.policies import shared_env_config
 
     check_bandit_name(bandit)
     check_counts(block_steps=block_steps, worlds=worlds, calibration_steps=calibration_steps)
@@ -89,7 +90,7 @@ def run_select(
     else:
         r_used, r_text = float(r_spec), f"{float(r_spec):.4g} (given)"
     kw = bandit_kwargs(bandit, confidence, r_used, seed)
-    env = VelocityEnv(bandit_env_config(scenario, worlds, variant, seed))
+    env = VelocityEnv(bandit_env_config(scenario, worlds, variant, seed, shared_env_config(pols)))
     try:
         sel = OnlineSelector(
             env,

@@ -20,6 +20,7 @@ from riskloco.envs.scenarios import check_scenario
 from riskloco.paper import PAPER_STEPS
 from riskloco.progress import Progress
 from riskloco.rl.checkpoint import feed_rewards, reset_rewards
+from riskloco.studies.core.policies import shared_env_config
 
 __all__ = [
     "BANDIT_SCENES",
@@ -71,11 +72,16 @@ BANDIT_SCENES: dict[str, Callable[[VelocityEnvConfig], VelocityEnvConfig]] = {
 
 
 def bandit_env_config(
-    scene: str, num_envs: int, variant: str = "fast", seed: int = 0
+    scene: str,
+    num_envs: int,
+    variant: str = "fast",
+    seed: int = 0,
+    task: VelocityEnvConfig | None = None,
 ) -> VelocityEnvConfig:
     """The env of one bandit scene (see :mod:`riskloco.studies.bandit_study`), ``num_envs``
-    worlds."""
-    base = evaluation_config(num_envs, seed=seed, variant=variant)
+    worlds, of the robot task ``task`` (the arms', :func:`shared_env_config`; None: the
+    Go2's)."""
+    base = evaluation_config(num_envs, seed=seed, variant=variant, base=task)
     if scene in BANDIT_SCENES:
         return BANDIT_SCENES[scene](base)
     return replace(base, scenario=scene)  # the field's domain checks the name
@@ -99,8 +105,9 @@ def arm_block_returns(
     from riskloco.envs.velocity import VelocityEnv
 
     out = np.zeros((len(policies), n_blocks, worlds))
+    task = shared_env_config(policies)
     for k, pol in enumerate(policies):
-        env = VelocityEnv(bandit_env_config(scene, worlds, variant, seed))
+        env = VelocityEnv(bandit_env_config(scene, worlds, variant, seed, task))
         try:
             obs, _, _ = env.reset()
             reset_rewards(pol)

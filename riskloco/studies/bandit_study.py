@@ -91,6 +91,7 @@ from riskloco.studies.core.common import (
     unique_labels,
 )
 from riskloco.studies.core.configs import BanditStudy
+from riskloco.studies.core.policies import shared_env_config
 
 __all__ = [
     "BANDIT_SCENES",
@@ -237,7 +238,8 @@ def _simulate_scene(
         r_used, r_text = float(plan.r_spec), f"{float(plan.r_spec):.4g} (given)"
     warm_seed = int(np.random.SeedSequence([seed, si]).generate_state(1)[0])
     kw = bandit_kwargs(plan.bandit, plan.confidence, r_used, warm_seed, plan.bandit_params)
-    env = VelocityEnv(bandit_env_config(scene, trials, plan.variant, seed))
+    task = shared_env_config(policies)
+    env = VelocityEnv(bandit_env_config(scene, trials, plan.variant, seed, task))
     try:
         sel = OnlineSelector(
             env,

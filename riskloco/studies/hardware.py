@@ -42,6 +42,7 @@ from riskloco.studies.core.common import (
 )
 from riskloco.studies.core.configs import HardwareStudy
 from riskloco.studies.core.evaluate import checked_family, ended_returns, policy_label, policy_seed
+from riskloco.studies.core.policies import policy_env_config
 
 __all__ = [
     "HardwareTask",
@@ -130,11 +131,19 @@ TASKS: dict[str, HardwareTask] = {
 }
 
 
-def task_env_config(task: HardwareTask, trials: int, variant: str, seed: int) -> VelocityEnvConfig:
+def task_env_config(
+    task: HardwareTask,
+    trials: int,
+    variant: str,
+    seed: int,
+    robot_task: VelocityEnvConfig | None = None,
+) -> VelocityEnvConfig:
     """The env of one task: ``trials`` worlds in ``task.scene``, facing +x at the origin,
-    training randomisation of gains and joint state, no time-out inside the task."""
+    training randomisation of gains and joint state, no time-out inside the task; the robot
+    of ``robot_task`` (the policy's, :func:`policy_env_config`; None: the Go2)."""
     cfg = evaluation_config(
         trials,
+        base=robot_task,
         seed=seed,
         variant=variant,
         scenario=task.scene,
@@ -192,7 +201,7 @@ def run_task(
     from riskloco.envs.velocity import VelocityEnv
 
     check_count("trials", trials)
-    env = VelocityEnv(task_env_config(task, trials, variant, seed))
+    env = VelocityEnv(task_env_config(task, trials, variant, seed, policy_env_config(policy)))
     obs, _, _ = env.reset()
     reset_rewards(policy)
     st = _Trials.start(env, task)

@@ -30,15 +30,20 @@ FAMILY = (
 )
 
 
-def train_tiny(log_dir: Path, name: str, algo: str, alpha: float, seed: int) -> Path:
-    """One PPO iteration of 16 worlds x 8 steps with a (16, 16) net; returns last.pt."""
+def train_tiny(
+    log_dir: Path, name: str, algo: str, alpha: float, seed: int, task: str | None = None
+) -> Path:
+    """One PPO iteration of 16 worlds x 8 steps with a (16, 16) net on the Go2 (or the robot
+    task ``task``); returns last.pt."""
+    from riskloco.envs.tasks import get_task
     from riskloco.rl.runner import train
 
+    env = Go2EnvConfig if task is None else get_task(task).config_class
     cfg = TrainConfig(
         algo=algo,
         seed=seed,
         total_steps=8 * 16,
-        env=Go2EnvConfig(num_envs=16),
+        env=env(num_envs=16),
         policy=PolicyConfig(hidden_dims=(16, 16)),
         ppo=PPOConfig(num_steps=8),
         risk=RiskConfig(alpha=alpha if alpha < 1.0 else 0.25),
@@ -68,3 +73,12 @@ def family(tmp_path_factory) -> dict[str, Path]:
     """{key: checkpoint path} for :data:`FAMILY`."""
     root = tmp_path_factory.mktemp("family")
     return {key: train_tiny(root, key, algo, alpha, seed) for key, algo, alpha, seed in FAMILY}
+
+
+@pytest.fixture(scope="session")
+def go1_pair(tmp_path_factory) -> list[Path]:
+    """Two tiny Go1 policies (PPO seeds 0 and 1), for the commands that follow the robot."""
+    root = tmp_path_factory.mktemp("go1")
+    return [
+        train_tiny(root, f"go1_s{s}", "ppo", 1.0, s, task="riskloco/Go1Velocity-v0") for s in (0, 1)
+    ]

@@ -117,13 +117,16 @@ def _paired(base: pd.Series, w: pd.Series) -> tuple[float, float, float, tuple[f
 
 
 def _run(policy, scenario: str, num_envs: int, num_steps: int, episode_steps: int, variant, seed):
-    from riskloco.envs.config import VelocityEnvConfig, evaluation_config
+    from riskloco.envs.config import evaluation_config
     from riskloco.envs.velocity import VelocityEnv
     from riskloco.studies.core.evaluate import rollout_returns
+    from riskloco.studies.core.policies import policy_env_config
 
-    dt = VelocityEnvConfig().control_dt
+    base = policy_env_config(policy)
+    dt = base.control_dt
     cfg = evaluation_config(
         num_envs,
+        base=base,
         seed=seed,
         variant=variant,
         scenario=scenario,

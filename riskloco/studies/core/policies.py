@@ -7,6 +7,7 @@ from __future__ import annotations
 import os
 from collections.abc import Sequence
 from dataclasses import dataclass
+from functools import cache
 from pathlib import Path
 from typing import Any
 
@@ -81,9 +82,9 @@ def load_policies(items: Sequence[Any], *, check_go2: bool = True) -> list[tuple
     _refuse_same_files(items)
     loaded = [load_policy_item(it) for it in items]
     if check_go2 and any(isinstance(getattr(p, "env_spec", None), dict) for p, _ in loaded):
-        n_obs, n_act = go2_sizes()
         for pol, src in loaded:
-            check_policy_fits(pol, src, policy_env_id(pol), n_obs, n_act)
+            env_id = policy_env_id(pol)
+            check_policy_fits(pol, src, env_id, *task_sizes(env_id))
     return loaded
 
 
@@ -103,6 +104,23 @@ def policy_env_config(pol: Any) -> VelocityEnvConfig:
     from riskloco.envs.tasks import get_task
 
     return get_task(policy_env_id(pol)).config_class()
+
+
+def shared_env_config(policies: Sequence[Any]) -> VelocityEnvConfig:
+    """The robot task every one of ``policies`` runs on (:func:`policy_env_config`), for the
+    commands that put several policies in one env (the bandit's arms); policies of different
+    robots there are refused, naming them."""
+    ids = [policy_env_id(p) for p in policies]
+    if len(set(ids)) > 1:
+        mixed = ", ".join(
+            f"{policy_label(p)} seed {policy_seed(p)}: {i}" for p, i in zip(policies, ids)
+        )
+        raise ValueError(
+            f"these policies run on different robot tasks ({mixed}); give policies of one task"
+        )
+    from riskloco.envs.tasks import GO2_ENV_ID, get_task
+
+    return get_task(ids[0] if ids else GO2_ENV_ID).config_class()
 
 
 def _refuse_same_files(items: Sequence[Any]) -> None:
@@ -133,7 +151,7 @@ def _refuse_same_files(items: Sequence[Any]) -> None:
 
 
 def checked_family(checkpoints: Sequence[str]) -> list[str]:
-    """The given checkpoints, each loaded and checked against the Go2 env, or the shipped
+    """The given checkpoints, each loaded and checked against its robot task's env, or the shipped
     family when none is given."""
     from riskloco.policies import shipped_family
 
@@ -146,15 +164,25 @@ def checked_family(checkpoints: Sequence[str]) -> list[str]:
     return shipped_family()
 
 
-def go2_sizes() -> tuple[int, int]:
-    """``(num_obs, num_actions)`` of the Go2 evaluation env (a one-world env is built)."""
+@cache
+def task_sizes(env_id: str) -> tuple[int, int]:
+    """``(num_obs, num_actions)`` of a robot task's evaluation env (a one-world env is built
+    once per task)."""
+    from riskloco.envs.tasks import get_task
     from riskloco.envs.velocity import VelocityEnv
 
-    env = VelocityEnv(evaluation_config(1, seed=0))
+    env = VelocityEnv(evaluation_config(1, seed=0, base=get_task(env_id).config_class()))
     try:
         return int(env.num_obs), int(env.num_actions)
     finally:
         env.close()
+
+
+def go2_sizes() -> tuple[int, int]:
+    """``(num_obs, num_actions)`` of the Go2 evaluation env."""
+    from riskloco.envs.tasks import GO2_ENV_ID
+
+    return task_sizes(GO2_ENV_ID)
 
 
 @dataclass(frozen=True)
