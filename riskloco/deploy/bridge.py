@@ -48,14 +48,26 @@ import threading
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Annotated, Any
 
 import numpy as np
 
 from riskloco.deploy import sdk
 from riskloco.deploy.robot import MODEL_FROM_SDK, model_to_sdk
+from riskloco.deploy.signals import SPORT_VELOCITY_FRAMES
+from riskloco.domains import SEED, Checked, Int, Maybe, OneOf, Real, Text
+from riskloco.paths import OutputFile
+from riskloco.robots.go2 import VARIANTS
 
-__all__ = ["BridgeConfig", "SimBridge", "motor_law_to_pd", "go2_sensors", "SCENES", "KP_FLOOR"]
+__all__ = [
+    "BridgeConfig",
+    "SimBridge",
+    "motor_law_to_pd",
+    "go2_sensors",
+    "SCENES",
+    "START_POSES",
+    "KP_FLOOR",
+]
 
 SCENES = {"flat": "plane", "rough": "rough", "incline": "incline", "ramp": "ramp", "grass": "grass"}
 """Bridge scene names -> :class:`riskloco.sim.SceneConfig` kinds."""
@@ -67,65 +79,69 @@ LYING_POSE = np.array([0.0, 1.36, -2.65] * 4)
 GRAVITY = 9.81
 
 
-@dataclass(frozen=True)
-class BridgeConfig:
-    """The simulated robot behind the DDS topics."""
+START_POSES = ("lying", "stand")
+"""The bridge's initial poses (:attr:`BridgeConfig.start`)."""
 
-    scene: str = "flat"
+
+@dataclass(frozen=True, repr=False)
+class ModeName(Text):
+    """The name of a built-in controller as the motion switcher gives it, or empty (none):
+    at most 32 characters, no leading or trailing whitespace, no control characters. A kind
+    of :class:`~riskloco.domains.Text` that allows the empty name."""
+
+    empty: bool = True
+
+    def ok(self, v: Any) -> bool:
+        return super().ok(v) and v == v.strip() and len(v) <= 32
+
+    def describe(self) -> str:
+        return (
+            "a mode name (at most 32 characters, no leading or trailing spaces, no control "
+            "characters) or empty"
+        )
+
+
+_RATE = Real(50.0, 2000.0)
+
+
+@dataclass(frozen=True)
+class BridgeConfig(Checked):
+    """The simulated robot behind the DDS topics (a checked config: every field declares its
+    domain, checked at construction)."""
+
+    scene: Annotated[str, OneOf(tuple(SCENES))] = "flat"
     """Terrain: flat, rough, incline, ramp or grass (riskloco.sim scenes)."""
-    variant: str = "fast"
+    variant: Annotated[str, OneOf(VARIANTS)] = "fast"
     """Contact model: fast (the training's) or accurate."""
-    interface: str = "lo"
+    interface: Annotated[str, Text()] = "lo"
     """Network interface for DDS (keep `lo`: the bridge is a local rehearsal)."""
-    domain_id: int = 0
+    domain_id: Annotated[int, Int(0, sdk.MAX_DOMAIN_ID)] = 0
     """DDS domain id (0 is the Go2's)."""
-    rate_hz: float = 200.0
+    rate_hz: Annotated[float, _RATE] = 200.0
     """Physics steps per second; 200 Hz is the training's 5 ms step."""
-    state_hz: float = 500.0
+    state_hz: Annotated[float, _RATE] = 500.0
     """rt/lowstate messages per second (the Go2 publishes at 500 Hz)."""
-    duration_s: float | None = None
+    duration_s: Annotated[float | None, Maybe(Real(0.0, lo_open=True))] = None
     """Stop after this many seconds (None: until Ctrl-C / SIGTERM)."""
-    record: str | None = None
+    record: Annotated[str | None, Maybe(OutputFile(suffixes=(".npz",)))] = None
     """Write the true base trajectory (.npz) here at exit."""
-    sport_velocity_frame: str = "world"
+    sport_velocity_frame: Annotated[str, OneOf(SPORT_VELOCITY_FRAMES)] = "world"
     """Frame of rt/sportmodestate's velocity: world (as in Unitree's own MuJoCo bridge) or body."""
-    seed: int = 0
+    seed: Annotated[int, SEED] = 0
     """Scene seed (rough heights, grass obstacles)."""
-    rt_priority: int = 0
+    rt_priority: Annotated[int, Int(0, 99)] = 0
     """Run under SCHED_RR at this priority (1..99, needs root or CAP_SYS_NICE; 0: off)."""
-    sport_mode: str = ""
+    sport_mode: Annotated[str, ModeName()] = ""
     """The built-in controller that owns the motors at start, as the motion switcher names it
     ("": released, the default; "normal": a Go2 after boot)."""
     sport_state: bool = False
     """Publish rt/sportmodestate while released too (a firmware that keeps it; with a
     sport mode it is published anyway)."""
-    release_delay_s: float = 0.3
+    release_delay_s: Annotated[float, Real(0.0, 10.0)] = 0.3
     """ReleaseMode takes effect this long after it is answered (s)."""
-    start: str = "lying"
+    start: Annotated[str, OneOf(START_POSES)] = "lying"
     """Initial pose: lying (legs folded, on the ground, as a Go2 in damping mode) or stand
     (the training's spawn: home pose, base 0.4 m up; limp until the first command)."""
-
-    def __post_init__(self) -> None:
-        if self.scene not in SCENES:
-            raise ValueError(f"unknown scene {self.scene!r}; allowed: {', '.join(SCENES)}")
-        if self.variant not in ("fast", "accurate"):
-            raise ValueError(f"unknown variant {self.variant!r}; allowed: fast, accurate")
-        if not (math.isfinite(self.rate_hz) and 50.0 <= self.rate_hz <= 2000.0):
-            raise ValueError(f"rate_hz must lie in [50, 2000], got {self.rate_hz}")
-        if not (math.isfinite(self.state_hz) and 50.0 <= self.state_hz <= 2000.0):
-            raise ValueError(f"state_hz must lie in [50, 2000], got {self.state_hz}")
-        if not 0.0 <= self.release_delay_s <= 10.0:
-            raise ValueError(f"release_delay_s must lie in [0, 10], got {self.release_delay_s}")
-        if self.sport_mode != self.sport_mode.strip() or len(self.sport_mode) > 32:
-            raise ValueError(f"sport_mode must be a mode name (or empty), got {self.sport_mode!r}")
-        if self.duration_s is not None and not self.duration_s > 0:
-            raise ValueError(f"duration_s must be > 0 (or None), got {self.duration_s}")
-        if self.start not in ("lying", "stand"):
-            raise ValueError(f"start must be lying or stand, got {self.start!r}")
-        if self.sport_velocity_frame not in ("world", "body"):
-            raise ValueError(
-                f"sport_velocity_frame must be world or body, got {self.sport_velocity_frame!r}"
-            )
 
 
 def motor_law_to_pd(

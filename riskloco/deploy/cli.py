@@ -10,7 +10,7 @@ from typing import TYPE_CHECKING, Annotated, Literal
 
 import tyro
 
-from riskloco.domains import Each, Maybe
+from riskloco.domains import Each, Maybe, Real
 from riskloco.paths import InputFile, OutputFile
 
 #: the path flags of deploy and sim-bridge (riskloco.paths): checked before anything starts
@@ -45,7 +45,7 @@ def deploy(
     duration: float | None = None,
     ramp_s: float = 2.0,
     stand_s: float = 1.0,
-    watchdog_ms: float = 50.0,
+    watchdog_ms: Annotated[float, Real(0.0, 500.0, lo_open=True)] = 50.0,
     max_tilt_deg: float = 45.0,
     damping_kd: float = 5.0,
     kp: float | None = None,
@@ -175,13 +175,12 @@ def _policy_paths(
 def _safety_config(
     ramp_s: float, watchdog_ms: float, max_tilt_deg: float, damping_kd: float
 ) -> SafetyConfig:
-    """The safety layer's limits from the command line's units (ms, degrees)."""
+    """The safety layer's limits from the command line's units (ms, degrees; --watchdog-ms's
+    domain, (0, 500], is its flag's, checked before the command runs)."""
     import math
 
     from riskloco.deploy.safety import SafetyConfig
 
-    if not 0 < watchdog_ms <= 500:
-        raise ValueError(f"watchdog_ms must lie in (0, 500], got {watchdog_ms}")
     return SafetyConfig(
         ramp_s=ramp_s,
         watchdog_s=watchdog_ms / 1000.0,

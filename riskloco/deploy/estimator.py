@@ -43,9 +43,11 @@ from __future__ import annotations
 import math
 import threading
 from dataclasses import dataclass
-from typing import Any
+from typing import Annotated, Any
 
 import numpy as np
+
+from riskloco.domains import Checked, Real
 
 __all__ = [
     "EstimatorConfig",
@@ -61,42 +63,37 @@ GRAVITY = 9.81
 _SDK_LEGS = ("FR", "FL", "RR", "RL")
 
 
-@dataclass(frozen=True)
-class EstimatorConfig:
-    """The base-velocity estimator's parameters (see docs/deploy.md for how each was set)."""
+_AT_LEAST_0 = Real(0.0)
+_ABOVE_0 = Real(0.0, lo_open=True)
 
-    contact_force: float = 20.0
+
+@dataclass(frozen=True)
+class EstimatorConfig(Checked):
+    """The base-velocity estimator's parameters (see docs/deploy.md for how each was set). A
+    checked config: every field declares its domain (finite, >= 0 or > 0)."""
+
+    contact_force: Annotated[float, _AT_LEAST_0] = 20.0
     """A foot whose rt/lowstate foot_force exceeds this counts as in stance (raw units; the
     sim bridge reports a stance foot's share of the weight, >= 37 N; on a Go2 check the
     recorded foot_force with a leg lifted)."""
-    leg_noise: float = 0.2
+    leg_noise: Annotated[float, _ABOVE_0] = 0.2
     """Standard deviation of one stance foot's velocity measurement (m/s)."""
-    accel_noise: float = 0.5
+    accel_noise: Annotated[float, _ABOVE_0] = 0.5
     """Velocity random walk of the accelerometer integration ((m/s)/sqrt(s)): sensor noise,
     tilt error and vibration together."""
-    gate: float = 0.25
+    gate: Annotated[float, _AT_LEAST_0] = 0.25
     """A stance foot further than this plus 3 sigma from the prediction is not used (m/s)."""
     rolling_contact: bool = True
     """Take the static point at the bottom of the rolling foot sphere (True) or at its
     centre (False)."""
-    max_dt: float = 0.05
+    max_dt: Annotated[float, _ABOVE_0] = 0.05
     """A gap between samples longer than this (s) is not integrated (the covariance grows)."""
-    lifted_s: float = 0.3
+    lifted_s: Annotated[float, _ABOVE_0] = 0.3
     """No foot in stance for longer than this (s; a trot's flight phase is under 0.1 s): the
     robot is taken to be lifted or hung, and the estimate decays to zero."""
-    lifted_tau_s: float = 0.2
+    lifted_tau_s: Annotated[float, _ABOVE_0] = 0.2
     """Time constant of that decay (s), so an accelerometer bias cannot integrate without
     bound while no foot touches the ground."""
-
-    def __post_init__(self) -> None:
-        for name in ("contact_force", "gate"):
-            v = getattr(self, name)
-            if not (math.isfinite(v) and v >= 0):
-                raise ValueError(f"EstimatorConfig.{name} must be finite and >= 0, got {v!r}")
-        for name in ("leg_noise", "accel_noise", "max_dt", "lifted_s", "lifted_tau_s"):
-            v = getattr(self, name)
-            if not (math.isfinite(v) and v > 0):
-                raise ValueError(f"EstimatorConfig.{name} must be finite and > 0, got {v!r}")
 
 
 def quat_to_matrix(quat: Any) -> np.ndarray:

@@ -64,12 +64,11 @@ robot's signals and :class:`HardwareReward`.
 
 from __future__ import annotations
 
-import math
 import signal
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Annotated, Any
 
 from riskloco.deploy import sdk
 from riskloco.deploy.bandit_block import BanditBlocks
@@ -83,12 +82,15 @@ from riskloco.deploy.recorder import Recorder
 from riskloco.deploy.robot import OnnxPolicy
 from riskloco.deploy.safety import EventLog, SafetyConfig, SafetyLayer
 from riskloco.deploy.signals import (
+    SPORT_VELOCITY_FRAMES,
     HardwareReward,
     RobotFrame,
     RobotSignals,
     projected_gravity,
     sport_velocity_body,
 )
+from riskloco.domains import Checked, DomainError, Each, Int, Maybe, OneOf, Real, Text
+from riskloco.paths import OutputFile
 
 __all__ = [
     "DeployConfig",
@@ -105,6 +107,7 @@ __all__ = [
     "sport_velocity_body",
     "KEY_BITS",
     "VELOCITY_SOURCES",
+    "COMMAND_LIMITS",
     "STOP_SIGNALS",
     "OK_OUTCOMES",
 ]
@@ -125,48 +128,60 @@ OK_OUTCOMES = ("end_of_run", "remote_stop", "keyboard_stop", "aborted", "dry_run
 # ------------------------------------------------------------------------------ config
 
 
-@dataclass(frozen=True)
-class DeployConfig:
-    """How ``riskloco deploy`` runs (the policy's gains come from the policy file)."""
+#: |command| per axis (vx m/s, vy m/s, yaw rate rad/s): the largest command ``command`` and
+#: the remote's full stick deflection (``joystick_max``) may ask for
+COMMAND_LIMITS = (1.5, 1.0, 2.0)
 
-    interface: str = "lo"
+_ABOVE_0 = Real(0.0, lo_open=True)
+_AT_LEAST_0 = Real(0.0)
+
+
+@dataclass(frozen=True)
+class DeployConfig(Checked):
+    """How ``riskloco deploy`` runs (the policy's gains come from the policy file). A checked
+    config: every field declares its domain, the rules between fields are
+    :meth:`cross_checks`."""
+
+    interface: Annotated[str, Text()] = "lo"
     """Network interface wired to the robot (e.g. eth0 / enp3s0 on 192.168.123.x; lo for the
     sim bridge)."""
-    domain_id: int = 0
+    domain_id: Annotated[int, Int(0, sdk.MAX_DOMAIN_ID)] = 0
     """DDS domain id (the Go2 uses 0)."""
-    rate_hz: float = 50.0
+    rate_hz: Annotated[float, Real(10.0, 500.0)] = 50.0
     """Control rate (the training's: 50 Hz)."""
-    duration_s: float | None = None
+    duration_s: Annotated[float | None, Maybe(_ABOVE_0)] = None
     """Run the policy this long after the ramp and the stand, then damp (None: until a stop).
     With ``dry_run``: how long to print the state (None: until a stop)."""
-    command: tuple[float, float, float] = (0.0, 0.0, 0.0)
-    """Velocity command (vx m/s, vy m/s, yaw rate rad/s) when the joystick is not used."""
+    command: Annotated[tuple[float, float, float], Each(Real(), n=3)] = (0.0, 0.0, 0.0)
+    """Velocity command (vx m/s, vy m/s, yaw rate rad/s) when the joystick is not used
+    (|each| within :data:`COMMAND_LIMITS`)."""
     joystick: bool = False
     """Take the command from the remote's sticks instead of ``command`` (its keys are read
     either way: START and A are the go, B is damping)."""
-    joystick_max: tuple[float, float, float] = (1.0, 0.5, 1.0)
-    """Command at full stick deflection (vx, vy, yaw rate)."""
-    sport_velocity_frame: str = "world"
+    joystick_max: Annotated[tuple[float, float, float], Each(_AT_LEAST_0, n=3)] = (1.0, 0.5, 1.0)
+    """Command at full stick deflection (vx, vy, yaw rate; each within
+    :data:`COMMAND_LIMITS`)."""
+    sport_velocity_frame: Annotated[str, OneOf(SPORT_VELOCITY_FRAMES)] = "world"
     """Frame of rt/sportmodestate's velocity: world (rotated into the base frame) or body."""
-    velocity_source: str = "estimator"
+    velocity_source: Annotated[str, OneOf(VELOCITY_SOURCES)] = "estimator"
     """Base linear velocity from: estimator (IMU + leg kinematics from rt/lowstate,
     riskloco.deploy.estimator), sport (rt/sportmodestate, which a released Go2 does not
     publish; damping when it stops) or auto (sport while it arrives, else the estimator)."""
     estimator: EstimatorConfig = field(default_factory=EstimatorConfig)
     """The base-velocity estimator's parameters."""
-    stand_s: float = 1.0
+    stand_s: Annotated[float, _AT_LEAST_0] = 1.0
     """Hold the home pose at least this long after the ramp before the policy starts (s)."""
-    connect_timeout_s: float = 10.0
+    connect_timeout_s: Annotated[float, _ABOVE_0] = 10.0
     """Give up (sending nothing) when no rt/lowstate arrived within this time (s)."""
-    damping_hold_s: float = 1.0
+    damping_hold_s: Annotated[float, _AT_LEAST_0] = 1.0
     """After damping starts, keep sending the damping command this long, then exit (s)."""
     safety: SafetyConfig = field(default_factory=SafetyConfig)
     """The safety layer's limits."""
-    log: str | None = None
+    log: Annotated[str | None, Maybe(OutputFile())] = None
     """Append the event log (JSON lines) to this file."""
-    record: str | None = None
+    record: Annotated[str | None, Maybe(OutputFile(suffixes=(".npz",)))] = None
     """Write a per-tick record (.npz: times, latency, observation, action, command) here."""
-    rt_priority: int = 0
+    rt_priority: Annotated[int, Int(0, 99)] = 0
     """Run under SCHED_RR at this priority (1..99, needs root or CAP_SYS_NICE; 0: off)."""
     yes: bool = False
     """Skip the operator's two goes (tests, scripted rehearsals); the stops stay."""
@@ -177,52 +192,33 @@ class DeployConfig:
     firmware without the motion-switcher service; the operator vouches for it)."""
     release_sport_mode: bool = False
     """Release a built-in controller that owns the motors (StandDown, then ReleaseMode)."""
-    mode_timeout_s: float = 3.0
+    mode_timeout_s: Annotated[float, _ABOVE_0] = 3.0
     """Wait this long for the motion switcher's answer (s)."""
-    release_timeout_s: float = 15.0
+    release_timeout_s: Annotated[float, _ABOVE_0] = 15.0
     """Give up releasing the sport mode after this long (s)."""
-    source_timeout_s: float = 1.0
+    source_timeout_s: Annotated[float, _ABOVE_0] = 1.0
     """The velocity source must deliver within this time after the first state (s)."""
     dry_run: bool = False
     """Every check, then the state lines until ``duration_s`` or a stop: nothing is sent."""
-    status_every_s: float = 2.0
+    status_every_s: Annotated[float, _ABOVE_0] = 2.0
     """A ``state`` line this often while waiting for a go and in a dry run (s)."""
 
-    def __post_init__(self) -> None:
-        if not 10.0 <= self.rate_hz <= 500.0:
-            raise ValueError(f"rate_hz must lie in [10, 500], got {self.rate_hz}")
-        if self.duration_s is not None and not self.duration_s > 0:
-            raise ValueError(f"duration_s must be > 0 (or None), got {self.duration_s}")
-        if len(self.command) != 3 or not all(math.isfinite(c) for c in self.command):
-            raise ValueError(
-                f"command must be 3 finite numbers (vx, vy, yaw rate), got {self.command}"
-            )
-        if any(abs(c) > m for c, m in zip(self.command, (1.5, 1.0, 2.0))):
-            raise ValueError(
-                f"command {self.command} outside the allowed |vx| <= 1.5, |vy| <= 1, |yaw| <= 2"
-            )
-        if self.sport_velocity_frame not in ("world", "body"):
-            raise ValueError(
-                f"sport_velocity_frame must be world or body, got {self.sport_velocity_frame!r}"
-            )
-        if self.velocity_source not in VELOCITY_SOURCES:
-            raise ValueError(
-                f"velocity_source must be one of {', '.join(VELOCITY_SOURCES)}, got "
-                f"{self.velocity_source!r}"
-            )
-        if self.stand_s < 0 or self.damping_hold_s < 0 or self.connect_timeout_s <= 0:
-            raise ValueError("stand_s and damping_hold_s must be >= 0, connect_timeout_s > 0")
-        if not (
-            self.mode_timeout_s > 0
-            and self.release_timeout_s > 0
-            and self.source_timeout_s > 0
-            and self.status_every_s > 0
-        ):
-            raise ValueError(
-                "mode_timeout_s, release_timeout_s, source_timeout_s, status_every_s must be > 0"
-            )
+    def cross_checks(self, flag: Any) -> None:
+        """The rules between fields (``flag(name)`` names a field): the command and the
+        stick's full deflection within :data:`COMMAND_LIMITS` per axis; releasing the sport
+        mode only with the mode check that finds it."""
+        vx, vy, yaw = COMMAND_LIMITS
+        allowed = f"(vx, vy, yaw rate) with |vx| <= {vx:g}, |vy| <= {vy:g}, |yaw rate| <= {yaw:g}"
+        for name in ("command", "joystick_max"):
+            value = tuple(getattr(self, name))
+            if any(abs(c) > m for c, m in zip(value, COMMAND_LIMITS)):
+                raise DomainError(flag(name), value, allowed)
         if self.release_sport_mode and not self.mode_check:
-            raise ValueError("release_sport_mode needs the mode check (drop --skip-mode-check)")
+            raise ValueError(
+                f"{flag('release_sport_mode')} needs {flag('mode_check')} True (the motion "
+                f"switcher's check finds the controller to release), got {flag('mode_check')} "
+                "False: drop --skip-mode-check, or drop --release-sport-mode"
+            )
 
 
 # ------------------------------------------------------------------------------ policies

@@ -34,12 +34,13 @@ import os
 import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import Any
+from typing import Annotated, Any
 
 import numpy as np
 
 from riskloco.deploy.robot import SDK_FROM_MODEL as _SDK_FROM_MODEL
 from riskloco.deploy.robot import SDK_JOINT_NAMES as _SDK_NAMES
+from riskloco.domains import Checked, Real
 from riskloco.robots.go2 import DEFAULT_JOINT_POS, JOINT_RANGES, TORQUE_LIMITS
 
 __all__ = [
@@ -64,36 +65,24 @@ log = logging.getLogger("riskloco.deploy")
 
 
 @dataclass(frozen=True)
-class SafetyConfig:
-    """Limits of the safety layer (checked at construction)."""
+class SafetyConfig(Checked):
+    """Limits of the safety layer (a checked config: every field declares its domain, checked
+    at construction)."""
 
-    ramp_s: float = 2.0
+    ramp_s: Annotated[float, Real(2.0)] = 2.0
     """Duration of the start-up ramp from the first measured pose to the home pose (s, >= 2)."""
-    watchdog_s: float = 0.05
+    watchdog_s: Annotated[float, Real(0.0, 0.5, lo_open=True)] = 0.05
     """Damping when no valid state has arrived for this long (s, in (0, 0.5])."""
-    max_tilt_rad: float = 0.8
-    """Damping when the base tilts more than this from upright (rad; training ends episodes
-    at 1.0)."""
-    joint_margin: float = 0.05
-    """Targets stay this far inside the joint range (rad)."""
-    torque_fraction: float = 1.0
-    """The PD torque a target asks for stays within this fraction of the motor limit."""
-    damping_kd: float = 5.0
-    """kd of damping mode (N m s/rad, kp = 0)."""
-
-    def __post_init__(self) -> None:
-        if not (isinstance(self.ramp_s, int | float) and self.ramp_s >= 2.0):
-            raise ValueError(f"ramp_s must be >= 2 s, got {self.ramp_s!r}")
-        if not 0.0 < self.watchdog_s <= 0.5:
-            raise ValueError(f"watchdog_s must lie in (0, 0.5] s, got {self.watchdog_s!r}")
-        if not 0.0 < self.max_tilt_rad < math.pi / 2:
-            raise ValueError(f"max_tilt_rad must lie in (0, pi/2), got {self.max_tilt_rad!r}")
-        if not 0.0 <= self.joint_margin < 0.5:
-            raise ValueError(f"joint_margin must lie in [0, 0.5) rad, got {self.joint_margin!r}")
-        if not 0.0 < self.torque_fraction <= 1.0:
-            raise ValueError(f"torque_fraction must lie in (0, 1], got {self.torque_fraction!r}")
-        if not 0.0 < self.damping_kd <= 20.0:
-            raise ValueError(f"damping_kd must lie in (0, 20], got {self.damping_kd!r}")
+    max_tilt_rad: Annotated[float, Real(0.0, math.pi / 2, lo_open=True, hi_open=True)] = 0.8
+    """Damping when the base tilts more than this from upright (rad, in (0, pi/2); training
+    ends episodes at 1.0)."""
+    joint_margin: Annotated[float, Real(0.0, 0.5, hi_open=True)] = 0.05
+    """Targets stay this far inside the joint range (rad, in [0, 0.5))."""
+    torque_fraction: Annotated[float, Real(0.0, 1.0, lo_open=True)] = 1.0
+    """The PD torque a target asks for stays within this fraction of the motor limit (in
+    (0, 1])."""
+    damping_kd: Annotated[float, Real(0.0, 20.0, lo_open=True)] = 5.0
+    """kd of damping mode (N m s/rad, kp = 0; in (0, 20])."""
 
 
 @dataclass

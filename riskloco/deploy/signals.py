@@ -12,12 +12,17 @@ from typing import Any
 import numpy as np
 
 __all__ = [
+    "SPORT_VELOCITY_FRAMES",
     "projected_gravity",
     "sport_velocity_body",
     "RobotFrame",
     "RobotSignals",
     "HardwareReward",
 ]
+
+SPORT_VELOCITY_FRAMES = ("world", "body")
+"""Frames rt/sportmodestate's velocity may be in (:func:`sport_velocity_body`): world (as
+Unitree's own MuJoCo bridge publishes it; rotated into the base frame) or body."""
 
 
 def projected_gravity(quat: np.ndarray) -> np.ndarray:

@@ -43,7 +43,7 @@ def roll_quat(deg: float) -> tuple[float, float, float, float]:
 
 
 def test_config_rejects_unsafe_values():
-    with pytest.raises(ValueError, match="ramp_s must be >= 2"):
+    with pytest.raises(ValueError, match=r"SafetyConfig.ramp_s must be a finite number >= 2"):
         SafetyConfig(ramp_s=1.0)
     with pytest.raises(ValueError, match="watchdog_s"):
         SafetyConfig(watchdog_s=0.0)
