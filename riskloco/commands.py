@@ -25,6 +25,7 @@ from riskloco.domains import (
     Each,
     Int,
     Maybe,
+    OneOf,
     Real,
     check_tree_paths,
     check_value,
@@ -44,10 +45,8 @@ from riskloco.rl.checkpoint import check_resumable, load_checkpoint
 from riskloco.rl.config import (
     MAX_NUM_ENVS,
     MAX_TOTAL_STEPS,
-    Go2EnvConfig,
     GymEnvConfig,
     RunnerConfig,
-    TinyEnvConfig,
     TrainConfig,
     config_from_dict,
     structural_changes,
@@ -327,6 +326,20 @@ study.takes_argv = True  # type: ignore[attr-defined]
 # -- sweeps, reproduction, demo ---------------------------------------------------------------
 
 
+def _sweep_tasks() -> tuple[str, ...]:
+    """What ``sweep --env`` takes: every task with an env config, by short name and by id."""
+    from riskloco.envs.tasks import tasks as registered
+
+    have = [t for t in registered() if t.env_cfg is not None or t.robot is not None]
+    return tuple(t.name for t in have) + tuple(t.id for t in have)
+
+
+def _sweep_task(env: str) -> Any:
+    from riskloco.envs.tasks import tasks as registered
+
+    return next(t for t in registered() if env in (t.name, t.id))
+
+
 def sweep(
     algos: str = "ppo,cvar-ppo",
     alphas: Alphas = (0.05, 0.1, 0.25, 0.5, 0.75),
@@ -339,9 +352,9 @@ def sweep(
     cpus_per_trial: Annotated[float, Real(0.0, 1024.0, lo_open=True)] = 2.0,
     max_retries: Annotated[int, Int(0, 100)] = 2,
     share_warmup: bool = True,
-    env: Literal["go2", "tiny"] = "go2",
+    env: Annotated[str, OneOf(_sweep_tasks())] = "go2",
 ) -> None:
-    """Train a grid (algorithms x alphas x seeds) on the Go2: one trial after another here, or
+    """Train a grid (algorithms x alphas x seeds) on a task (the Go2 by default): one trial after another here, or
     as Ray tasks (`--backend ray`, a cluster with `--address`). Finished trials (same config,
     configured steps reached) are skipped; failed ones are retried, then reported while the
     others go on; progress lines give an ETA.
@@ -351,7 +364,7 @@ def sweep(
         alphas: CVaR levels, each in (0, 1].
         seeds: seeds per (algorithm, alpha): 0 .. seeds-1.
         steps: env steps per trial.
-        num_envs: parallel Go2 worlds per trial.
+        num_envs: parallel worlds per trial.
         root: sweep folder (one run folder per trial, sweep.json).
         backend: 'local' (this process) or 'ray' (Ray tasks; needs the ray extra).
         address: Ray cluster address, e.g. 'auto' or 'ray://head:10001' (implies --backend ray).
@@ -361,17 +374,19 @@ def sweep(
             PPO's checkpoint at the end of lambda's warm-up (150 iterations on the Go2), which
             is what those trials' first 150 updates are (docs/risk.md); saves about 3.7M env
             steps per CVaR-PPO trial at 1024 envs.
-        env: 'go2' (the Go2 on MuJoCo) or 'tiny' (the synthetic test env, one torch thread
-            per trial: a cluster or a resume checked in seconds, bit for bit).
+        env: the task, by its short name or id (`riskloco tasks`): 'go2' (the Go2 on
+            MuJoCo), 'go1', or a synthetic env such as 'tiny' (one torch thread per trial: a
+            cluster or a resume checked in seconds, bit for bit).
     """
     from riskloco.sweep import make_grid, run_sweep
 
     check_output_dir(root, "--root")
-    if env == "tiny":
-        env_cfg: Any = TinyEnvConfig(num_envs=num_envs)
+    task = _sweep_task(env)
+    env_cfg: Any = task.config_class(num_envs=num_envs)
+    if task.robot is None:  # a synthetic env: one thread per trial
         runner = RunnerConfig(log_dir=root, num_threads=1, update_threads=1)
     else:
-        env_cfg, runner = Go2EnvConfig(num_envs=num_envs), RunnerConfig(log_dir=root)
+        runner = RunnerConfig(log_dir=root)
     base = TrainConfig(env=env_cfg, total_steps=steps, runner=runner)
     base.validate()
     trials = make_grid(comma_list(algos), alphas, range(seeds))

@@ -94,6 +94,7 @@ CASES: list[tuple[str, str, str, int, list[str]]] = [
     ("values", "sweep: alpha above 1", "riskloco sweep --alphas 0.5 2", 2, ["--alphas", "2.0"]),
     ("values", "sweep: no alphas", "riskloco sweep --alphas", 2, ["--alphas", "at least 1 value"]),
     ("values", "sweep: zero seeds", "riskloco sweep --seeds 0", 2, ["--seeds", "0"]),
+    ("values", "sweep: unknown task", "riskloco sweep --env mars", 2, ["--env", "mars", "go1", "riskloco/Go1Velocity-v0"]),
     ("values", "sweep: negative CPUs per trial", "riskloco sweep --cpus-per-trial -1", 2, ["--cpus-per-trial", "(0, 1024]", "-1.0"]),
     ("values", "study: zero trials", "riskloco study hardware --trials 0", 2, ["--trials", "0"]),
     ("values", "study: unknown study", "riskloco study nope", 2, ["nope", "training"]),
