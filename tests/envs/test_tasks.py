@@ -151,15 +151,15 @@ def test_evaluate_builds_the_worlds_of_the_policys_robot(monkeypatch):
     real = velocity.VelocityEnv
 
     def spy(cfg, **kw):
-        built.append((cfg.robot, cfg.scenario))
+        if cfg.num_envs > 1:  # not a size check's one-world env (built once per task)
+            built.append((cfg.robot, cfg.scenario))
         return real(cfg, **kw)
 
     monkeypatch.setattr(velocity, "VelocityEnv", spy)
     proto = ev.EvalProtocol("tiny", 2, 20, 10)
     pols = [_StandStill(GO1_ENV_ID), _StandStill(GO2_ENV_ID, "cvar-ppo", 0.5)]
     eps = ev.evaluate(pols, ["push"], proto, progress=False)
-    # (the first env is the size check's)
-    assert built[1:] == [("go1", "push"), ("go2", "push")] and len(eps) == 2 * 2 * 2
+    assert built == [("go1", "push"), ("go2", "push")] and len(eps) == 2 * 2 * 2
     # a policy of another env is checked against the Go2's task, naming both
     with pytest.raises(ValueError, match="trained on riskloco/Tiny-v0.*riskloco/Go2Velocity-v0"):
         ev.load_policies([_StandStill(TINY_ENV_ID)])
