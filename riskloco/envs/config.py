@@ -299,6 +299,14 @@ ROBUST_TRAINING_PERTURBATIONS = PerturbationConfig(
 )
 
 
+#: the names of :data:`riskloco.envs.scenarios.SCENARIOS`, in its order (that module builds on
+#: this one and checks at import that the two agree: a new world is named in both)
+SCENARIO_NAMES: tuple[str, ...] = (
+    "nominal", "brownian", "delay", "rough", "push", "friction", "jitter", "gain", "incline",
+    "damping", "mass", "motor", "foot_friction", "robust", "flat", "ramp", "grass",
+)  # fmt: skip
+
+
 @dataclass(frozen=True, repr=False)
 class ScenarioName(Domain):
     """A scenario of :mod:`riskloco.envs.scenarios` (``riskloco scenarios``), or several
@@ -307,22 +315,16 @@ class ScenarioName(Domain):
     (:func:`riskloco.envs.scenarios.check_scenario`)."""
 
     def ok(self, v: Any) -> bool:
-        from riskloco.envs.scenarios import SCENARIOS
-
-        return isinstance(v, str) and all(p in SCENARIOS for p in v.split("+"))
+        return isinstance(v, str) and all(p in SCENARIO_NAMES for p in v.split("+"))
 
     def culprit(self, v: Any) -> Any:
-        from riskloco.envs.scenarios import SCENARIOS
-
-        bad = [p for p in v.split("+") if p not in SCENARIOS] if isinstance(v, str) else []
+        bad = [p for p in v.split("+") if p not in SCENARIO_NAMES] if isinstance(v, str) else []
         return bad[0] if bad and bad[0] != v else None
 
     def describe(self) -> str:
-        from riskloco.envs.scenarios import SCENARIOS
-
         return (
-            f"a known scenario (valid scenarios: {', '.join(SCENARIOS)}; combine with '+', "
-            "e.g. 'push+friction')"
+            f"a known scenario (valid scenarios: {', '.join(SCENARIO_NAMES)}; combine with "
+            "'+', e.g. 'push+friction')"
         )
 
 
@@ -359,7 +361,7 @@ class VelocityEnvConfig(Checked):
     perturbations: PerturbationConfig = field(default_factory=PerturbationConfig)
     scenario: Annotated[str, SCENARIO] = "nominal"
     """named perturbation preset applied on top (`riskloco scenarios`; '+' combines); checked
-    when the config is built, its values in :meth:`resolved`."""
+    when the config is built; :func:`riskloco.envs.scenarios.apply_scenario` gives its values."""
 
     @property
     def control_dt(self) -> float:
@@ -373,14 +375,6 @@ class VelocityEnvConfig(Checked):
         """Raise ``ValueError`` naming the offending value and what is allowed: every field
         of the tree against the domain it declares (named ``prefix`` + its dotted path)."""
         check_tree(self, prefix)
-
-    def resolved(self) -> VelocityEnvConfig:
-        """This config with its scenario's values written into its blocks (perturbations,
-        randomisation, terrain, ...): the world it describes, as the env is built from it.
-        Scenarios set absolute values, so resolving twice gives the same config."""
-        from riskloco.envs.scenarios import apply_scenario
-
-        return apply_scenario(self)
 
 
 #: parallel worlds of a robot task's training env

@@ -16,6 +16,7 @@ from dataclasses import replace
 
 from riskloco.envs.config import (
     ROBUST_TRAINING_PERTURBATIONS,
+    SCENARIO_NAMES,
     PerturbationConfig,
     VelocityEnvConfig,
 )
@@ -190,6 +191,13 @@ def parse_scenarios(spec: str | list[str] | tuple[str, ...]) -> list[str]:
             check_scenario(name)
             out.append(name)
     return list(dict.fromkeys(out))
+
+
+if tuple(SCENARIOS) != SCENARIO_NAMES:  # the domain's list (riskloco.envs.config) and this one
+    raise RuntimeError(
+        "riskloco.envs.config.SCENARIO_NAMES must list SCENARIOS' names in order: "
+        f"{tuple(SCENARIOS)} != {SCENARIO_NAMES}"
+    )
 
 
 def check_scenario(name: str, label: str = "scenario") -> None:

@@ -48,7 +48,9 @@ class VelocityEnv:
         cfg = cfg or VelocityEnvConfig()
         if overrides:
             cfg = replace(cfg, **overrides)
-        cfg = cfg.resolved()
+        from riskloco.envs.scenarios import apply_scenario
+
+        cfg = apply_scenario(cfg)
         cfg.validate()
         self.cfg = cfg
         self.num_envs = cfg.num_envs

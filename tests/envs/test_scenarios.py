@@ -380,7 +380,9 @@ def test_a_scenario_is_checked_when_the_config_is_built_and_resolved_on_demand()
     with pytest.raises(ValueError, match=r"scenario must be a known scenario .*got 'lava' in"):
         VelocityEnvConfig(scenario="push+lava")
     cfg = VelocityEnvConfig(scenario="push+friction")
-    world = cfg.resolved()
+    from riskloco.envs.scenarios import apply_scenario
+
+    world = apply_scenario(cfg)
     assert world.perturbations.push_interval_s > 0 and world.perturbations != cfg.perturbations
-    assert world.resolved() == world  # scenarios set absolute values
-    assert VelocityEnvConfig().resolved() == VelocityEnvConfig()  # nominal changes nothing
+    assert apply_scenario(world) == world  # scenarios set absolute values
+    assert apply_scenario(VelocityEnvConfig()) == VelocityEnvConfig()  # nominal changes nothing
