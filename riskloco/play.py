@@ -28,7 +28,7 @@ def play_trajectory(
     ``(env, qpos[T, 19])``, the states at the start of every control step (a fall resets
     the world and the clip goes on)."""
     from riskloco.envs.config import evaluation_config
-    from riskloco.envs.tasks import policy_task
+    from riskloco.envs.tasks import policy_env_config
     from riskloco.envs.velocity import VelocityEnv
 
     if not seconds > 0:
@@ -38,10 +38,9 @@ def play_trajectory(
         from riskloco.rl.checkpoint import load_policy
 
         policy = load_policy(checkpoint)
-    task = None if policy is None else policy_task(policy)  # the policy's robot, else the Go2
     cfg = evaluation_config(
         1,
-        base=task.config_class() if task is not None and task.robot is not None else None,
+        base=None if policy is None else policy_env_config(policy),  # the policy's robot
         seed=seed,
         variant=variant,
         scenario=scenario,

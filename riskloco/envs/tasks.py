@@ -36,6 +36,8 @@ __all__ = [
     "tasks",
     "task_of",
     "policy_task",
+    "policy_env_id",
+    "policy_env_config",
     "make_env",
     "train_dist_names",
 ]
@@ -222,6 +224,20 @@ def policy_task(policy: Any) -> Task | None:
     spec = policy if isinstance(policy, Mapping) else getattr(policy, "env_spec", None)
     env_id = spec.get("env_id") if isinstance(spec, Mapping) else None
     return _TASKS.get(env_id) if isinstance(env_id, str) else None
+
+
+def policy_env_id(policy: Any) -> str:
+    """The robot task a policy is evaluated on: the one it was trained on when that is a
+    robot's velocity task (``riskloco/Go1Velocity-v0``), else the Go2's (and a policy of
+    another env then fails :func:`riskloco.rl.checkpoint.check_policy_fits` naming both)."""
+    task = policy_task(policy)
+    return task.id if task is not None and task.robot is not None else GO2_ENV_ID
+
+
+def policy_env_config(policy: Any) -> Any:
+    """The default env config of the robot task :func:`policy_env_id` names (the nominal
+    world the evaluation worlds, the scenes and a clip derive from)."""
+    return get_task(policy_env_id(policy)).config_class()
 
 
 def train_dist_names() -> tuple[str, ...]:

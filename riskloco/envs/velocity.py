@@ -45,11 +45,11 @@ class VelocityEnv:
     """where the env's tensors live: the engine's device (set per instance)."""
 
     def __init__(self, cfg: VelocityEnvConfig | None = None, **overrides):
+        from riskloco.envs.scenarios import apply_scenario
+
         cfg = cfg or VelocityEnvConfig()
         if overrides:
             cfg = replace(cfg, **overrides)
-        from riskloco.envs.scenarios import apply_scenario
-
         cfg = apply_scenario(cfg)
         cfg.validate()
         self.cfg = cfg

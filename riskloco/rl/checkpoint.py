@@ -21,6 +21,7 @@ from torch import Tensor, nn
 from riskloco.io import atomic_torch_save
 from riskloco.rl.config import TrainConfig, config_from_dict
 from riskloco.rl.networks import FiLMMLP, RunningNorm, alpha_feature, mlp
+from riskloco.rl.risk import ALPHA
 
 FORMAT = "riskloco-ckpt-v1"
 
@@ -332,7 +333,7 @@ def split_alpha_spec(spec: str | Path) -> tuple[str, float | None]:
             f"{text}: the risk level after '@' must be a number in (0, 1] (e.g. CKPT@0.25; "
             f"several as CKPT@0.05,0.25,1), got {tail!r}"
         ) from None
-    if not (0.0 < alpha <= 1.0):
+    if not ALPHA.ok(alpha):  # the one rule of a risk level
         raise ValueError(f"{text}: the risk level after '@' must be in (0, 1], got {tail}")
     return head, alpha
 

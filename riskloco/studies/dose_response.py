@@ -1,78 +1,11 @@
 """``riskloco study risk`` under its former name: the dose-response study now lives in the
 package :mod:`riskloco.studies.risk` (runs, evaluation, summary, screen, report, study);
-this module re-exports its public names so that ``riskloco.studies.dose_response.X`` keeps
-working."""
+this module re-exports its public names (its ``__all__``, not a second list of them) so that
+``riskloco.studies.dose_response.X`` keeps working."""
 
 from __future__ import annotations
 
-from riskloco.studies.risk import (
-    CANDIDATES,
-    METRICS,
-    RECORD_FILES,
-    SCREEN_METRIC,
-    SCREEN_SCENES,
-    TAIL,
-    TINY_PERTURBATIONS,
-    TRAIN_DISTS,
-    Candidate,
-    RunSpec,
-    copy_records,
-    dtilde_curves,
-    eval_conditions,
-    eval_part_key,
-    evaluate_runs,
-    family_tail_order,
-    parse_candidate,
-    per_run_metrics,
-    plot_frontier,
-    plot_tail,
-    run,
-    run_risk_study,
-    run_specs,
-    run_state,
-    screen_decision,
-    screen_frontier,
-    screen_scores,
-    spec_config,
-    summarize_conditions,
-    tail_order,
-    train_env,
-    train_runs,
-    world_replicates,
-)
+from riskloco.studies import risk as _risk
+from riskloco.studies.risk import *  # noqa: F403 - the package's __all__, re-exported
 
-__all__ = [
-    "CANDIDATES",
-    "Candidate",
-    "RECORD_FILES",
-    "RunSpec",
-    "TRAIN_DISTS",
-    "copy_records",
-    "parse_candidate",
-    "run_specs",
-    "run_state",
-    "spec_config",
-    "train_env",
-    "train_runs",
-    "SCREEN_SCENES",
-    "TINY_PERTURBATIONS",
-    "eval_conditions",
-    "eval_part_key",
-    "evaluate_runs",
-    "METRICS",
-    "TAIL",
-    "dtilde_curves",
-    "family_tail_order",
-    "per_run_metrics",
-    "summarize_conditions",
-    "tail_order",
-    "SCREEN_METRIC",
-    "screen_decision",
-    "screen_frontier",
-    "screen_scores",
-    "world_replicates",
-    "plot_frontier",
-    "plot_tail",
-    "run",
-    "run_risk_study",
-]
+__all__ = list(_risk.__all__)

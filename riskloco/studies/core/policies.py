@@ -12,6 +12,7 @@ from pathlib import Path
 from typing import Any
 
 from riskloco.envs.config import VelocityEnvConfig, evaluation_config
+from riskloco.envs.tasks import policy_env_config, policy_env_id
 from riskloco.rl.checkpoint import check_policy_fits
 
 __all__ = [
@@ -88,24 +89,6 @@ def load_policies(items: Sequence[Any], *, check_go2: bool = True) -> list[tuple
     return loaded
 
 
-def policy_env_id(pol: Any) -> str:
-    """The robot task a policy is evaluated on: the one it was trained on when that is a
-    robot's velocity task (``riskloco/Go1Velocity-v0``), else the Go2's (and a policy of
-    another env then fails :func:`check_policy_fits` naming both)."""
-    from riskloco.envs.tasks import GO2_ENV_ID, policy_task
-
-    task = policy_task(pol)
-    return task.id if task is not None and task.robot is not None else GO2_ENV_ID
-
-
-def policy_env_config(pol: Any) -> VelocityEnvConfig:
-    """The default env config of the robot task :func:`policy_env_id` names (the nominal
-    world the evaluation worlds derive from)."""
-    from riskloco.envs.tasks import get_task
-
-    return get_task(policy_env_id(pol)).config_class()
-
-
 def shared_env_config(policies: Sequence[Any]) -> VelocityEnvConfig:
     """The robot task every one of ``policies`` runs on (:func:`policy_env_config`), for the
     commands that put several policies in one env (the bandit's arms); policies of different
@@ -118,9 +101,7 @@ def shared_env_config(policies: Sequence[Any]) -> VelocityEnvConfig:
         raise ValueError(
             f"these policies run on different robot tasks ({mixed}); give policies of one task"
         )
-    from riskloco.envs.tasks import GO2_ENV_ID, get_task
-
-    return get_task(ids[0] if ids else GO2_ENV_ID).config_class()
+    return policy_env_config(policies[0] if policies else None)  # None: the Go2's
 
 
 def _refuse_same_files(items: Sequence[Any]) -> None:
