@@ -25,6 +25,7 @@ __all__ = [
     "TOPIC_SIM_REMOTE",
     "TOPIC_SPORTSTATE",
     "LatestReader",
+    "LatestSample",
     "Participant",
     "available",
     "require",
@@ -161,33 +162,13 @@ class Participant:
         self._domain = None
 
 
-class LatestReader:
-    """Keeps the newest sample of a topic with its arrival time (``time.perf_counter()``),
-    a sequence number and a count; :meth:`wait_newer` blocks until a newer one arrives.
+class LatestSample:
+    """The newest sample of a topic, handed from a delivering thread to its readers:
+    :meth:`deliver` runs the hook on a batch, then publishes the batch's newest under a
+    condition; :meth:`latest` and :meth:`wait_newer` read it. :class:`LatestReader` delivers
+    what DDS takes; a test's stand-in delivers what it makes."""
 
-    A thread of its own waits on a DDS WaitSet (the wait runs in C without the GIL) and takes
-    the samples. Cyclone's Python listeners are not used: a listener is called from a DDS
-    thread that needs the GIL, and deleting the reader at exit (which waits for that thread)
-    deadlocked the process here.
-
-    ``on_samples(samples, arrival)``, when given, is called in that thread with every batch
-    of valid samples (oldest first) before the newest becomes :meth:`latest`, so a waiter
-    woken by a sample sees what the hook made of it (the deploy runs the velocity estimator
-    there, at the state rate). An exception in the hook is kept (:attr:`hook_error`, and
-    :attr:`hook_errors` counts them), never raised in the thread.
-    """
-
-    def __init__(
-        self,
-        participant: Participant,
-        name: str,
-        msg_type: type,
-        on_samples: Callable[[list, float], None] | None = None,
-    ):
-        from cyclonedds.core import InstanceState, ReadCondition, SampleState, ViewState, WaitSet
-        from cyclonedds.sub import DataReader
-
-        self.name = name
+    def __init__(self, on_samples: Callable[[list, float], None] | None = None):
         self._cond = threading.Condition()
         self.sample: Any = None
         self.arrival: float = float("-inf")
@@ -197,44 +178,26 @@ class LatestReader:
         self.hook_errors = 0
         self.first_arrival: float | None = None
         self.max_gap = 0.0  # the longest time between two batches of samples (s)
-        self._reader = DataReader(participant.dp, participant.topic(name, msg_type))
-        self._rc = ReadCondition(self._reader, SampleState.Any | ViewState.Any | InstanceState.Any)
-        self._ws = WaitSet(participant.dp)
-        self._ws.attach(self._rc)
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._run, name=f"dds:{name}", daemon=True)
-        self._thread.start()
 
-    def _run(self) -> None:
-        from cyclonedds.internal import InvalidSample
-
-        while not self._stop.is_set():
+    def deliver(self, samples: list, now: float) -> None:
+        """``samples`` (valid, oldest first) arrived at ``now``: the hook first (an exception
+        kept in :attr:`hook_error`, counted in :attr:`hook_errors`, never raised), then the
+        newest becomes :meth:`latest` and the waiters wake."""
+        if self.on_samples is not None:
             try:
-                if self._ws.wait(20_000_000) <= 0:  # 20 ms, so close() is prompt
-                    continue
-                now = time.perf_counter()  # arrival: before the sample is taken and decoded
-                samples = self._reader.take(8)
-            except Exception:  # noqa: BLE001  (a DDS error must not kill the reader thread)
-                time.sleep(0.001)
-                continue
-            valid = [x for x in samples if not isinstance(x, InvalidSample)]
-            if not valid:
-                continue
-            if self.on_samples is not None:
-                try:
-                    self.on_samples(valid, now)
-                except Exception as e:  # noqa: BLE001  (kept for the owner to act on)
-                    self.hook_errors += 1
-                    self.hook_error = f"{type(e).__name__}: {e}"
-            with self._cond:
-                if self.first_arrival is None:
-                    self.first_arrival = now
-                else:
-                    self.max_gap = max(self.max_gap, now - self.arrival)
-                self.sample = valid[-1]
-                self.arrival = now
-                self.seq += len(valid)
-                self._cond.notify_all()
+                self.on_samples(samples, now)
+            except Exception as e:  # noqa: BLE001  (kept for the owner to act on)
+                self.hook_errors += 1
+                self.hook_error = f"{type(e).__name__}: {e}"
+        with self._cond:
+            if self.first_arrival is None:
+                self.first_arrival = now
+            else:
+                self.max_gap = max(self.max_gap, now - self.arrival)
+            self.sample = samples[-1]
+            self.arrival = now
+            self.seq += len(samples)
+            self._cond.notify_all()
 
     def rate_stats(self) -> dict[str, float]:
         """``samples``, ``rate_hz`` (over the time samples arrived) and ``max_gap_ms``."""
@@ -262,6 +225,59 @@ class LatestReader:
                     return False
                 self._cond.wait(left)
             return True
+
+
+class LatestReader(LatestSample):
+    """Keeps the newest sample of a topic with its arrival time (``time.perf_counter()``),
+    a sequence number and a count; :meth:`wait_newer` blocks until a newer one arrives.
+
+    A thread of its own waits on a DDS WaitSet (the wait runs in C without the GIL) and takes
+    the samples. Cyclone's Python listeners are not used: a listener is called from a DDS
+    thread that needs the GIL, and deleting the reader at exit (which waits for that thread)
+    deadlocked the process here.
+
+    ``on_samples(samples, arrival)``, when given, is called in that thread with every batch
+    of valid samples (oldest first) before the newest becomes :meth:`latest`, so a waiter
+    woken by a sample sees what the hook made of it (the deploy runs the velocity estimator
+    there, at the state rate). An exception in the hook is kept (:attr:`hook_error`, and
+    :attr:`hook_errors` counts them), never raised in the thread.
+    """
+
+    def __init__(
+        self,
+        participant: Participant,
+        name: str,
+        msg_type: type,
+        on_samples: Callable[[list, float], None] | None = None,
+    ):
+        from cyclonedds.core import InstanceState, ReadCondition, SampleState, ViewState, WaitSet
+        from cyclonedds.sub import DataReader
+
+        super().__init__(on_samples)
+        self.name = name
+        self._reader = DataReader(participant.dp, participant.topic(name, msg_type))
+        self._rc = ReadCondition(self._reader, SampleState.Any | ViewState.Any | InstanceState.Any)
+        self._ws = WaitSet(participant.dp)
+        self._ws.attach(self._rc)
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, name=f"dds:{name}", daemon=True)
+        self._thread.start()
+
+    def _run(self) -> None:
+        from cyclonedds.internal import InvalidSample
+
+        while not self._stop.is_set():
+            try:
+                if self._ws.wait(20_000_000) <= 0:  # 20 ms, so close() is prompt
+                    continue
+                now = time.perf_counter()  # arrival: before the sample is taken and decoded
+                samples = self._reader.take(8)
+            except Exception:  # noqa: BLE001  (a DDS error must not kill the reader thread)
+                time.sleep(0.001)
+                continue
+            valid = [x for x in samples if not isinstance(x, InvalidSample)]
+            if valid:
+                self.deliver(valid, now)
 
     def close(self) -> None:
         """Stop the reader thread (the DDS entities go with the participant)."""

@@ -15,6 +15,7 @@ import numpy as np
 import pytest
 
 from riskloco.deploy import sdk
+from riskloco.deploy.dds import LatestSample
 from riskloco.deploy.runner import DeployConfig, Deployer, DeployRefused, LoadedPolicy
 from riskloco.deploy.safety import SDK_HOME_POS, EventLog, SafetyConfig
 
@@ -33,14 +34,12 @@ def _lowstate(tick: int) -> SimpleNamespace:
     )  # fmt: skip
 
 
-class _Reader:
-    """:class:`riskloco.deploy.sdk.LatestReader`'s interface; ``rate_hz`` > 0 publishes
-    :func:`_lowstate` from a thread, through the hook first."""
+class _Reader(LatestSample):
+    """:class:`riskloco.deploy.sdk.LatestReader` without DDS; ``rate_hz`` > 0 publishes
+    :func:`_lowstate` from a thread, through the hook first (:meth:`LatestSample.deliver`)."""
 
     def __init__(self, on_samples=None, rate_hz: float = 0.0):
-        self._cond = threading.Condition()
-        self.sample, self.arrival, self.seq = None, float("-inf"), 0
-        self.on_samples, self.hook_error, self.hook_errors = on_samples, None, 0
+        super().__init__(on_samples)
         self._stop = threading.Event()
         self._thread = None
         if rate_hz > 0:
@@ -49,29 +48,7 @@ class _Reader:
 
     def _run(self, rate_hz: float) -> None:
         while not self._stop.wait(1.0 / rate_hz):
-            msg, now = _lowstate(self.seq), time.perf_counter()
-            if self.on_samples is not None:
-                try:
-                    self.on_samples([msg], now)
-                except Exception as e:  # noqa: BLE001  (as LatestReader keeps it)
-                    self.hook_errors += 1
-                    self.hook_error = f"{type(e).__name__}: {e}"
-            with self._cond:
-                self.sample, self.arrival, self.seq = msg, now, self.seq + 1
-                self._cond.notify_all()
-
-    def latest(self):
-        with self._cond:
-            return self.sample, self.arrival, self.seq
-
-    def wait_newer(self, seq: int, deadline: float) -> bool:
-        with self._cond:
-            while self.seq <= seq:
-                left = deadline - time.perf_counter()
-                if left <= 0:
-                    return False
-                self._cond.wait(left)
-            return True
+            self.deliver([_lowstate(self.seq)], time.perf_counter())
 
     def rate_stats(self) -> dict[str, float]:
         return {"samples": self.seq, "rate_hz": 500.0, "max_gap_ms": 0.0}
