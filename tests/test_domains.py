@@ -200,9 +200,13 @@ def outside(dom: D.Domain, cli: bool = False) -> st.SearchStrategy:
     if isinstance(dom, D.Real):
         parts = [st.just(math.nan), st.just(math.inf), st.just(-math.inf)]
         if not math.isinf(dom.lo):
-            parts.append(st.floats(max(dom.lo - 1e6, -1e12), dom.lo, exclude_max=not dom.lo_open))
+            # the span beyond a bound: 1e6, or |bound| when larger (at most 1e12), so it is
+            # never empty, also at a bound of 1e12 (``study convergence --window``)
+            below = dom.lo - min(max(1e6, abs(dom.lo)), 1e12)
+            parts.append(st.floats(below, dom.lo, exclude_max=not dom.lo_open))
         if not math.isinf(dom.hi):
-            parts.append(st.floats(dom.hi, min(dom.hi + 1e6, 1e12), exclude_min=not dom.hi_open))
+            above = dom.hi + min(max(1e6, abs(dom.hi)), 1e12)
+            parts.append(st.floats(dom.hi, above, exclude_min=not dom.hi_open))
         return st.one_of(parts).filter(lambda v: not dom.ok(v))
     if isinstance(dom, D.Int):
         parts = [st.integers(dom.lo - 10**6, dom.lo - 1)]
