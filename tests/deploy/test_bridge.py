@@ -40,10 +40,20 @@ def _wait(pred, timeout=3.0) -> bool:
     return pred()
 
 
-def _send(part, msg_type, cmd, bridge) -> None:
+def _send(part, msg_type, cmd, bridge, quiet: float = 0.2):
+    """Write ``cmd`` until the bridge has seen it (a new writer's first samples can be lost
+    before discovery), then wait until no copy has arrived for ``quiet`` seconds, so that every
+    copy still in flight lands before the next tick and the bridge counts the command once."""
     w = part.writer(sdk.TOPIC_LOWCMD, msg_type)
     seq = bridge.sub_cmd.seq
     assert _wait(lambda: (w.write(cmd) or True) and bridge.sub_cmd.seq > seq, 5.0)
+    last, since = bridge.sub_cmd.seq, time.perf_counter()
+    end = since + 5.0
+    while time.perf_counter() - since < quiet:
+        assert time.perf_counter() < end, "copies of a command kept arriving for 5 s"
+        time.sleep(0.01)
+        if bridge.sub_cmd.seq != last:
+            last, since = bridge.sub_cmd.seq, time.perf_counter()
     return w
 
 
