@@ -82,3 +82,9 @@ def go1_pair(tmp_path_factory) -> list[Path]:
     return [
         train_tiny(root, f"go1_s{s}", "ppo", 1.0, s, task="riskloco/Go1Velocity-v0") for s in (0, 1)
     ]
+
+
+@pytest.fixture(scope="session")
+def conditioned(tmp_path_factory) -> Path:
+    """One tiny alpha-conditioned policy (alpha-DPPO, seed 0): a family in one file."""
+    return train_tiny(tmp_path_factory.mktemp("conditioned"), "alpha_dppo", "alpha-dppo", 1.0, 0)

@@ -114,3 +114,26 @@ def test_a_rerun_reuses_each_policys_episodes_and_they_do_not_depend_on_the_othe
     )
     run_robustness([a], SCENARIOS, tmp_path / "both", protocol=TINY, seed=1, progress=False)
     assert calls == [[a]]  # other worlds: evaluated
+
+
+def test_one_conditioned_checkpoint_at_several_alphas_is_several_policies(
+    conditioned, tmp_path, monkeypatch
+):
+    """``CKPT@0.05`` and ``CKPT@1`` are two members: each evaluated at its own level (the
+    network's actions differ), each kept under its own key and reused on a rerun."""
+    import riskloco.studies.robustness as rob
+
+    specs = [f"{conditioned}@0.05", f"{conditioned}@1"]
+    paths = run_robustness(specs, ["nominal"], tmp_path, protocol=TINY, progress=False)
+    ep = pd.read_csv(paths["episodes"])
+    assert list(dict.fromkeys(ep["checkpoint"])) == specs
+    low, one = (ep[ep["checkpoint"] == s]["return"].to_numpy() for s in specs)
+    assert len(low) == len(one) > 0 and not (low == one).all()  # alpha reached the network
+    assert len(list((tmp_path / "per_policy").glob("*.csv"))) == 2
+    calls = []
+    real = rob.evaluate
+    monkeypatch.setattr(
+        rob, "evaluate", lambda ck, *x, **k: calls.append(list(ck)) or real(ck, *x, **k)
+    )
+    run_robustness(specs[::-1], ["nominal"], tmp_path, protocol=TINY, progress=False)
+    assert calls == []

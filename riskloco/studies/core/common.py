@@ -118,7 +118,8 @@ STORE_DIR = "per_policy"
 
 
 def store_key(ckpt: Any, settings: Any) -> str | None:
-    """SHA-256 (16 hex digits) of a checkpoint file's bytes and a study's settings (any
+    """SHA-256 (16 hex digits) of a checkpoint file's bytes (and its risk level, for an
+    alpha-conditioned one given as ``CKPT@ALPHA``) and a study's settings (any
     JSON-able value; dataclasses as tuples), or None for a policy object. Studies keep each
     checkpoint's rows under this key (:data:`STORE_DIR`) and reuse them when a later run has
     the same key: every policy meets worlds rebuilt from the study's seed, so its rows do not
@@ -137,7 +138,12 @@ def store_key(ckpt: Any, settings: Any) -> str | None:
             return [plain(v) for v in x]
         return x
 
-    h = hashlib.sha256(Path(ckpt).read_bytes())
+    from riskloco.rl.checkpoint import split_alpha_spec
+
+    path, alpha = split_alpha_spec(ckpt)  # CKPT@ALPHA: the file's bytes and the level
+    h = hashlib.sha256(Path(path).read_bytes())
+    if alpha is not None:  # a plain checkpoint's key is unchanged (its stored rows stay valid)
+        h.update(f"@alpha={alpha!r}".encode())
     h.update(json.dumps(plain(settings), default=str).encode())
     return h.hexdigest()[:16]
 
