@@ -48,6 +48,15 @@ def bandit_config(out: Path, arms: Sequence[str]) -> BanditStudy:
     )
 
 
+def spec_name(spec: str) -> str:
+    """A checkpoint's short name: its file's stem, and its risk level when it is given as
+    ``CKPT@ALPHA`` (``last@0.05``)."""
+    from riskloco.rl.checkpoint import split_alpha_spec
+
+    path, alpha = split_alpha_spec(spec)
+    return Path(path).stem + (f"@{alpha:g}" if alpha is not None else "")
+
+
 def run_demo(
     out: str = "demo_output", checkpoints: list[str] | None = None, video: bool = True
 ) -> Path:
@@ -74,12 +83,12 @@ def run_demo(
     )
     t0 = time.perf_counter()
     arms = paper_arms(ckpts)
-    print(f"  arms (the paper's): {', '.join(Path(c).stem for c in arms)}")
+    print(f"  arms (the paper's): {', '.join(map(spec_name, arms))}")
     ban = run_study("bandit", bandit_config(o, arms))
     t_ban = time.perf_counter() - t0
     clip = None
     if video:
-        print(f"\n[3/3] a 6 s clip of {Path(ckpts[-1]).stem} walking at 0.5 m/s")
+        print(f"\n[3/3] a 6 s clip of {spec_name(ckpts[-1])} walking at 0.5 m/s")
         try:
             from riskloco.play import play
             from riskloco.sim.render import check_backend
@@ -96,7 +105,7 @@ def run_demo(
             [
                 "# riskloco demo report",
                 "",
-                f"Policies: {', '.join(Path(c).stem for c in ckpts)}. Wall time {total / 60:.1f} min "
+                f"Policies: {', '.join(map(spec_name, ckpts))}. Wall time {total / 60:.1f} min "
                 f"(robustness {t_rob:.0f} s, bandit {t_ban:.0f} s).",
                 "",
                 "![robustness](robustness/robustness.png)",
