@@ -68,9 +68,9 @@ def walk_metrics(
     for _ in range(steps):
         obs, _, rew, term, trunc, info = env.step(policy(obs))
         feed_rewards(policy, rew, term | trunc)
-        f = env.frame
-        # the command the step was judged against (resampled commands apply from the next step)
-        err = torch.norm(env.commands[:, :2] - f.base_lin_vel_b[:, :2], dim=1)
+        # the step's own tracking error, against the command the policy saw (the env reports
+        # it before commands resample and ended worlds respawn)
+        err = info["walk"][:, 1]
         live = alive & ~term
         err_sum += torch.where(live, err, torch.zeros_like(err)).double()
         err_n += live.float()
