@@ -21,10 +21,19 @@ def manifest() -> list[dict]:
     return json.loads(f.read_text())["members"]
 
 
+def member_spec(m: dict) -> str:
+    """A member's checkpoint as the commands take it: its file, bound at the member's
+    ``alpha`` (``FILE@ALPHA``) when the file is one alpha-conditioned policy (``algo``
+    ``alpha-dppo``), so several members can be levels of one network."""
+    path = str(DIR / m["file"])
+    return f"{path}@{float(m['alpha']):g}" if m.get("algo") == "alpha-dppo" else path
+
+
 def shipped_family() -> list[str]:
-    """Paths of the shipped checkpoints, in family order (alpha ascending, then PPO)."""
+    """The shipped checkpoints, in family order (alpha ascending, then PPO); an
+    alpha-conditioned member as ``FILE@ALPHA`` (:func:`member_spec`)."""
     members = manifest()
-    paths = [str(DIR / m["file"]) for m in members if (DIR / m["file"]).is_file()]
+    paths = [member_spec(m) for m in members if (DIR / m["file"]).is_file()]
     if not paths:
         raise RuntimeError(
             f"no shipped policies found in {DIR} (MANIFEST.json missing or empty); "
