@@ -24,14 +24,16 @@ def _fake_rollout(alg, T: int, N: int, n_obs: int, A: int, K: int, gen: torch.Ge
     """Fill the algorithm's rollout storage with a synthetic batch; set its GAE."""
     model: ActorCritic = alg.model
     ro = alg.storage.data
-    ro.obs.copy_(torch.randn(T, N, n_obs, generator=gen))
-    ro.critic_obs.copy_(ro.obs)
+    # the stored observations are the algorithm's (alpha-DPPO appends its alpha feature)
+    n_act, n_crit = ro.obs.shape[-1], ro.critic_obs.shape[-1]
+    ro.obs.copy_(torch.randn(T, N, n_act, generator=gen))
+    ro.critic_obs.copy_(torch.randn(T, N, n_crit, generator=gen))
     with torch.no_grad():
-        mean = model.act_mean(ro.obs.reshape(T * N, n_obs)).reshape(T, N, A)
+        mean = model.act_mean(ro.obs.reshape(T * N, n_act)).reshape(T, N, A)
         ro.means.copy_(mean)
         ro.actions.copy_(mean + torch.randn(T, N, A, generator=gen))
         ro.log_probs.copy_(gaussian_log_prob(ro.actions, mean, model.log_std))
-        ro.value_out.copy_(model.critic_out(ro.critic_obs.reshape(T * N, n_obs)).reshape(T, N, K))
+        ro.value_out.copy_(model.critic_out(ro.critic_obs.reshape(T * N, n_crit)).reshape(T, N, K))
     ro.values.copy_(ro.value_out[..., 0])
     ro.rewards.copy_(torch.rand(T, N, generator=gen))
     ro.terminated.copy_(torch.rand(T, N, generator=gen) < 0.002)

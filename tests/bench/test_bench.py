@@ -9,6 +9,7 @@ import pytest
 
 from riskloco.bench import BENCHMARKS, load
 from riskloco.cli import main
+from riskloco.rl.config import ALGORITHMS
 
 
 def test_every_benchmark_is_importable_and_documented():
@@ -30,8 +31,11 @@ def test_bench_env_and_sim(capsys):
     assert "warm start" in out and "fast" in out
 
 
-def test_bench_update(capsys):
-    pts = load("update")(repeats=1, sizes=(16,), hidden=(8,), epochs=(1,))
+@pytest.mark.parametrize("algo", ALGORITHMS)
+def test_bench_update(capsys, algo):
+    """Every algorithm's update is timed (alpha-DPPO's stored observations carry its alpha
+    feature, one column more than the env's)."""
+    pts = load("update")(repeats=1, algo=algo, sizes=(16,), hidden=(8,), epochs=(1,))
     (hidden, epochs, n, secs) = pts[0]
     assert hidden == (8, 8, 8) and epochs == 1 and n == 16 and 0 < secs < 60
     assert "update s/iter" in capsys.readouterr().out
