@@ -34,6 +34,7 @@ from riskloco.studies.core.evaluate import (
     get_protocol,
     summarize,
 )
+from riskloco.studies.core.knob import knob_levels, knob_table, plot_knob
 from riskloco.studies.core.stats import SHARES, SPAWN_SPLIT, SPAWN_STEPS
 
 __all__ = [
@@ -129,6 +130,9 @@ def run_robustness(
     }
     fig_paths = plot_robustness(summary, out / "robustness", cvar_alpha)
     paths["figure"], paths["figure_svg"] = fig_paths
+    levels = knob_levels(episodes)
+    if levels:  # levels of one alpha-conditioned network: what turning alpha does
+        paths["knob"], paths["knob_svg"] = plot_knob(summary, levels, out / "knob")
     paths["report"] = atomic_write_text(
         out / "robustness.md",
         report_markdown(summary, proto.describe(), cvar_alpha, variant, episodes=episodes),
@@ -263,9 +267,35 @@ def report_markdown(
         "",
     ]
     lines += _spawn_section(summary, pols)
+    lines += _knob_section(summary, episodes)
     lines += _best_and_paired_section(summary, episodes, cv, cvar_alpha)
     lines += ["![robustness](robustness.png)", ""]
     return "\n".join(lines)
+
+
+def _knob_section(summary: pd.DataFrame, episodes: pd.DataFrame | None) -> list[str]:
+    """The fall rate and mean return of one alpha-conditioned network at each of its
+    levels (when the members are such levels)."""
+    levels = knob_levels(episodes) if episodes is not None and len(episodes) else {}
+    if not levels:
+        return []
+    return [
+        "## The risk knob",
+        "",
+        "One alpha-conditioned network at each level it was given, on the same worlds: the",
+        "fall rate and the mean return against alpha (95% intervals as above).",
+        "",
+        "Fall rate:",
+        "",
+        knob_table(summary, levels, "fall_rate"),
+        "",
+        "Mean return:",
+        "",
+        knob_table(summary, levels, "mean"),
+        "",
+        "![knob](knob.png)",
+        "",
+    ]
 
 
 def _spawn_section(summary: pd.DataFrame, pols: list[str]) -> list[str]:

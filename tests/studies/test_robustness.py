@@ -40,6 +40,7 @@ def test_run_robustness_writes_everything(family, tmp_path):
 
     md = paths["report"].read_text()
     assert "# Robustness study" in md and "## Best policy per scenario" in md
+    assert "## The risk knob" not in md  # no member is a level of a conditioned network
     section = md.split("## Best policy per scenario", 1)[1].split("\n## ", 1)[0]
     table = [ln for ln in section.strip().splitlines() if ln.startswith("|")]
     header, rows = table[0], table[2:]
@@ -130,6 +131,17 @@ def test_one_conditioned_checkpoint_at_several_alphas_is_several_policies(
     low, one = (ep[ep["checkpoint"] == s]["return"].to_numpy() for s in specs)
     assert len(low) == len(one) > 0 and not (low == one).all()  # alpha reached the network
     assert len(list((tmp_path / "per_policy").glob("*.csv"))) == 2
+    # the knob: the one network's fall rate and mean at each level, figure and report
+    assert paths["knob"].read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    md = paths["report"].read_text()
+    knob = md.split("## The risk knob", 1)[1].split("\n## ", 1)[0]
+    mean_rows = [r for r in knob.split("Mean return:", 1)[1].splitlines() if r.startswith("|")]
+    assert "alpha=0.05" in mean_rows[0] and "alpha=1" in mean_rows[0]
+    cells = [c.strip() for c in mean_rows[2].split("|")[1:-1]]
+    assert cells[0] == "nominal"
+    summ = pd.read_csv(paths["summary"]).set_index("policy")
+    assert cells[1].startswith(f"{summ.loc['alpha-dppo alpha=0.05', 'mean']:.3f}")
+    assert cells[2].startswith(f"{summ.loc['alpha-dppo', 'mean']:.3f}")
     calls = []
     real = rob.evaluate
     monkeypatch.setattr(
