@@ -160,6 +160,19 @@ def test_run_evaluates_every_alpha_and_writes_the_report(finished_runs, monkeypa
     cfg = AlphaStudy(out=str(finished_runs), seeds=1, steps=1000, nominal_worlds=2,
                      shifted_worlds=1, train=False, walk_metrics=False, progress=False,
                      records=str(finished_runs / "records"))  # fmt: skip
+    # the per-bin logs a longer run writes (one iteration of 8 Go2 worlds ends no episode)
+    from torch.utils.tensorboard import SummaryWriter
+
+    w = SummaryWriter(str(finished_runs / "runs" / "alpha-dppo_robust_s0"))
+    for b in (0, 4):
+        for tag, v in (
+            ("return", 1.0 + b),
+            ("falls", 0.1),
+            ("below_var", 0.05),
+            ("alpha_mean", 0.06),
+        ):
+            w.add_scalar(f"alpha/b{b}/{tag}", v, 1)
+    w.close()
     paths = A.run(cfg)
     eps = pd.read_csv(paths["episodes"])
     assert sorted(eps["policy"].unique()) == [
@@ -169,6 +182,9 @@ def test_run_evaluates_every_alpha_and_writes_the_report(finished_runs, monkeypa
     assert (per["nominal"] == 2).all() and (per[list(A.SHIFTED_WORLDS)] == 1).all().all()
     text = Path(paths["report"]).read_text()
     assert "primary 1: knob" in text and "n = 1: no interval" in text
+    # the alpha-DPPO run's training per bin: in the report, and kept in its records
+    assert "## Training per alpha bin" in text and Path(paths["training"]).is_file()
+    assert (finished_runs / "records" / "alpha-dppo_robust_s0" / "alpha_bins.csv.gz").is_file()
     # the final policy is committed without its optimiser, and loads at an alpha
     from riskloco.rl.checkpoint import load_checkpoint, load_policy
 
