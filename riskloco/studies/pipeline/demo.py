@@ -18,7 +18,7 @@ from riskloco.studies.bandit_study import paper_arms
 from riskloco.studies.core.configs import BanditStudy, RobustnessStudy
 from riskloco.studies.registry import run_study
 
-__all__ = ["bandit_config", "robustness_config", "run_demo"]
+__all__ = ["bandit_config", "demo_scenes", "levels_of_one_network", "robustness_config", "run_demo"]
 
 
 def robustness_config(out: Path, checkpoints: Sequence[str]) -> RobustnessStudy:
@@ -34,12 +34,32 @@ def robustness_config(out: Path, checkpoints: Sequence[str]) -> RobustnessStudy:
     )
 
 
+def levels_of_one_network(checkpoints: Sequence[str]) -> bool:
+    """Whether ``checkpoints`` are two or more levels (``FILE@ALPHA``) of one
+    alpha-conditioned file: a family that is one policy turned by alpha."""
+    from riskloco.rl.checkpoint import split_alpha_spec
+
+    specs = [split_alpha_spec(c) for c in checkpoints]
+    return (
+        len(specs) >= 2
+        and all(a is not None for _, a in specs)
+        and len({Path(p).resolve() for p, _ in specs}) == 1
+    )
+
+
+def demo_scenes(arms: Sequence[str]) -> str:
+    """The bandit's scenes: the ramp and the grass with its hidden cones when the arms are
+    levels of one conditioned network (the bandit turns its knob where the risk is), else
+    flat ground and the ramp (the paper's hardware pair)."""
+    return "ramp,grass" if levels_of_one_network(arms) else "flat,ramp"
+
+
 def bandit_config(out: Path, arms: Sequence[str]) -> BanditStudy:
-    """The demo's bandit study: EB-UCB over ``arms`` on flat ground and the ramp, 7 trials of
-    2500 control steps (T = 10), each arm's reference run 500 steps, into ``out/bandit``."""
+    """The demo's bandit study: EB-UCB over ``arms`` in :func:`demo_scenes`, 7 trials of 2500
+    control steps (T = 10), each arm's reference run 500 steps, into ``out/bandit``."""
     return BanditStudy(
         checkpoints=tuple(arms),
-        scenes="flat,ramp",
+        scenes=demo_scenes(arms),
         trials=7,
         block_steps=10,
         total_steps=2500,
@@ -78,11 +98,13 @@ def run_demo(
     t0 = time.perf_counter()
     rob = run_study("robustness", robustness_config(o, ckpts))
     t_rob = time.perf_counter() - t0
-    print(
-        "\n[2/3] online selection with EB-UCB (T = 10 control steps) on flat ground and on the ramp"
-    )
-    t0 = time.perf_counter()
     arms = paper_arms(ckpts)
+    where = {
+        "flat,ramp": "on flat ground and on the ramp",
+        "ramp,grass": "on the ramp and on grass",
+    }
+    print(f"\n[2/3] online selection with EB-UCB (T = 10 control steps) {where[demo_scenes(arms)]}")
+    t0 = time.perf_counter()
     print(f"  arms (the paper's): {', '.join(map(spec_name, arms))}")
     ban = run_study("bandit", bandit_config(o, arms))
     t_ban = time.perf_counter() - t0
