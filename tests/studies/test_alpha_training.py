@@ -3,8 +3,6 @@ summarised for the alpha study's report."""
 
 from __future__ import annotations
 
-from dataclasses import replace
-
 import pandas as pd
 
 from riskloco.studies.alpha_training import (
@@ -46,15 +44,28 @@ def test_a_trained_runs_bins_are_read_kept_drawn_and_summarised(tmp_path):
     """A real alpha-DPPO run (the synthetic choice env, TensorBoard on) logs the per-bin tags
     the reader expects; the curves are kept in the records and read from there once the run
     folder has no event files."""
-    from riskloco.rl.config import AlphaDPPOConfig
+    from riskloco.envs import make_batched
+    from riskloco.rl.config import (
+        AlphaDPPOConfig,
+        PolicyConfig,
+        PPOConfig,
+        RunnerConfig,
+        TrainConfig,
+        env_config,
+    )
     from riskloco.rl.runner import Runner
-    from tests.rl.conftest import small_cfg, tiny_env
 
-    cfg = small_cfg("alpha-dppo", env_id="riskloco/RiskChoice-v0", num_envs=32, iters=6,
-                    runner={"tensorboard": True})  # fmt: skip
-    cfg = replace(cfg, alpha_dppo=AlphaDPPOConfig(num_quantiles=8))
+    cfg = TrainConfig(
+        algo="alpha-dppo",
+        total_steps=6 * 8 * 32,
+        env=env_config("riskloco/RiskChoice-v0", num_envs=32),
+        policy=PolicyConfig(hidden_dims=(16, 16)),
+        ppo=PPOConfig(num_steps=8),
+        alpha_dppo=AlphaDPPOConfig(num_quantiles=8),
+        runner=RunnerConfig(progress=False, tensorboard=True),
+    )
     run = tmp_path / "alpha-dppo_robust_s0"
-    Runner(tiny_env(cfg), cfg, run).learn()
+    Runner(make_batched(cfg.env.id, 32, cfg.seed), cfg, run).learn()
     df = run_curves(run, tmp_path / "records")
     assert df is not None and df["iteration"].max() == 6 and df["bin"].nunique() >= 2
     assert df[["return", "falls", "episodes"]].notna().all().all()
