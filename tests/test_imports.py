@@ -173,6 +173,7 @@ STUDY_LAYERS: list[tuple[str, ...]] = [
         "dose_response",
         "risk",
         "alpha_study",
+        "alpha_training",
         "registry",
     ),
     ("pipeline",),  # reproduce, the report, the demo
