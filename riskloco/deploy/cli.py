@@ -11,10 +11,12 @@ from typing import TYPE_CHECKING, Annotated, Literal
 import tyro
 
 from riskloco.domains import Each, Maybe, Real
-from riskloco.paths import InputFile, OutputFile
+from riskloco.paths import Checkpoint, OutputFile
 
 #: the path flags of deploy and sim-bridge (riskloco.paths): checked before anything starts
-_POLICY = InputFile(suffixes=(".pt", ".onnx"), what="policy")
+#: a .pt or .onnx policy file; an alpha-conditioned one as FILE@ALPHA (the level checked by the
+#: loader)
+_POLICY = Checkpoint(suffixes=(".pt", ".onnx"), what="policy")
 
 if TYPE_CHECKING:
     from riskloco.deploy.runner import DeployConfig

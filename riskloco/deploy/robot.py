@@ -143,9 +143,14 @@ class PolicyController:
 
 
 class OnnxPolicy:
-    """An exported policy (``riskloco export``) run with onnxruntime; normaliser included."""
+    """An exported policy (``riskloco export``) run with onnxruntime; normaliser included.
+    An alpha-conditioned one (inputs ``obs`` and ``alpha``) runs at the risk level ``alpha``
+    it is given here; a plain one takes none.
 
-    def __init__(self, path: str | Path):
+    Raises:
+        ValueError: a conditioned model without ``alpha``, or a plain one with it."""
+
+    def __init__(self, path: str | Path, alpha: float | None = None):
         import onnxruntime as ort
 
         opts = ort.SessionOptions()
@@ -154,10 +159,27 @@ class OnnxPolicy:
         self.session = ort.InferenceSession(
             str(path), sess_options=opts, providers=["CPUExecutionProvider"]
         )
-        self.input = self.session.get_inputs()[0].name
+        names = [i.name for i in self.session.get_inputs()]
+        self.input = names[0]
+        self.conditioned = names[1:] == ["alpha"]
+        if self.conditioned and alpha is None:
+            raise ValueError(
+                f"{path}: an alpha-conditioned ONNX policy (inputs obs and alpha) is a policy "
+                "for every alpha: give its risk level as FILE.onnx@ALPHA (e.g. @0.25)"
+            )
+        if not self.conditioned and alpha is not None:
+            raise ValueError(
+                f"{path}@{alpha:g}: only an alpha-conditioned ONNX policy (inputs obs and "
+                f"alpha) takes @ALPHA; this one's inputs are {names}"
+            )
+        self.alpha = alpha
 
     def __call__(self, obs: np.ndarray) -> np.ndarray:
-        return self.session.run(None, {self.input: np.asarray(obs, dtype=np.float32)})[0]
+        x = np.asarray(obs, dtype=np.float32)
+        feed = {self.input: x}
+        if self.conditioned:
+            feed["alpha"] = np.full((x.shape[0], 1), self.alpha, dtype=np.float32)
+        return self.session.run(None, feed)[0]
 
 
 class SimRobot:

@@ -253,9 +253,10 @@ def load_deploy_policy(
 ) -> LoadedPolicy:
     """A checkpoint (``.pt``: gains, action scale and clip from its training config) or an
     exported ONNX file (``.onnx``: the training defaults kp 25, kd 0.5, scale 0.25 unless
-    given). Raises ValueError for a missing file, another suffix, or a policy that does not
-    fit the Go2 env (:func:`riskloco.rl.checkpoint.check_policy_fits` with
-    :func:`go2_policy_sizes`)."""
+    given); an alpha-conditioned one of either at its level, ``FILE@ALPHA``. Raises
+    ValueError for a missing file, another suffix, a level where none belongs or none where
+    one must be, or a policy that does not fit the Go2 env
+    (:func:`riskloco.rl.checkpoint.check_policy_fits` with :func:`go2_policy_sizes`)."""
     from riskloco.rl.checkpoint import split_alpha_spec
 
     text, alpha = split_alpha_spec(path)
@@ -264,11 +265,7 @@ def load_deploy_policy(
         raise ValueError(f"policy file not found: {p}")
     suffix = p.suffix.lower()
     if suffix == ".onnx":
-        if alpha is not None:
-            raise ValueError(
-                f"{path}: @ALPHA binds a .pt checkpoint's risk level, not an ONNX file's"
-            )
-        pol, d, name = _load_onnx(p)
+        pol, d, name = _load_onnx(p, alpha)
     elif suffix == ".pt":
         pol, d, name = _load_checkpoint(p, alpha)
     else:
@@ -287,17 +284,18 @@ def load_deploy_policy(
     return LoadedPolicy(pol, name, **d)
 
 
-def _load_onnx(p: Path) -> tuple[Any, dict[str, float], str]:
-    """An exported policy, its sizes read from the ONNX graph's input and output shapes."""
+def _load_onnx(p: Path, alpha: float | None = None) -> tuple[Any, dict[str, float], str]:
+    """An exported policy (an alpha-conditioned one at ``alpha``), its sizes read from the
+    ONNX graph's input and output shapes."""
     from riskloco.rl.checkpoint import check_policy_fits
 
-    pol = OnnxPolicy(p)
+    pol = OnnxPolicy(p, alpha)
     shape = pol.session.get_inputs()[0].shape
     out = pol.session.get_outputs()[0].shape
     spec = {"num_obs": shape[-1], "num_actions": out[-1]}
     check_policy_fits(spec, p, *go2_policy_sizes(), command="deploy", kind="ONNX policy")
     d = {"kp": 25.0, "kd": 0.5, "action_scale": 0.25, "clip_actions": 100.0}
-    return pol, d, p.stem
+    return pol, d, p.stem + (f"@{alpha:g}" if alpha is not None else "")
 
 
 def _load_checkpoint(p: Path, alpha: float | None = None) -> tuple[Any, dict[str, float], str]:

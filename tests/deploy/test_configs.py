@@ -285,3 +285,15 @@ def test_sim_bridge_refuses_a_bad_flag_before_anything_runs(
     code, lines = _cli(["sim-bridge", *argv], tmp_path, monkeypatch, capsys)
     assert code == 2 and len(lines) == 1 and says in lines[0], lines
     assert not list(tmp_path.iterdir())
+
+
+def test_deploy_takes_a_policy_at_its_level_through_the_path_check(tmp_path, monkeypatch, capsys):
+    """``FILE@ALPHA`` names the file FILE: the path check passes it (the level is the
+    loader's), so the next bad flag is what the one line names."""
+    (tmp_path / "p.pt").write_bytes(b"not a checkpoint")
+    code, lines = _cli(
+        ["deploy", "p.pt@0.25", "--interface", "lo", "--vx", "1.6"], tmp_path, monkeypatch, capsys
+    )
+    assert code == 2 and len(lines) == 1 and "|vx| <= 1.5" in lines[0], lines
+    code, lines = _cli(["deploy", "q.pt@0.25", "--interface", "lo"], tmp_path, monkeypatch, capsys)
+    assert code == 2 and len(lines) == 1 and "q.pt" in lines[0] and "not found" in lines[0], lines

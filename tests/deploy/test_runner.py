@@ -4,6 +4,7 @@ robot's messages, the joystick, the hardware reward, the motor law of the bridge
 from __future__ import annotations
 
 import math
+from pathlib import Path
 from types import SimpleNamespace
 
 import numpy as np
@@ -329,3 +330,41 @@ def test_deploy_blocks_are_the_selector_s_schedule():
     assert dep.blocks[-1]["counts"] == np.asarray(blocks.bandit.counts).tolist()
     assert sum(blocks.bandit.counts) == 2 and blocks.schedule.steps == 1
     assert [e["event"] for e in dep.events.events].count("block_start") == 3
+
+
+@pytest.fixture(scope="module")
+def conditioned_go2(tmp_path_factory):
+    """One iteration of alpha-DPPO on 8 Go2 worlds, and its ONNX export (inputs obs, alpha)."""
+    from dataclasses import replace
+
+    from riskloco.rl.config import Go2EnvConfig, PolicyConfig, PPOConfig, RunnerConfig, TrainConfig
+    from riskloco.rl.export import export_onnx
+    from riskloco.rl.runner import train
+
+    root = tmp_path_factory.mktemp("conditioned")
+    cfg = TrainConfig(algo="alpha-dppo", total_steps=8 * 8, env=Go2EnvConfig(num_envs=8),
+                      policy=PolicyConfig(hidden_dims=(16, 16)), ppo=PPOConfig(num_steps=8),
+                      runner=RunnerConfig(log_dir=str(root), run_name="c", progress=False,
+                                          tensorboard=False))  # fmt: skip
+    cfg = replace(cfg, alpha_dppo=replace(cfg.alpha_dppo, num_quantiles=8))
+    pt = Path(train(cfg)) / "checkpoints" / "last.pt"
+    return pt, export_onnx(pt, root / "c.onnx", verbose=False)
+
+
+def test_a_conditioned_policy_deploys_at_its_level_from_pt_and_onnx(conditioned_go2):
+    pt, onnx = conditioned_go2
+    obs = np.random.default_rng(0).normal(size=(1, 48)).astype(np.float32)
+    for a in (0.05, 1.0):
+        ref = load_deploy_policy(f"{pt}@{a}").policy(torch.as_tensor(obs)).numpy()
+        lp = load_deploy_policy(f"{onnx}@{a}")
+        assert lp.name.endswith(f"@{a:g}")
+        np.testing.assert_allclose(lp.policy(obs), ref, atol=1e-5)
+    low = load_deploy_policy(f"{onnx}@0.05").policy(obs)
+    assert not np.allclose(low, load_deploy_policy(f"{onnx}@1").policy(obs))
+    with pytest.raises(ValueError, match=r"give its risk level as FILE\.onnx@ALPHA"):
+        load_deploy_policy(onnx)
+
+
+def test_a_plain_onnx_policy_refuses_a_level(ppo_onnx):
+    with pytest.raises(ValueError, match="only an alpha-conditioned ONNX policy"):
+        load_deploy_policy(f"{ppo_onnx}@0.25")
