@@ -10,7 +10,7 @@ from collections.abc import Sequence
 from typing import Annotated
 
 from riskloco.domains import SEED, DomainError, Each, Int, Maybe, Real
-from riskloco.paths import Checkpoint, InputFile, OutputDir
+from riskloco.paths import Checkpoint, OutputDir
 
 __all__ = [
     "CPUS",
@@ -81,6 +81,6 @@ Epochs = Annotated[Sequence[int], Each(Int(1, 1000))]
 Hidden = Annotated[Sequence[int], Each(Int(1, 8192))]
 #: a checkpoint, or None (the benchmark's own)
 Policy = Annotated[str | None, Maybe(Checkpoint())]
-#: a checkpoint (.pt) or an ONNX policy
-PolicyFile = Annotated[str | None, Maybe(InputFile(suffixes=(".pt", ".onnx"), what="policy"))]
+#: a checkpoint (.pt) or an ONNX policy; an alpha-conditioned one as FILE@ALPHA
+PolicyFile = Annotated[str | None, Maybe(Checkpoint(suffixes=(".pt", ".onnx"), what="policy"))]
 OutFolder = Annotated[str, OutputDir()]
