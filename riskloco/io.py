@@ -302,13 +302,16 @@ def atomic_savefig(fig: Any, path: str | Path, **kwargs: Any) -> Path:
 
 
 def atomic_torch_save(obj: Any, path: str | Path) -> Path:
-    """``torch.save(obj)`` to ``path`` atomically and durably."""
+    """``torch.save(obj)`` to ``path`` atomically and durably. Serialised in memory first:
+    torch names a file's archive after the file, which would be the random temporary name, so
+    the same object now always gives the same bytes."""
+    import io
+
     import torch
 
-    path = Path(path)
-    with atomic_path(path) as tmp:
-        torch.save(obj, tmp)
-    return path
+    buf = io.BytesIO()
+    torch.save(obj, buf)
+    return atomic_write_bytes(Path(path), buf.getvalue())
 
 
 def append_text(path: str | Path, text: str, sync: bool = True) -> None:

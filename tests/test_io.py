@@ -363,3 +363,16 @@ def test_read_table_names_the_file_the_row_and_the_column(tmp_path):
     bad.write_bytes(b"\x1f\x8b\x08\x00\x00\x00\x00\x00" + bytes(range(256)))
     with pytest.raises(rio.PathError, match=rf"^CSV {bad}: is a corrupt gzip file"):
         rio.read_table(bad, "CSV", numeric=ret)
+
+
+def test_atomic_torch_save_gives_the_same_bytes_for_the_same_object(tmp_path):
+    """torch names a file's archive after the file; the temporary name would make every
+    save of one object differ (a committed policy rewritten by a rerun)."""
+    import torch
+
+    from riskloco.io import atomic_torch_save
+
+    obj = {"w": torch.arange(6.0).reshape(2, 3), "k": 1}
+    a = atomic_torch_save(obj, tmp_path / "a.pt").read_bytes()
+    b = atomic_torch_save(obj, tmp_path / "a.pt").read_bytes()
+    assert a == b and torch.equal(torch.load(tmp_path / "a.pt")["w"], obj["w"])

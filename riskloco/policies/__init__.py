@@ -23,10 +23,10 @@ def manifest() -> list[dict]:
 
 def member_spec(m: dict) -> str:
     """A member's checkpoint as the commands take it: its file, bound at the member's
-    ``alpha`` (``FILE@ALPHA``) when the file is one alpha-conditioned policy (``algo``
-    ``alpha-dppo``), so several members can be levels of one network."""
+    ``alpha`` (``FILE@ALPHA``) when the member says ``"conditioned": true`` (the file is one
+    alpha-conditioned policy, so several members can be levels of one network)."""
     path = str(DIR / m["file"])
-    return f"{path}@{float(m['alpha']):g}" if m.get("algo") == "alpha-dppo" else path
+    return f"{path}@{float(m['alpha']):g}" if m.get("conditioned") else path
 
 
 def shipped_family() -> list[str]:

@@ -267,22 +267,46 @@ def train_all(cfg: AlphaStudy, runs_dir: Path, records: Path | None) -> list[str
 def save_records(run_dir: Path, dst: Path) -> list[Path]:
     """A finished run's config.json, metrics.csv and DONE, and ``policy.pt``: its last
     checkpoint without the optimiser and resume state (what an evaluation needs), each
-    written atomically."""
+    written atomically; an alpha-DPPO run's training per alpha bin too
+    (:func:`riskloco.studies.alpha_training.run_curves`). Records already there for the same
+    DONE are kept as they are (a committed policy is not rewritten by a rerun)."""
     import torch
 
     from riskloco.io import atomic_torch_save, atomic_write_bytes
     from riskloco.rl.checkpoint import load_checkpoint
+    from riskloco.studies.alpha_training import CURVES_FILE, run_curves
 
+    done = run_dir / "DONE"
+    same = (
+        (dst / "DONE").is_file()
+        and done.is_file()
+        and (dst / "DONE").read_bytes() == done.read_bytes()
+    )
+    if same and (dst / "policy.pt").is_file():
+        return sorted(p for p in dst.iterdir() if p.is_file())
     out = [
         atomic_write_bytes(dst / f, (run_dir / f).read_bytes())
-        for f in ("config.json", "metrics.csv", "DONE")
+        for f in ("config.json", "metrics.csv")
         if (run_dir / f).is_file()
     ]
     ck = load_checkpoint(run_dir / "checkpoints" / "last.pt")
     slim = {k: v for k, v in ck.items() if k not in ("optimizer", "runner_state", "rng")}
     slim["model"] = {k: v.to(torch.float32) for k, v in slim["model"].items()}
     out.append(atomic_torch_save(slim, dst / "policy.pt"))
+    if run_curves(run_dir, dst) is not None:
+        out.append(dst / CURVES_FILE)
+    if done.is_file():  # last: a DONE in the records says the rest is there
+        out.append(atomic_write_bytes(dst / "DONE", done.read_bytes()))
     return out
+
+
+def keep_records(cfg: AlphaStudy, runs_dir: Path, records: Path) -> list[str]:
+    """:func:`save_records` of every run finished at ``cfg.steps`` (no training); returns
+    their names. What a study trained elsewhere (a pinned checkout) needs to be committed."""
+    names = [n for n, _, _ in run_specs(cfg) if _finished(runs_dir / n, cfg.steps)]
+    for n in names:
+        save_records(runs_dir / n, records / n)
+    return names
 
 
 # ------------------------------------------------------------------------------ evaluation

@@ -43,16 +43,19 @@ def bin_curves(run_dir: str | Path) -> pd.DataFrame | None:
 
     run_dir = Path(run_dir)
     rows: dict[tuple[int, int], dict[str, float]] = {}
-    for events in sorted(run_dir.glob("events.out.tfevents.*")):  # oldest first: later wins
-        acc = EventAccumulator(str(events), size_guidance={"scalars": 0})
-        acc.Reload()
-        for tag in acc.Tags().get("scalars", []):
-            m = _TAG.match(tag)
-            if m is None or m.group(2) not in BIN_FIELDS:
-                continue
-            b, field = int(m.group(1)), m.group(2)
-            for ev in acc.Scalars(tag):
-                rows.setdefault((int(ev.step), b), {})[field] = float(ev.value)
+    if not any(run_dir.glob("events.out.tfevents.*")):
+        return None
+    # the folder's files read as one stream, oldest first: a resumed run's writer purges what
+    # the lost iterations logged (purge_step), which only reading them together applies
+    acc = EventAccumulator(str(run_dir), size_guidance={"scalars": 0})
+    acc.Reload()
+    for tag in acc.Tags().get("scalars", []):
+        m = _TAG.match(tag)
+        if m is None or m.group(2) not in BIN_FIELDS:
+            continue
+        b, field = int(m.group(1)), m.group(2)
+        for ev in acc.Scalars(tag):  # a step logged twice: the later value
+            rows.setdefault((int(ev.step), b), {})[field] = float(ev.value)
     if not rows:
         return None
     df = pd.DataFrame(
@@ -66,11 +69,21 @@ def bin_curves(run_dir: str | Path) -> pd.DataFrame | None:
 
 def run_curves(run_dir: str | Path, record_dir: str | Path | None) -> pd.DataFrame | None:
     """A run's curves from its event files, also written to ``record_dir/``
-    :data:`CURVES_FILE` (atomically); where the run folder has no event files (a run
-    restored from its records), the ones kept there; None when neither has any."""
+    :data:`CURVES_FILE` (atomically). A run restored on another machine keeps the curves of
+    its iterations before the restore in ``run_dir/`` :data:`CURVES_FILE`; they come first.
+    Where the run folder has no curves at all (a run restored from its records), the ones
+    kept in ``record_dir``; None when nothing has any."""
     from riskloco.io import atomic_write_csv
 
     df = bin_curves(run_dir)
+    earlier = Path(run_dir) / CURVES_FILE
+    if earlier.is_file():
+        old = pd.read_csv(earlier)
+        df = (
+            old
+            if df is None
+            else pd.concat([old[old["iteration"] < df["iteration"].min()], df], ignore_index=True)
+        )
     kept = Path(record_dir) / CURVES_FILE if record_dir is not None else None
     if df is not None:
         if kept is not None:

@@ -191,6 +191,12 @@ def test_run_evaluates_every_alpha_and_writes_the_report(finished_runs, monkeypa
     slim = finished_runs / "records" / "alpha-dppo_robust_s0" / "policy.pt"
     assert "optimizer" not in load_checkpoint(slim)
     assert load_policy(f"{slim}@0.25").alpha == 0.25
+    # a rerun keeps the records of a finished run as they are (nothing to commit again)
+    stamp = {p.name: p.stat().st_mtime_ns for p in slim.parent.iterdir()}
+    assert A.keep_records(cfg, finished_runs / "runs", finished_runs / "records") == [
+        "ppo_robust_s0", "alpha-dppo_robust_s0"
+    ]  # fmt: skip
+    assert {p.name: p.stat().st_mtime_ns for p in slim.parent.iterdir()} == stamp
     # a second pass reuses every cached part (same rows, nothing evaluated again)
     before = {p.name: p.stat().st_mtime_ns for p in (finished_runs / "eval_parts").glob("*.csv")}
     A.run(cfg)

@@ -14,30 +14,54 @@ from riskloco.studies.alpha_training import (
 )
 
 
-def _write(folder, steps_values, tag="alpha/b0/return"):
+def _write(folder, rows, purge_step=None):
+    """rows: (tag, step, value); one event file, opened as the trainer's logger opens a
+    resumed run's (``purge_step``: the first iteration it logs again)."""
     from torch.utils.tensorboard import SummaryWriter
 
-    w = SummaryWriter(str(folder))
-    for step, v in steps_values:
+    w = SummaryWriter(str(folder), purge_step=purge_step)
+    for tag, step, v in rows:
         w.add_scalar(tag, v, step)
     w.close()
 
 
-def test_a_resumed_runs_repeated_iterations_keep_the_last_value(tmp_path):
+def test_a_resumed_run_keeps_what_its_resumed_timeline_logged(tmp_path):
+    """Interrupted after iteration 3, resumed from iteration 1's checkpoint: iterations 2-3
+    are logged again, and what the lost timeline logged there (bin 1, which the resumed one
+    did not reach) is dropped, as TensorBoard shows it."""
     import time
 
     pd.DataFrame({"iteration": [1, 2, 3, 4], "env_steps": [10, 20, 30, 40]}).to_csv(
         tmp_path / "metrics.csv", index=False
     )
-    _write(tmp_path, [(1, 1.0), (2, 1.0), (3, 1.0)])  # interrupted after iteration 3...
+    lost = [("alpha/b0/return", i, 1.0) for i in (1, 2, 3)]
+    _write(tmp_path, lost + [("alpha/b1/return", i, 5.0) for i in (2, 3)])
     time.sleep(1.1)  # (event file names carry the second they were opened)
-    _write(tmp_path, [(3, 2.0), (4, 2.0)])  # ...resumed from iteration 2's checkpoint
-    _write(tmp_path, [(4, 7.0)], tag="loss/value")  # other tags are not read
+    _write(tmp_path, [("alpha/b0/return", i, 2.0) for i in (2, 3, 4)], purge_step=2)
+    _write(tmp_path, [("loss/value", 4, 7.0)])  # other tags are not read
     df = bin_curves(tmp_path)
     assert df["iteration"].tolist() == [1, 2, 3, 4] and set(df["bin"]) == {0}
-    assert df["return"].tolist() == [1.0, 1.0, 2.0, 2.0]
+    assert df["return"].tolist() == [1.0, 2.0, 2.0, 2.0]
     assert df["env_steps"].tolist() == [10, 20, 30, 40]
     assert bin_curves(tmp_path / "nothing") is None
+
+
+def test_a_run_restored_elsewhere_puts_its_earlier_curves_first(tmp_path):
+    """The curves kept with a resume checkpoint (iterations 1-2) and the restored run's own
+    logs (iterations 3-4, overriding any overlap) make one history."""
+    from riskloco.io import atomic_write_csv
+
+    pd.DataFrame({"iteration": [3, 4], "env_steps": [30, 40]}).to_csv(
+        tmp_path / "metrics.csv", index=False
+    )
+    earlier = pd.DataFrame({"iteration": [1, 2, 3], "env_steps": [10, 20, 30], "bin": 0,
+                            "return": [1.0, 1.5, 9.0]})  # fmt: skip
+    atomic_write_csv(earlier, tmp_path / CURVES_FILE)
+    _write(tmp_path, [("alpha/b0/return", i, 2.0) for i in (3, 4)], purge_step=3)
+    df = run_curves(tmp_path, tmp_path / "rec")
+    assert df["iteration"].tolist() == [1, 2, 3, 4]
+    assert df["return"].tolist() == [1.0, 1.5, 2.0, 2.0]
+    assert pd.read_csv(tmp_path / "rec" / CURVES_FILE)["iteration"].tolist() == [1, 2, 3, 4]
 
 
 def test_a_trained_runs_bins_are_read_kept_drawn_and_summarised(tmp_path):

@@ -149,3 +149,21 @@ def test_one_conditioned_checkpoint_at_several_alphas_is_several_policies(
     )
     run_robustness(specs[::-1], ["nominal"], tmp_path, protocol=TINY, progress=False)
     assert calls == []
+
+
+def test_the_knob_is_levels_of_one_file_not_a_family_of_files():
+    from riskloco.studies.core.knob import knob_levels
+
+    def eps(rows):
+        return pd.DataFrame(rows, columns=["checkpoint", "policy", "algo", "alpha"])
+
+    one = eps([("c.pt@0.05", "alpha-dppo alpha=0.05", "alpha-dppo", 0.05),
+               ("c.pt@1", "alpha-dppo", "alpha-dppo", 1.0),
+               ("ppo.pt", "PPO", "ppo", 1.0)])  # fmt: skip
+    assert knob_levels(one) == {"alpha-dppo alpha=0.05": 0.05, "alpha-dppo": 1.0}
+    files = eps([("a.pt", "alpha-dppo alpha=0.05", "alpha-dppo", 0.05),
+                 ("b.pt", "alpha-dppo", "alpha-dppo", 1.0)])  # fmt: skip
+    two = eps([("a.pt@0.05", "x alpha=0.05", "alpha-dppo", 0.05),
+               ("b.pt@1", "y", "alpha-dppo", 1.0)])  # fmt: skip
+    single = eps([("a.pt@0.05", "x alpha=0.05", "alpha-dppo", 0.05)])
+    assert knob_levels(files) == knob_levels(two) == knob_levels(single) == {}

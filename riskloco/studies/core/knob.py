@@ -1,8 +1,10 @@
 """The risk knob: one alpha-conditioned network evaluated at several levels, its fall rate and
 mean return against alpha per world (what a user turns, and what it does).
 
-The members of a study are *levels of one network* when their episodes' ``algo`` is
-``alpha-dppo``; the knob is drawn when there are at least two levels.
+The members of a study are *levels of one network* when they were given as ``FILE@ALPHA`` of
+one and the same file (the episodes' ``checkpoint`` column); the knob is drawn when there are
+at least two levels. Separate files, even of alpha-DPPO trained at fixed alphas, are a
+family, not a knob.
 """
 
 from __future__ import annotations
@@ -14,18 +16,29 @@ import pandas as pd
 
 from riskloco.studies.core.common import markdown_table, save_figure
 
-__all__ = ["CONDITIONED_ALGO", "knob_levels", "knob_table", "plot_knob"]
-
-#: the algorithm whose checkpoint is one policy for every alpha
-CONDITIONED_ALGO = "alpha-dppo"
+__all__ = ["knob_levels", "knob_table", "plot_knob"]
 
 
 def knob_levels(episodes: pd.DataFrame) -> dict[str, float]:
-    """{policy label: alpha} of the members that are levels of an alpha-conditioned network,
-    in ascending alpha; empty when fewer than two levels are there."""
-    e = episodes[episodes["algo"] == CONDITIONED_ALGO]
-    levels = e.groupby("policy", sort=False)["alpha"].first().astype(float).sort_values()
-    return dict(levels) if levels.nunique() >= 2 else {}
+    """{policy label: alpha} of the members that are levels of one alpha-conditioned network
+    (``FILE@ALPHA`` of one file, at two or more levels), in ascending alpha; empty otherwise
+    (no such file, or levels of several files: a family of networks)."""
+    from riskloco.rl.checkpoint import split_alpha_spec
+
+    files: dict[str, dict[str, float]] = {}
+    for (spec, pol), _ in episodes.groupby(["checkpoint", "policy"], sort=False):
+        try:
+            path, alpha = split_alpha_spec(spec)
+        except ValueError:
+            continue
+        if alpha is not None:
+            files.setdefault(path, {})[pol] = alpha
+    if len(files) != 1:
+        return {}
+    (levels,) = files.values()
+    if len(set(levels.values())) < 2:
+        return {}
+    return dict(sorted(levels.items(), key=lambda kv: kv[1]))
 
 
 def knob_table(summary: pd.DataFrame, levels: dict[str, float], metric: str,

@@ -85,7 +85,9 @@ def run_demo(
     t_start = time.perf_counter()
     o = Path(out)
     o.mkdir(parents=True, exist_ok=True)
-    ckpts = checkpoints or shipped_family()
+    from riskloco.rl.checkpoint import expand_alpha_specs
+
+    ckpts = expand_alpha_specs(list(checkpoints)) if checkpoints else shipped_family()
     print(f"riskloco demo: {len(ckpts)} policies, output in {o.resolve()}")
     if not checkpoints:
         for m in manifest():
@@ -130,9 +132,9 @@ def run_demo(
                 f"Policies: {', '.join(map(spec_name, ckpts))}. Wall time {total / 60:.1f} min "
                 f"(robustness {t_rob:.0f} s, bandit {t_ban:.0f} s).",
                 "",
-                "![robustness](robustness/robustness.png)",
-                "",
-                rob_md.replace("# Robustness study", "## Robustness (demo protocol)"),
+                rob_md.replace("# Robustness study", "## Robustness (demo protocol)")
+                .replace("](robustness.png", "](robustness/robustness.png")
+                .replace("](knob.png", "](robustness/knob.png"),
                 "",
                 ban_md.replace("# Bandit study: online policy selection", "## Online selection"),
                 "",

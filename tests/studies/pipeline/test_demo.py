@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import pandas as pd
+
 from riskloco.studies.pipeline.demo import spec_name
 
 
@@ -24,3 +26,25 @@ def test_the_bandit_turns_one_networks_knob_on_the_ramp_and_grass(tmp_path):
     assert levels_of_one_network(levels) and demo_scenes(levels) == "ramp,grass"
     for family in ([str(a), str(b)], [f"{a}@0.05", f"{b}@1"], [f"{a}@0.05", str(a)], levels[:1]):
         assert not levels_of_one_network(family) and demo_scenes(family) == "flat,ramp"
+
+
+def test_the_demo_of_one_conditioned_network(conditioned, tmp_path, monkeypatch):
+    """``demo --checkpoints CKPT@0.05,1`` (the comma form expanded): the knob in the report,
+    its figure linked where it is, and the bandit among the levels on the ramp and grass."""
+    from dataclasses import replace
+
+    import riskloco.studies.pipeline.demo as D
+    from riskloco.studies.core import protocols as P
+
+    monkeypatch.setitem(P.PROTOCOLS, "demo", P.EvalProtocol("demo", 4, 20, 10))
+    real = D.bandit_config
+    monkeypatch.setattr(D, "bandit_config", lambda out, arms: replace(
+        real(out, arms), trials=2, block_steps=5, total_steps=20, reference_steps=10))  # fmt: skip
+    report = D.run_demo(str(tmp_path), [f"{conditioned}@0.05,1"], video=False)
+    text = report.read_text()
+    assert "Policies: last@0.05, last@1." in text
+    assert "## The risk knob" in text and "](robustness/knob.png)" in text
+    assert (tmp_path / "robustness" / "knob.png").is_file()
+    assert "](robustness/robustness.png)" in text and "](robustness.png)" not in text
+    scenes = set(pd.read_csv(tmp_path / "bandit" / "bandit_regret.csv")["scene"])
+    assert scenes == {"ramp", "grass"}
