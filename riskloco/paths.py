@@ -327,7 +327,8 @@ class Checkpoint(InputFile):
     what: str = "checkpoint"
 
     def noun(self) -> str:
-        return "a checkpoint file"
+        ends = f" ({' or '.join(self.suffixes)})" if self.suffixes else ""
+        return f"a {self.what} file{ends}"
 
     def problem(self, path: str) -> str | None:
         return input_file_problem(checkpoint_file(path), self.suffixes)

@@ -164,9 +164,18 @@ def _policy_paths(
             "--interface is required: the network interface wired to the Go2 (e.g. eth0, "
             "see `ip addr`: the one on 192.168.123.x), or lo for `riskloco sim-bridge`"
         )
-    paths = list(family) if family else ([policy] if policy is not None else [])
+    from riskloco.rl.checkpoint import expand_alpha_specs, split_alpha_spec
+
     if policy is not None and family:
         raise ValueError("give either POLICY or --family, not both")
+    if policy is not None and "," in str(policy).rpartition("@")[2]:
+        for one in expand_alpha_specs([policy]):
+            split_alpha_spec(one)  # a malformed level is named as such
+        raise ValueError(
+            f"POLICY {policy}: one policy runs at one level; give FILE@ALPHA, or the levels "
+            "as a family to select among (--family FILE@0.05,0.25,1 --select eb-ucb)"
+        )
+    paths = expand_alpha_specs(list(family)) if family else ([policy] if policy else [])
     if not paths:
         raise ValueError("no policy given: pass POLICY (.pt or .onnx) or --family P1 P2 ...")
     if len(paths) > 1 and select is None:

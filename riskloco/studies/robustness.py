@@ -76,7 +76,8 @@ def run_robustness(
     per policy and scenario), ``robustness.png``/``.svg`` and ``robustness.md``.
 
     Returns the paths by kind: ``episodes``, ``summary``, ``figure`` (the PNG), ``figure_svg``,
-    ``report``.
+    ``report``; and ``knob``, ``knob_svg`` when the members are levels of one
+    alpha-conditioned network (:func:`riskloco.studies.core.knob.knob_levels`).
 
     Each checkpoint file's episodes are also kept in ``out_dir/per_policy/<key>.csv`` as soon
     as it is done, ``key`` a hash of the file's bytes and the evaluation settings; a later

@@ -297,3 +297,16 @@ def test_deploy_takes_a_policy_at_its_level_through_the_path_check(tmp_path, mon
     assert code == 2 and len(lines) == 1 and "|vx| <= 1.5" in lines[0], lines
     code, lines = _cli(["deploy", "q.pt@0.25", "--interface", "lo"], tmp_path, monkeypatch, capsys)
     assert code == 2 and len(lines) == 1 and "q.pt" in lines[0] and "not found" in lines[0], lines
+
+
+def test_deploy_levels_are_one_for_a_policy_and_a_family_for_select(tmp_path, monkeypatch, capsys):
+    from riskloco.deploy.cli import _policy_paths
+
+    (tmp_path / "c.pt").write_bytes(b"x")
+    c = str(tmp_path / "c.pt")
+    fam = _policy_paths(None, "lo", (f"{c}@0.05,1", "p.pt"), "eb-ucb")
+    assert fam == [f"{c}@0.05", f"{c}@1", "p.pt"]
+    with pytest.raises(ValueError, match="one policy runs at one level"):
+        _policy_paths(f"{c}@0.05,1", "lo", (), None)
+    with pytest.raises(ValueError, match="needs --select"):
+        _policy_paths(None, "lo", (f"{c}@0.05,1",), None)
