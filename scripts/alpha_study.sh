@@ -8,7 +8,8 @@
 #     commit a48fd31 (`train_all`, in a worktree pinned there, so later changes cannot change
 #     what it trains); then each finished run's records and final policy kept in
 #     results/alpha_study/records by this checkout (`keep_records`);
-#  3. convergence (amendment 2): each PPO run's checkpoints, on this checkout;
+#  3. convergence (amendments 2 and 4): each run's checkpoints (alpha-DPPO at alpha 0.05 and
+#     1), on this checkout;
 #  4. the reading (amendment 3): `riskloco study alpha` on this checkout, which finds every run
 #     finished, evaluates the 20 policies (cached per policy) and writes the report.
 # Usage: scripts/alpha_study.sh [WORKTREE] [RUNS]   (defaults: ../riskloco-study beside the
@@ -76,13 +77,21 @@ done
 if [ "$finished" -lt 10 ]; then
   echo "$(date -u +%FT%TZ) $finished of 10 runs finished: rerun this script to go on"; exit 0
 fi
+CONV=$REPO/results/alpha_study/convergence
 for s in 0 1 2 3 4; do
-  if [ -f "$R/ppo_robust_s$s/checkpoints/ckpt_000050.pt" ]; then
-    nice -n 10 riskloco study convergence --run "$R/ppo_robust_s$s" --worlds 128 \
-      --out "$REPO/results/alpha_study/convergence/ppo_robust_s$s"
-  else  # restored from its records or resumed on another machine: its early checkpoints are gone
-    echo "ppo_robust_s$s: not its whole checkpoint history here; its committed convergence is kept"
-  fi
+  for run in ppo_robust_s$s alpha-dppo_robust_s$s; do
+    if [ ! -f "$R/$run/checkpoints/ckpt_000050.pt" ]; then
+      # restored from its records or resumed on another machine: its early checkpoints are gone
+      echo "$run: not its whole checkpoint history here; its committed convergence is kept"
+    elif [ "${run%%_*}" = ppo ]; then  # amendment 2
+      nice -n 10 riskloco study convergence --run "$R/$run" --worlds 128 --out "$CONV/$run"
+    else  # amendment 4: alpha-DPPO at alpha 0.05 and 1
+      for a in 0.05 1; do
+        nice -n 10 riskloco study convergence --run "$R/$run" --alpha $a --worlds 128 \
+          --out "$CONV/${run}_a$a"
+      done
+    fi
+  done
 done
 echo "$(date -u +%FT%TZ) reading the study on $(git -C "$REPO" rev-parse --short HEAD)"
 nice -n 10 riskloco study alpha --out "$OUT" --seeds 5 --steps "$STEPS" --records "$REC" --no-progress
