@@ -588,9 +588,10 @@ def convergence(cfg: ConvergenceStudy) -> dict[str, Path]:
     table = table.sort_values("env_steps")
     plat = plateau_step(table["env_steps"], table["mean"], cfg.window, cfg.threshold)
     paths = {"csv": atomic_write_csv(table, out / "convergence.csv")}
-    paths["png"] = _plot_convergence(table, plat, out / "convergence.png", run_dir.name, cfg.worlds)
+    name = run_dir.name + (f" at alpha {cfg.alpha:g}" if cfg.alpha is not None else "")
+    paths["png"] = _plot_convergence(table, plat, out / "convergence.png", name, cfg.worlds)
     paths["report"] = atomic_write_text(
-        out / "convergence.md", _convergence_md(table, plat, cfg, run_dir.name)
+        out / "convergence.md", _convergence_md(table, plat, cfg, name)
     )
     return paths
 
@@ -660,8 +661,14 @@ def _convergence_md(table: pd.DataFrame, plat: float, cfg: ConvergenceStudy, nam
         f"(slope over {cfg.window / 1e6:g}M steps below {100 * cfg.threshold:g}% of the return "
         f"per million steps): "
         + (f"**{plat / 1e6:.1f}M steps**" if np.isfinite(plat) else "**not reached**")
-        + f". Slope over the last window: {slope:+.3f} per million steps.",
+        + f". Slope over the last window: {slope:+.3f} per million steps"
+        + (
+            f" ({100 * slope / abs(last['mean'].mean()):.2f}% of its mean return)."
+            if np.isfinite(slope) and last["mean"].mean() != 0
+            else "."
+        ),
         "",
+        *_after_plateau(table, plat),
         "| env steps | nominal mean | falls % |",
         "|---|---|---|",
         *(
@@ -670,6 +677,25 @@ def _convergence_md(table: pd.DataFrame, plat: float, cfg: ConvergenceStudy, nam
         ),  # fmt: skip
     ]
     return "\n".join(md) + "\n"
+
+
+def _after_plateau(table: pd.DataFrame, plat: float) -> list[str]:
+    """A line on how far the mean rose after the plateau (a stall the rule took for one shows
+    here as a large later rise); nothing without a plateau."""
+    if not np.isfinite(plat):
+        return []
+    at = float(table.loc[table["env_steps"] <= plat, "mean"].iloc[-1])
+    later = table.loc[table["env_steps"] > plat, "mean"]
+    if later.empty:
+        return []
+    top = float(later.max())
+    return [
+        f"After the plateau the mean went from {at:.2f} to at most {top:.2f} "
+        f"({100 * (top - at) / abs(at):+.1f}%)."
+        if at
+        else "",
+        "",
+    ]
 
 
 # ------------------------------------------------------------------------------ the screen, re-read

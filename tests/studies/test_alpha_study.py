@@ -266,3 +266,20 @@ def test_plateau_step_on_checkpoints_that_miss_the_windows_ends():
     values = np.minimum(steps / 1e6, 10.0)
     p = A.plateau_step(steps, values, window=5e6, threshold=0.005)
     assert 13e6 <= p <= 16e6, p
+
+
+def test_the_convergence_report_shows_a_rise_after_the_plateau():
+    """A stall (flat at 12 from 2.5M to 10M steps, then a climb to 36): the rule's first
+    plateau is the stall, and the report says how far the mean rose after it."""
+    from riskloco.studies.core.configs import ConvergenceStudy
+
+    steps = np.arange(1, 21) * 1.25e6
+    mean = np.where(steps <= 10e6, 12.0, np.minimum(36.0, 12.0 + (steps - 10e6) / 1e6 * 6))
+    table = pd.DataFrame({"env_steps": steps.astype(int), "mean": mean, "fall_rate": 0.0})
+    cfg = ConvergenceStudy(alpha=0.05)
+    plat = A.plateau_step(table["env_steps"], table["mean"], cfg.window, cfg.threshold)
+    assert plat <= 10e6  # the stall
+    md = A._convergence_md(table, plat, cfg, "run at alpha 0.05")
+    assert "# Convergence of run at alpha 0.05" in md
+    assert "from 12.00 to at most 36.00 (+200.0%)" in md
+    assert "(0.00% of its mean return)" in md  # flat again at the end
