@@ -492,6 +492,7 @@ def run(cfg: AlphaStudy) -> dict[str, Path]:
 
     Train, evaluate, test and report (module docstring); every step resumable."""
     from riskloco.io import atomic_write_csv, atomic_write_text
+    from riskloco.studies.alpha_training import training_section
 
     out = Path(cfg.out)
     runs_dir = out / "runs"
@@ -514,40 +515,11 @@ def run(cfg: AlphaStudy) -> dict[str, Path]:
     if walk is not None:
         paths["walk"] = atomic_write_csv(walk, out / "alpha_walk.csv")
     text = report(cfg, tests, metrics, cvar, walk, finished)
-    text += _training_section(out, runs_dir, records, finished, paths)
+    text += training_section(out, runs_dir, records, finished, paths)
     paths["report"] = atomic_write_text(out / "alpha.md", text)
     for k, v in paths.items():
         print(f"alpha study: {k}: {v}")
     return paths
-
-
-def _training_section(out: Path, runs_dir: Path, records: Path | None,
-                      finished: Sequence[str], paths: dict[str, Path]) -> str:  # fmt: skip
-    """The alpha-DPPO runs' training per alpha bin (their logs, kept in the records): a
-    figure and each bin's last 5M steps against the 5M before; '' without any logs."""
-    from riskloco.io import atomic_write_csv
-    from riskloco.studies.alpha_training import plot_bin_curves, run_curves, window_table
-    from riskloco.studies.core.common import markdown_table
-
-    curves = {}
-    for name in finished:
-        if name.startswith("alpha-dppo"):
-            c = run_curves(runs_dir / name, records / name if records is not None else None)
-            if c is not None:
-                curves[name] = c
-    if not curves:
-        return ""
-    paths["training"] = plot_bin_curves(curves, out / "alpha_training")
-    table = window_table(curves)
-    paths["training_table"] = atomic_write_csv(table, out / "alpha_training.csv")
-    return "\n".join([
-        "", "## Training per alpha bin", "",
-        "Each alpha-DPPO run's training episodes by the bin of their alpha: the mean return over",
-        "the last 5M env steps against the 5M before (a bin still rising says so), the falls",
-        "(share of the ended episodes) and the critic's calibration (share of Monte-Carlo",
-        "returns below the predicted VaR_alpha, about the bin's mean alpha when calibrated).",
-        "", markdown_table(table), "", "![training](alpha_training.png)", "",
-    ])  # fmt: skip
 
 
 # ------------------------------------------------------------------------------ convergence

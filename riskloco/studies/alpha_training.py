@@ -11,6 +11,7 @@ interrupt repeats the iterations it lost; the last value logged for an iteration
 from __future__ import annotations
 
 import re
+from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
@@ -159,3 +160,31 @@ def window_table(curves: dict[str, pd.DataFrame], window: float = 5e6) -> pd.Dat
                 "below_var_last": g["below_var"].mean(),
             })  # fmt: skip
     return pd.DataFrame(rows)
+
+
+def training_section(out: Path, runs_dir: Path, records: Path | None,
+                      finished: Sequence[str], paths: dict[str, Path]) -> str:  # fmt: skip
+    """The alpha-DPPO runs' training per alpha bin (their logs, kept in the records): a
+    figure and each bin's last 5M steps against the 5M before; '' without any logs."""
+    from riskloco.io import atomic_write_csv
+    from riskloco.studies.core.common import markdown_table
+
+    curves = {}
+    for name in finished:
+        if name.startswith("alpha-dppo"):
+            c = run_curves(runs_dir / name, records / name if records is not None else None)
+            if c is not None:
+                curves[name] = c
+    if not curves:
+        return ""
+    paths["training"] = plot_bin_curves(curves, out / "alpha_training")
+    table = window_table(curves)
+    paths["training_table"] = atomic_write_csv(table, out / "alpha_training.csv")
+    return "\n".join([
+        "", "## Training per alpha bin", "",
+        "Each alpha-DPPO run's training episodes by the bin of their alpha: the mean return over",
+        "the last 5M env steps against the 5M before (a bin still rising says so), the falls",
+        "(share of the ended episodes) and the critic's calibration (share of Monte-Carlo",
+        "returns below the predicted VaR_alpha, about the bin's mean alpha when calibrated).",
+        "", markdown_table(table), "", "![training](alpha_training.png)", "",
+    ])  # fmt: skip
