@@ -9,7 +9,7 @@ checkpoint once and accumulates both, so the change is measured on the same epis
 ``walks`` decision and the survival do not depend on the rule.
 
 Usage: python scripts/walk_rule_change.py CKPT [CKPT ...] --out results/go1/walk_checks.json
-   e.g. python scripts/walk_rule_change.py /work/go1-runs/ppo_a1_s0/checkpoints/ckpt_000{320,360,400,480,560,640,652}.pt --out results/go1/walk_checks.json
+   e.g. python scripts/walk_rule_change.py RUN/checkpoints/ckpt_000{320,360,400,480,560,640,652}.pt --out results/go1/walk_checks.json
 """
 
 from __future__ import annotations
