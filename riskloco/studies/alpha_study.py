@@ -599,12 +599,14 @@ def _checkpoint_row(cfg: ConvergenceStudy, ck: Path, parts: Path) -> dict[str, A
 
 def _plot_convergence(table: pd.DataFrame, plat: float, png: Path, name: str, worlds: int) -> Path:
     """Nominal mean and falls against env steps, the plateau dashed; written atomically."""
-    import matplotlib
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    from riskloco.studies.core.common import save_figure
 
-    fig, ax = plt.subplots(1, 2, figsize=(9, 3.4))
+    fig = Figure(figsize=(9, 3.4))
+    FigureCanvasAgg(fig)
+    ax = fig.subplots(1, 2)
     ax[0].plot(table["env_steps"] / 1e6, table["mean"], "o-")
     ax[0].set(xlabel="env steps (M)", ylabel="nominal mean return (20 s)")
     ax[1].plot(table["env_steps"] / 1e6, 100 * table["fall_rate"], "o-", color="C3")
@@ -615,11 +617,8 @@ def _plot_convergence(table: pd.DataFrame, plat: float, png: Path, name: str, wo
     fig.suptitle(f"{name}: {worlds} nominal worlds per checkpoint")
     fig.tight_layout()
     png.parent.mkdir(parents=True, exist_ok=True)
-    tmp = png.with_name(png.name + ".tmp.png")
-    fig.savefig(tmp, dpi=110)
-    plt.close(fig)
-    tmp.replace(png)
-    return png
+    (path,) = save_figure(fig, png, dpi=110, exts=("png",))
+    return path
 
 
 def _convergence_md(table: pd.DataFrame, plat: float, cfg: ConvergenceStudy, name: str) -> str:

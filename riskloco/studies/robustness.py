@@ -22,6 +22,7 @@ from riskloco.studies.core.common import (
     atomic_write_text,
     family_order,
     markdown_table,
+    pm_cell,
     save_figure,
     store_key,
 )
@@ -211,10 +212,7 @@ def _pm_table(
 ) -> pd.DataFrame:
     """scenario x policy table of 'value ± ci' strings."""
     cell = summary.assign(
-        _txt=[
-            "n/a" if np.isnan(v) else (f"{v:{fmt}}" + ("" if np.isnan(c) else f" ± {c:{fmt}}"))
-            for v, c in zip(summary[metric], summary[f"{metric}_ci"])
-        ]
+        _txt=[pm_cell(v, c, fmt) for v, c in zip(summary[metric], summary[f"{metric}_ci"])]
     )
     table = cell.pivot(index="scenario", columns="policy", values="_txt")
     table = table.reindex(index=_scenarios(summary), columns=pols).fillna("n/a")

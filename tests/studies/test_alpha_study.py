@@ -268,9 +268,10 @@ def test_plateau_step_on_checkpoints_that_miss_the_windows_ends():
     assert 13e6 <= p <= 16e6, p
 
 
-def test_the_convergence_report_shows_a_rise_after_the_plateau():
+def test_the_convergence_report_shows_a_rise_after_the_plateau(tmp_path):
     """A stall (flat at 12 from 2.5M to 10M steps, then a climb to 36): the rule's first
-    plateau is the stall, and the report says how far the mean rose after it."""
+    plateau is the stall, and the report says how far the mean rose after it; the figure is
+    one PNG, written without a temporary left behind."""
     from riskloco.studies.core.configs import ConvergenceStudy
 
     steps = np.arange(1, 21) * 1.25e6
@@ -283,3 +284,7 @@ def test_the_convergence_report_shows_a_rise_after_the_plateau():
     assert "# Convergence of run at alpha 0.05" in md
     assert "from 12.00 to at most 36.00 (+200.0%)" in md
     assert "(0.00% of its mean return)" in md  # flat again at the end
+    png = A._plot_convergence(table, plat, tmp_path / "c" / "convergence.png", "run", 128)
+    assert png.read_bytes()[:4] == b"\x89PNG" and [q.name for q in png.parent.iterdir()] == [
+        "convergence.png"
+    ]

@@ -28,6 +28,7 @@ __all__ = [
     "family_order",
     "unique_labels",
     "markdown_table",
+    "pm_cell",
     "load_part",
     "store_part",
 ]
@@ -41,19 +42,31 @@ atomic_write_csv = _io.atomic_write_csv
 check_out_dir = _io.check_output_dir
 
 
-def save_figure(fig, path_stem: str | Path, dpi: int = 130) -> list[Path]:
-    """Save a matplotlib figure as ``<stem>.png`` and ``<stem>.svg`` (each atomically);
-    returns the two paths, PNG first."""
+def save_figure(
+    fig, path_stem: str | Path, dpi: int = 130, exts: tuple[str, ...] = ("png", "svg")
+) -> list[Path]:
+    """Save a matplotlib figure as ``<stem>.png`` and ``<stem>.svg`` (each atomically; ``exts``
+    picks which); returns the paths in the order of ``exts``."""
+    bad = [e for e in exts if e not in ("png", "svg")]
+    if bad or not exts:
+        raise ValueError(f"save_figure: exts must be some of ('png', 'svg'), got {exts!r}")
     stem = Path(path_stem)
     if stem.suffix.lower() in (".png", ".svg"):
         stem = stem.with_suffix("")
     out = []
-    for ext in ("png", "svg"):
+    for ext in exts:
         final = stem.with_name(f"{stem.name}.{ext}")
         with atomic_path(final) as tmp:
             fig.savefig(tmp, dpi=dpi, bbox_inches="tight", format=ext)
         out.append(final)
     return out
+
+
+def pm_cell(value: float, ci: float, fmt: str = ".3f") -> str:
+    """A table cell 'value ± ci' ('value' when the interval is NaN, 'n/a' when the value is)."""
+    if math.isnan(value):
+        return "n/a"
+    return f"{value:{fmt}}" + ("" if math.isnan(ci) else f" ± {ci:{fmt}}")
 
 
 _ALPHA = re.compile(r"^alpha=([0-9.eE+-]+)")

@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from riskloco.studies.core.common import markdown_table, save_figure
+from riskloco.studies.core.common import markdown_table, pm_cell, save_figure
 
 __all__ = ["knob_levels", "knob_table", "plot_knob"]
 
@@ -53,9 +53,7 @@ def knob_table(summary: pd.DataFrame, levels: dict[str, float], metric: str,
             v, c = (
                 (g.at[pol, metric], g.at[pol, f"{metric}_ci"]) if pol in g.index else (np.nan,) * 2
             )
-            row[f"alpha={a:g}"] = (
-                "n/a" if np.isnan(v) else f"{v:{fmt}}" + ("" if np.isnan(c) else f" ± {c:{fmt}}")
-            )
+            row[f"alpha={a:g}"] = pm_cell(v, c, fmt)
         rows.append(row)
     return markdown_table(pd.DataFrame(rows))
 

@@ -12,6 +12,7 @@ from riskloco.studies.core.common import (
     atomic_write_text,
     family_order,
     markdown_table,
+    pm_cell,
     save_figure,
     unique_labels,
 )
@@ -46,6 +47,27 @@ def test_save_figure_png_and_svg(tmp_path):
     assert (png.name, svg.name) == ("fig.png", "fig.svg")
     assert png.read_bytes()[:4] == b"\x89PNG" and b"<svg" in svg.read_bytes()
     assert sorted(q.name for q in tmp_path.iterdir()) == ["fig.png", "fig.svg"]
+
+
+def test_save_figure_one_format_and_bad_formats(tmp_path):
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(2, 2))
+    fig.add_subplot().plot([0, 1], [1, 0])
+    (png,) = save_figure(fig, tmp_path / "only.png", exts=("png",))
+    assert png.read_bytes()[:4] == b"\x89PNG"
+    assert [q.name for q in tmp_path.iterdir()] == ["only.png"]
+    for bad in ((), ("pdf",), ("png", "jpg")):
+        with pytest.raises(ValueError, match="png.*svg"):
+            save_figure(fig, tmp_path / "x", exts=bad)
+    assert [q.name for q in tmp_path.iterdir()] == ["only.png"]
+
+
+def test_pm_cell():
+    assert pm_cell(0.12345, 0.0321) == "0.123 ± 0.032"
+    assert pm_cell(3.0, float("nan"), ".1f") == "3.0"
+    assert pm_cell(float("nan"), 0.5) == "n/a"
+    assert pm_cell(np.float64(-1.5), np.float64(0.25), ".2f") == "-1.50 ± 0.25"
 
 
 def test_family_order():
