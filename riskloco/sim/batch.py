@@ -39,9 +39,17 @@ from riskloco.domains import check_count
 from riskloco.robots import go2
 from riskloco.robots.spec import RobotSpec, motor_ctrl, write_gains
 from riskloco.sim.config import SimConfig, check_gains
+from riskloco.sim.device import foot_positions_t, quat_rotate_inverse_t, quat_rotate_t
 from riskloco.sim.scenes import build_scene, ground_height
 
-__all__ = ["BatchSim", "SimFrame", "quat_rotate", "quat_rotate_inverse", "foot_positions"]
+__all__ = [
+    "BatchSim",
+    "SimFrame",
+    "frame_from_state",
+    "quat_rotate",
+    "quat_rotate_inverse",
+    "foot_positions",
+]
 
 # MuJoCo's instability warnings: on any of them it resets that world's data to the model
 # defaults (so the state alone would look fine); a rise in their count marks the world
@@ -84,43 +92,83 @@ class SimFrame:
 
 
 def quat_rotate(q: np.ndarray, v: np.ndarray) -> np.ndarray:
-    """Rotate v[..., 3] by unit quaternions q[..., 4] (w, x, y, z): R(q) v."""
-    w = q[..., :1]
-    u = q[..., 1:4]
-    t = 2.0 * np.cross(u, v)
-    return v + w * t + np.cross(u, t)
+    """Rotate v[..., 3] by unit quaternions q[..., 4] (w, x, y, z): R(q) v (NumPy, float64;
+    the formula is :func:`riskloco.sim.device.quat_rotate_t`)."""
+    return quat_rotate_t(*_f64_pair(q, v)).numpy()
 
 
 def quat_rotate_inverse(q: np.ndarray, v: np.ndarray) -> np.ndarray:
-    """R(q)^T v for unit quaternions q[..., 4] (w, x, y, z) and v[..., 3]."""
-    w = q[..., :1]
-    u = -q[..., 1:4]
-    t = 2.0 * np.cross(u, v)
-    return v + w * t + np.cross(u, t)
+    """R(q)^T v for unit quaternions q[..., 4] (w, x, y, z) and v[..., 3] (NumPy, float64)."""
+    return quat_rotate_inverse_t(*_f64_pair(q, v)).numpy()
 
 
 def foot_positions(qpos: np.ndarray, robot: RobotSpec | None = None) -> np.ndarray:
     """World positions [N, 4, 3] of the foot sphere centres from qpos[N, 19] (forward
     kinematics of the hip (x axis), thigh and calf (y axis) chain of ``robot``'s leg
-    geometry; default the Go2)."""
-    r = robot or go2.SPEC
-    q = qpos[:, 7:19].reshape(-1, 4, 3)
-    ch, sh = np.cos(q[..., 0]), np.sin(q[..., 0])
-    ct, st = np.cos(q[..., 1]), np.sin(q[..., 1])
-    cc, sc = np.cos(q[..., 2]), np.sin(q[..., 2])
-    fx, fz = r.foot_pos[0], r.foot_pos[2]
-    # foot in the thigh frame: calf offset + Ry(qc) foot
-    x1 = fx * cc + fz * sc
-    z1 = r.calf_z - fx * sc + fz * cc
-    # in the hip frame: thigh offset + Ry(qt) (x1, 0, z1)
-    x2 = x1 * ct + z1 * st
-    y2 = np.asarray(r.thigh_y) + 0.0 * x2
-    z2 = -x1 * st + z1 * ct
-    # in the base frame: hip offset + Rx(qh) (x2, y2, z2)
-    p = np.stack([x2, y2 * ch - z2 * sh, y2 * sh + z2 * ch], axis=-1) + np.asarray(r.hip_pos)
-    quat = qpos[:, None, 3:7]
-    quat = quat / np.linalg.norm(quat, axis=-1, keepdims=True)
-    return qpos[:, None, 0:3] + quat_rotate(quat, p)
+    geometry; default the Go2; NumPy, float64, by :func:`riskloco.sim.device.foot_positions_t`)."""
+    return foot_positions_t(_f64(qpos), robot or go2.SPEC).numpy()
+
+
+def _f64(x) -> torch.Tensor:
+    return torch.from_numpy(np.array(x, dtype=np.float64))
+
+
+def _f64_pair(q, v) -> tuple[torch.Tensor, torch.Tensor]:
+    """q[..., 4] and v[..., 3] broadcast over their leading axes, as float64 tensors."""
+    q, v = np.asarray(q, dtype=np.float64), np.asarray(v, dtype=np.float64)
+    lead = np.broadcast_shapes(q.shape[:-1], v.shape[:-1])
+    return _f64(np.broadcast_to(q, (*lead, 4))), _f64(np.broadcast_to(v, (*lead, 3)))
+
+
+def frame_from_state(
+    qpos: torch.Tensor,
+    qvel: torch.Tensor,
+    *,
+    torque: torch.Tensor,
+    torque_sq: torch.Tensor,
+    contact: torch.Tensor,
+    contact_valid: torch.Tensor,
+    flagged: torch.Tensor,
+    robot: RobotSpec,
+    dtype: torch.dtype = torch.float32,
+) -> SimFrame:
+    """The :class:`SimFrame` of N worlds' state, one formula for every engine.
+
+    qpos [N,19], qvel [N,18], torque and torque_sq [N,12] (the last substep's actuator torque,
+    the substeps' mean of its square), contact [N,5] bool (four feet then the trunk, at any
+    substep), contact_valid [N] bool (False for a world reset since its step), flagged [N]
+    bool (the engine's own instability report), all torch on one device. The frame holds
+    copies (float fields as ``dtype``), never views of the engine's buffers; a world is
+    diverged when its state is not finite, some |qvel| exceeds ``MAX_ABS_QVEL``, or it was
+    flagged.
+    """
+    qpos, qvel = qpos.clone(), qvel.clone()
+    quat = qpos[:, 3:7]
+    nrm = torch.linalg.norm(quat, dim=1, keepdim=True)
+    quat = quat / torch.where(nrm > 0, nrm, torch.ones_like(nrm))
+    down = torch.tensor([0.0, 0.0, -1.0], dtype=qpos.dtype, device=qpos.device)
+    finite = torch.isfinite(qpos).all(dim=1) & torch.isfinite(qvel).all(dim=1)
+    fast = torch.nan_to_num(qvel, nan=0.0).abs().amax(dim=1) > MAX_ABS_QVEL
+    contact = contact.bool() & contact_valid[:, None]
+
+    def f(x: torch.Tensor) -> torch.Tensor:
+        return x.to(dtype)
+
+    return SimFrame(
+        base_pos_w=f(qpos[:, 0:3]),
+        base_quat_w=f(quat),
+        base_lin_vel_b=f(quat_rotate_inverse_t(quat, qvel[:, 0:3])),
+        base_ang_vel_b=f(qvel[:, 3:6]),
+        projected_gravity_b=f(quat_rotate_inverse_t(quat, down.expand(qpos.shape[0], 3))),
+        joint_pos=f(qpos[:, 7:19]),
+        joint_vel=f(qvel[:, 6:18]),
+        joint_torque=f(torque.clone()),
+        joint_torque_sq=f(torque_sq.clone()),
+        foot_contact=contact[:, :4],
+        foot_pos_w=f(foot_positions_t(torch.nan_to_num(qpos), robot)),
+        base_contact=contact[:, 4],
+        diverged=~finite | fast | flagged.bool(),
+    )
 
 
 def _as_numpy(x, dtype=np.float64) -> np.ndarray:
@@ -460,37 +508,15 @@ class BatchSim:
 
     def frame(self) -> SimFrame:
         """The current state as a SimFrame, without stepping."""
-        qpos = self._qpos.copy()
-        qvel = self._qvel.copy()
-        quat = qpos[:, 3:7]
-        nrm = np.linalg.norm(quat, axis=1, keepdims=True)
-        quat = quat / np.where(nrm > 0, nrm, 1.0)
-        lin_b = quat_rotate_inverse(quat, qvel[:, 0:3])
-        grav = quat_rotate_inverse(quat, np.broadcast_to([0.0, 0.0, -1.0], (qpos.shape[0], 3)))
-        sd = self._sensor_last
-        valid = self._contact_valid
-        foot_contact = self._contact_any[:, :4] & valid[:, None]
-        base_contact = self._contact_any[:, 4] & valid
-        unstable = self._unstable
-        finite = np.isfinite(qpos).all(axis=1) & np.isfinite(qvel).all(axis=1)
-        with np.errstate(invalid="ignore"):
-            fast = np.abs(qvel).max(axis=1) > MAX_ABS_QVEL
-        diverged = ~finite | fast | unstable
-        feet = foot_positions(np.nan_to_num(qpos), self.robot)
-        return SimFrame(
-            base_pos_w=_t(qpos[:, 0:3]),
-            base_quat_w=_t(quat),
-            base_lin_vel_b=_t(lin_b),
-            base_ang_vel_b=_t(qvel[:, 3:6]),
-            projected_gravity_b=_t(grav),
-            joint_pos=_t(qpos[:, 7:19]),
-            joint_vel=_t(qvel[:, 6:18]),
-            joint_torque=_t(sd[:, self._s_tau]),
-            joint_torque_sq=_t(self._tau_sq),
-            foot_contact=torch.from_numpy(foot_contact),
-            foot_pos_w=_t(feet),
-            base_contact=torch.from_numpy(base_contact),
-            diverged=torch.from_numpy(diverged),
+        return frame_from_state(
+            torch.from_numpy(self._qpos),
+            torch.from_numpy(self._qvel),
+            torque=torch.from_numpy(self._sensor_last[:, self._s_tau]),
+            torque_sq=torch.from_numpy(self._tau_sq),
+            contact=torch.from_numpy(self._contact_any),
+            contact_valid=torch.from_numpy(self._contact_valid),
+            flagged=torch.from_numpy(self._unstable),
+            robot=self.robot,
         )
 
     # ------------------------------------------------------------------ raw access

@@ -2,7 +2,8 @@
 
 :func:`resolve_device` turns ``cpu`` / ``cuda`` / ``cuda:N`` into a torch.device checked against
 the machine, naming the flag it came from when it cannot be used. The torch kinematics are the
-twins of ``riskloco.sim.batch``'s NumPy ones for state that lives on a GPU.
+only ones: every engine's SimFrame (``riskloco.sim.batch.frame_from_state``) and the NumPy
+helpers of ``riskloco.sim.batch`` (float64, for the deploy side and tests) compute with them.
 """
 
 from __future__ import annotations

@@ -17,8 +17,8 @@ are live views in the engine's own array type (a NumPy array for ``mujoco``, a t
 tensor on ``engine.device`` for ``warp``): read them, write state through
 :meth:`Engine.reset_worlds` and :meth:`Engine.add_base_velocity`.
 
-``resolve_device`` and the torch kinematics (``riskloco.sim.device``, re-exported here) are
-shared by the engines, the env and the learner.
+``resolve_device`` (``riskloco.sim.device``, re-exported here) is shared by the engines, the
+env and the learner; every engine builds its frame with ``riskloco.sim.batch.frame_from_state``.
 """
 
 from __future__ import annotations
@@ -27,12 +27,7 @@ from typing import TYPE_CHECKING, Any, Protocol, runtime_checkable
 
 import torch
 
-from riskloco.sim.device import (
-    foot_positions_t,
-    quat_rotate_inverse_t,
-    quat_rotate_t,
-    resolve_device,
-)
+from riskloco.sim.device import resolve_device
 
 if TYPE_CHECKING:
     import mujoco
@@ -46,9 +41,6 @@ __all__ = [
     "BACKENDS",
     "make_engine",
     "resolve_device",
-    "quat_rotate_t",
-    "quat_rotate_inverse_t",
-    "foot_positions_t",
 ]
 
 BACKENDS = ("mujoco", "warp")

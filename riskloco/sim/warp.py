@@ -46,9 +46,9 @@ import torch
 from riskloco.domains import check_count
 from riskloco.robots import go2
 from riskloco.robots.spec import RobotSpec
-from riskloco.sim.batch import MAX_ABS_QVEL, BatchSim, SimFrame
+from riskloco.sim.batch import BatchSim, SimFrame, frame_from_state
 from riskloco.sim.config import KD_RANGE, KP_RANGE, SimConfig, check_gains
-from riskloco.sim.device import foot_positions_t, quat_rotate_inverse_t, resolve_device
+from riskloco.sim.device import resolve_device
 
 __all__ = ["WarpSim", "import_warp", "buffer_sizes", "versions"]
 
@@ -274,7 +274,6 @@ class WarpSim:
         self._capture = bool(cfg.graph)
         self._ran: set[bool] = set()
         self._all = torch.arange(N, device=dev)
-        self._down = torch.tensor([0.0, 0.0, -1.0], device=dev)
 
     # ------------------------------------------------------------------ properties
 
@@ -547,31 +546,15 @@ class WarpSim:
 
     def frame(self) -> SimFrame:
         """The current state as a SimFrame on ``device``, without stepping."""
-        qpos = self._qpos.clone()
-        qvel = self._qvel.clone()
-        quat = qpos[:, 3:7]
-        nrm = torch.linalg.norm(quat, dim=1, keepdim=True)
-        quat = quat / torch.where(nrm > 0, nrm, torch.ones_like(nrm))
-        down = self._down.expand(qpos.shape[0], 3)
-        valid = self._contact_valid
-        contact = self._contact_any.bool()
-        finite = torch.isfinite(qpos).all(dim=1) & torch.isfinite(qvel).all(dim=1)
-        fast = torch.nan_to_num(qvel, nan=0.0).abs().amax(dim=1) > MAX_ABS_QVEL
-        flagged = (self._overflow & self._diverge_mask) != 0
-        return SimFrame(
-            base_pos_w=qpos[:, 0:3],
-            base_quat_w=quat,
-            base_lin_vel_b=quat_rotate_inverse_t(quat, qvel[:, 0:3]),
-            base_ang_vel_b=qvel[:, 3:6],
-            projected_gravity_b=quat_rotate_inverse_t(quat, down),
-            joint_pos=qpos[:, 7:19],
-            joint_vel=qvel[:, 6:18],
-            joint_torque=self._sensordata[:, self._tau_idx].clone(),
-            joint_torque_sq=self._tau_sq.clone(),
-            foot_contact=contact[:, :4] & valid[:, None],
-            foot_pos_w=foot_positions_t(torch.nan_to_num(qpos), self.robot),
-            base_contact=contact[:, 4] & valid,
-            diverged=~finite | fast | flagged,
+        return frame_from_state(
+            self._qpos,
+            self._qvel,
+            torque=self._sensordata[:, self._tau_idx],
+            torque_sq=self._tau_sq,
+            contact=self._contact_any,
+            contact_valid=self._contact_valid,
+            flagged=(self._overflow & self._diverge_mask) != 0,
+            robot=self.robot,
         )
 
     # ------------------------------------------------------------------ raw access
