@@ -262,3 +262,21 @@ def test_paper_arms_picks_the_papers_three_from_a_family():
     assert all(a in fam[: len(fam)] for a in arms)
     ppo = [p for p in fam if Path(p).stem == "ppo"]
     assert paper_arms(ppo) == ppo  # fewer than two of the paper's arms: every checkpoint
+
+
+def test_paper_arms_of_a_family_with_one_conditioned_network(conditioned, family, tmp_path):
+    """A family holding levels of one conditioned network (and PPO beside it): the arms are
+    the network's levels at the paper's alphas, 0.05, 0.25 and 1, so the bandit turns its
+    knob; with fewer than two of those, every level; levels of two files are no knob."""
+    from riskloco.studies.bandit_study import paper_arms
+    from riskloco.studies.pipeline.demo import demo_scenes
+
+    c = str(conditioned)
+    fam = [f"{c}@{a}" for a in (0.05, 0.1, 0.25, 0.5, 1)] + [family["ppo"]]
+    arms = paper_arms(fam)
+    assert arms == [f"{c}@0.05", f"{c}@0.25", f"{c}@1"]
+    assert demo_scenes(arms) == "ramp,grass"
+    assert paper_arms([f"{c}@0.5", f"{c}@0.1", family["ppo"]]) == [f"{c}@0.1", f"{c}@0.5"]
+    other = tmp_path / "other.pt"  # a second conditioned network
+    other.write_bytes(conditioned.read_bytes())
+    assert paper_arms([f"{c}@0.05", f"{other}@0.25"]) == [f"{c}@0.05", f"{other}@0.25"]
