@@ -9,7 +9,8 @@
 #     what it trains); then each finished run's records and final policy kept in
 #     results/alpha_study/records by this checkout (`keep_records`);
 #  3. convergence (amendments 2 and 4): each run's checkpoints (alpha-DPPO at alpha 0.05 and
-#     1), on this checkout;
+#     1), on this checkout; a run resumed here from its committed checkpoint keeps the rows of
+#     its committed curve for the checkpoints it no longer has;
 #  4. the reading (amendment 3): `riskloco study alpha` on this checkout, which finds every run
 #     finished, evaluates the 20 policies (cached per policy) and writes the report.
 # Usage: scripts/alpha_study.sh [WORKTREE] [RUNS]   (defaults: ../riskloco-study beside the
@@ -80,9 +81,9 @@ fi
 CONV=$REPO/results/alpha_study/convergence
 for s in 0 1 2 3 4; do
   for run in ppo_robust_s$s alpha-dppo_robust_s$s; do
-    if [ ! -f "$R/$run/checkpoints/ckpt_000050.pt" ]; then
-      # restored from its records or resumed on another machine: its early checkpoints are gone
-      echo "$run: not its whole checkpoint history here; its committed convergence is kept"
+    if ! ls "$R/$run/checkpoints"/ckpt_*.pt > /dev/null 2>&1; then
+      # restored from its records: no numbered checkpoint here; its committed curve is kept
+      echo "$run: no numbered checkpoints here; its committed convergence is kept"
     elif [ "${run%%_*}" = ppo ]; then  # amendment 2
       nice -n 10 riskloco study convergence --run "$R/$run" --worlds 128 --out "$CONV/$run"
     else  # amendment 4: alpha-DPPO at alpha 0.05 and 1

@@ -549,15 +549,21 @@ def convergence(cfg: ConvergenceStudy) -> dict[str, Path]:
     Every ``every``-th numbered checkpoint of a run on the nominal worlds (protocol long):
     mean return and fall rate against env steps, the slope of the last window, and the plateau
     step (:func:`plateau_step`); CSV, PNG and Markdown in ``out``. Checkpoints already
-    evaluated (same bytes) are reused from ``out/parts``."""
+    evaluated (same bytes) are reused from ``out/parts``; the rows of ``out/convergence.csv``
+    for this run, level, worlds and seed whose checkpoints are no longer in the run folder (a
+    run resumed on another machine from its last checkpoint) are kept."""
     from riskloco.io import atomic_write_csv, atomic_write_text
 
     run_dir, out = Path(cfg.run), Path(cfg.out)
-    ckpts = sorted((run_dir / "checkpoints").glob("ckpt_*.pt"))[:: cfg.every]
+    every = sorted((run_dir / "checkpoints").glob("ckpt_*.pt"))
+    ckpts = every[:: cfg.every]
     if not ckpts:
         raise ValueError(f"--run {run_dir}: no numbered checkpoints in {run_dir}/checkpoints")
-    table = pd.DataFrame([_checkpoint_row(cfg, ck, out / "parts") for ck in ckpts])
-    table = table.sort_values("env_steps")
+    ident = {"run": run_dir.name, "alpha": cfg.alpha if cfg.alpha is not None else math.nan,
+             "worlds": cfg.worlds, "eval_seed": cfg.eval_seed}  # fmt: skip
+    table = pd.DataFrame([_checkpoint_row(cfg, ck, out / "parts") for ck in ckpts]).assign(**ident)
+    gone = _gone_rows(out / "convergence.csv", ident, {c.name for c in every})
+    table = (pd.concat([gone, table]) if len(gone) else table).sort_values("env_steps")
     plat = plateau_step(table["env_steps"], table["mean"], cfg.window, cfg.threshold)
     paths = {"csv": atomic_write_csv(table, out / "convergence.csv")}
     name = run_dir.name + (f" at alpha {cfg.alpha:g}" if cfg.alpha is not None else "")
@@ -566,6 +572,19 @@ def convergence(cfg: ConvergenceStudy) -> dict[str, Path]:
         out / "convergence.md", _convergence_md(table, plat, cfg, name)
     )
     return paths
+
+
+def _gone_rows(csv: Path, ident: dict[str, Any], here: set[str]) -> pd.DataFrame:
+    """The rows of an earlier ``convergence.csv`` with the same ``ident`` (run, alpha, worlds,
+    eval_seed) whose checkpoint is not ``here``; none when the file lacks those columns."""
+    prev = pd.read_csv(csv) if csv.is_file() else pd.DataFrame()
+    if prev.empty or not set(ident) <= set(prev.columns):
+        return pd.DataFrame()
+    same = ~prev["checkpoint"].isin(here) & (prev["run"].astype(str) == ident["run"])
+    for k in ("worlds", "eval_seed"):
+        same &= prev[k] == ident[k]
+    a = ident["alpha"]
+    return prev[same & (prev["alpha"].isna() if math.isnan(a) else np.isclose(prev["alpha"], a))]
 
 
 def _checkpoint_row(cfg: ConvergenceStudy, ck: Path, parts: Path) -> dict[str, Any]:

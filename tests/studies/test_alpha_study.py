@@ -210,6 +210,39 @@ def test_convergence_needs_numbered_checkpoints(tmp_path):
         A.convergence(ConvergenceStudy(run=str(tmp_path / "run"), out=str(tmp_path / "o")))
 
 
+def test_convergence_keeps_the_rows_of_checkpoints_gone_from_a_resumed_run(family, tmp_path):
+    """A run resumed on another machine holds only its later numbered checkpoints: the curve
+    keeps the earlier rows of its committed convergence.csv (same run, level, worlds and seed),
+    and evaluates the rest."""
+    from riskloco.io import atomic_torch_save
+    from riskloco.rl.checkpoint import load_checkpoint
+
+    run = tmp_path / "ppo_robust_s9"
+    (run / "checkpoints").mkdir(parents=True)
+    base = load_checkpoint(family["ppo"])
+
+    def ckpt(i: int) -> Path:
+        return atomic_torch_save({**base, "env_steps": 1000 * i}, run / "checkpoints" /
+                                 f"ckpt_{i:06d}.pt")  # fmt: skip
+
+    for i in (1, 2, 3):
+        ckpt(i)
+    cfg = ConvergenceStudy(run=str(run), out=str(tmp_path / "conv"), worlds=2)
+    first = pd.read_csv(A.convergence(cfg)["csv"])
+    assert first["env_steps"].tolist() == [1000, 2000, 3000]
+    assert set(first["run"]) == {"ppo_robust_s9"} and first["alpha"].isna().all()
+    for i in (1, 2):  # the machine that resumed it has only the later ones
+        (run / "checkpoints" / f"ckpt_{i:06d}.pt").unlink()
+    ckpt(4)
+    shutil.rmtree(tmp_path / "conv" / "parts")  # nothing cached either
+    again = pd.read_csv(A.convergence(cfg)["csv"])
+    assert again["env_steps"].tolist() == [1000, 2000, 3000, 4000]
+    pd.testing.assert_frame_equal(again.iloc[:3], first)
+    # another number of worlds (or another run, level or seed) keeps nothing
+    other = pd.read_csv(A.convergence(replace(cfg, worlds=3))["csv"])
+    assert other["env_steps"].tolist() == [3000, 4000]
+
+
 # -- the screen re-read ------------------------------------------------------------------------
 
 
