@@ -107,7 +107,8 @@ def run_demo(
     }
     print(f"\n[2/3] online selection with EB-UCB (T = 10 control steps) {where[demo_scenes(arms)]}")
     t0 = time.perf_counter()
-    print(f"  arms (the paper's): {', '.join(map(spec_name, arms))}")
+    whose = "one network's levels" if levels_of_one_network(arms) else "the paper's"
+    print(f"  arms ({whose}): {', '.join(map(spec_name, arms))}")
     ban = run_study("bandit", bandit_config(o, arms))
     t_ban = time.perf_counter() - t0
     clip = None

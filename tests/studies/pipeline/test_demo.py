@@ -28,7 +28,7 @@ def test_the_bandit_turns_one_networks_knob_on_the_ramp_and_grass(tmp_path):
         assert not levels_of_one_network(family) and demo_scenes(family) == "flat,ramp"
 
 
-def test_the_demo_of_one_conditioned_network(conditioned, tmp_path, monkeypatch):
+def test_the_demo_of_one_conditioned_network(conditioned, tmp_path, monkeypatch, capsys):
     """``demo --checkpoints CKPT@0.05,1`` (the comma form expanded): the knob in the report,
     its figure linked where it is, and the bandit among the levels on the ramp and grass."""
     from dataclasses import replace
@@ -48,3 +48,4 @@ def test_the_demo_of_one_conditioned_network(conditioned, tmp_path, monkeypatch)
     assert "](robustness/robustness.png)" in text and "](robustness.png)" not in text
     scenes = set(pd.read_csv(tmp_path / "bandit" / "bandit_regret.csv")["scene"])
     assert scenes == {"ramp", "grass"}
+    assert "arms (one network's levels): last@0.05, last@1" in capsys.readouterr().out
