@@ -38,8 +38,9 @@ MEMBER_KEYS = ("label", "algo", "alpha", "file", "env_steps", "train_minutes", "
                "versions")  # fmt: skip
 
 
-def parse(arg: str) -> tuple[Path, list[float], str]:
-    """``SRC[@A,B]:COMMAND`` -> (the checkpoint file, its levels (empty: a plain one), command)."""
+def parse(arg: str) -> tuple[Path, Path, list[float], str]:
+    """``SRC[@A,B]:COMMAND`` -> (the source folder, its checkpoint file, its levels (empty: a
+    plain one), the command)."""
     spec, _, command = arg.partition(":")
     src, _, tail = spec.partition("@")
     levels = [float(a) for a in tail.split(",") if a.strip()] if tail else []
@@ -51,11 +52,12 @@ def parse(arg: str) -> tuple[Path, list[float], str]:
                 None)  # fmt: skip
     if ckpt is None:
         raise SystemExit(f"{src}: neither checkpoints/last.pt (a run) nor policy.pt (records)")
-    return ckpt, levels, command
+    return run, ckpt, levels, command
 
 
-def ship(ckpt: Path, levels: list[float], command: str) -> list[dict]:
-    """Copy one checkpoint into the package and describe it; its MANIFEST members."""
+def ship(src: Path, ckpt: Path, levels: list[float], command: str) -> list[dict]:
+    """Copy one checkpoint into the package and describe it from its source folder's
+    metrics.csv (and time_to_walk.json, if any); its MANIFEST members."""
     raw = load_checkpoint(ckpt)
     conditioned = alpha_conditioned(raw)
     if conditioned != bool(levels):
@@ -70,9 +72,8 @@ def ship(ckpt: Path, levels: list[float], command: str) -> list[dict]:
     else:
         stem = "ppo" if labels[0] == "PPO" else labels[0].replace("alpha=", "cvar_ppo_a")
     dst = atomic_write_bytes(DIR / f"{stem}.pt", ckpt.read_bytes())
-    m = pd.read_csv(ckpt.parent.parent / "metrics.csv" if ckpt.name == "last.pt"
-                    else ckpt.parent / "metrics.csv")  # fmt: skip
-    ttw = ckpt.parent.parent / "time_to_walk.json"
+    m = pd.read_csv(src / "metrics.csv")
+    ttw = src / "time_to_walk.json"
     ttw_d = json.loads(ttw.read_text()) if ttw.is_file() else None
     minutes = float(
         (m["env_steps"].diff().fillna(m["env_steps"].iloc[0]) / m["steps_per_s"]).sum() / 60
