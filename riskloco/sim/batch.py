@@ -142,7 +142,6 @@ def frame_from_state(
     diverged when its state is not finite, some |qvel| exceeds ``MAX_ABS_QVEL``, or it was
     flagged.
     """
-    qpos, qvel = qpos.clone(), qvel.clone()
     quat = qpos[:, 3:7]
     nrm = torch.linalg.norm(quat, dim=1, keepdim=True)
     quat = quat / torch.where(nrm > 0, nrm, torch.ones_like(nrm))
@@ -151,8 +150,8 @@ def frame_from_state(
     fast = torch.nan_to_num(qvel, nan=0.0).abs().amax(dim=1) > MAX_ABS_QVEL
     contact = contact.bool() & contact_valid[:, None]
 
-    def f(x: torch.Tensor) -> torch.Tensor:
-        return x.to(dtype)
+    def f(x: torch.Tensor) -> torch.Tensor:  # a copy, whatever the dtype
+        return x.to(dtype, copy=True)
 
     return SimFrame(
         base_pos_w=f(qpos[:, 0:3]),
@@ -162,8 +161,8 @@ def frame_from_state(
         projected_gravity_b=f(quat_rotate_inverse_t(quat, down.expand(qpos.shape[0], 3))),
         joint_pos=f(qpos[:, 7:19]),
         joint_vel=f(qvel[:, 6:18]),
-        joint_torque=f(torque.clone()),
-        joint_torque_sq=f(torque_sq.clone()),
+        joint_torque=f(torque),
+        joint_torque_sq=f(torque_sq),
         foot_contact=contact[:, :4],
         foot_pos_w=f(foot_positions_t(torch.nan_to_num(qpos), robot)),
         base_contact=contact[:, 4],
