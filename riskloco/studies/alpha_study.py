@@ -555,14 +555,14 @@ def convergence(cfg: ConvergenceStudy) -> dict[str, Path]:
     from riskloco.io import atomic_write_csv, atomic_write_text
 
     run_dir, out = Path(cfg.run), Path(cfg.out)
-    every = sorted((run_dir / "checkpoints").glob("ckpt_*.pt"))
-    ckpts = every[:: cfg.every]
+    numbered = sorted((run_dir / "checkpoints").glob("ckpt_*.pt"))
+    ckpts = numbered[:: cfg.every]
     if not ckpts:
         raise ValueError(f"--run {run_dir}: no numbered checkpoints in {run_dir}/checkpoints")
     ident = {"run": run_dir.name, "alpha": cfg.alpha if cfg.alpha is not None else math.nan,
              "worlds": cfg.worlds, "eval_seed": cfg.eval_seed}  # fmt: skip
     table = pd.DataFrame([_checkpoint_row(cfg, ck, out / "parts") for ck in ckpts]).assign(**ident)
-    gone = _gone_rows(out / "convergence.csv", ident, {c.name for c in every})
+    gone = _gone_rows(out / "convergence.csv", ident, {c.name for c in numbered})
     table = (pd.concat([gone, table]) if len(gone) else table).sort_values("env_steps")
     plat = plateau_step(table["env_steps"], table["mean"], cfg.window, cfg.threshold)
     paths = {"csv": atomic_write_csv(table, out / "convergence.csv")}
