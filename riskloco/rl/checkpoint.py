@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import math
 import random
+from collections.abc import Iterable
 from pathlib import Path
 from typing import Any
 
@@ -28,6 +29,7 @@ FORMAT = "riskloco-ckpt-v1"
 __all__ = [
     "alpha_conditioned",
     "expand_alpha_specs",
+    "levels_by_file",
     "split_alpha_spec",
     "FORMAT",
     "save_checkpoint",
@@ -336,6 +338,25 @@ def split_alpha_spec(spec: str | Path) -> tuple[str, float | None]:
     if not ALPHA.ok(alpha):  # the one rule of a risk level
         raise ValueError(f"{text}: the risk level after '@' must be in (0, 1], got {tail}")
     return head, alpha
+
+
+def levels_by_file(specs: Iterable[str | Path]) -> dict[str, dict[float, str]]:
+    """The risk levels given of each file: ``{resolved file: {alpha: the first spec given at
+    that level}}``, files and levels in the order given. A spec without ``@ALPHA`` is left
+    out, as is one whose text after '@' is no level (a file whose name holds an '@' that is
+    not there now, as in a study's stored episodes): the place that loads it says why.
+
+    The one rule by which a study, the bandit and the demo tell levels of one
+    alpha-conditioned network (one file, two or more levels) from a family of files."""
+    out: dict[str, dict[float, str]] = {}
+    for spec in specs:
+        try:
+            path, alpha = split_alpha_spec(spec)
+        except ValueError:
+            continue
+        if alpha is not None:
+            out.setdefault(str(Path(path).resolve()), {}).setdefault(alpha, str(spec))
+    return out
 
 
 def expand_alpha_specs(items: list[Any]) -> list[Any]:

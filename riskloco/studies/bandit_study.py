@@ -114,20 +114,17 @@ __all__ = [
 def paper_arms(checkpoints: Sequence[str]) -> list[str]:
     """The paper's bandit arms among ``checkpoints``.
 
-    When some of them are levels (``FILE@ALPHA``) of one alpha-conditioned network, the arms
-    are its levels at the paper's arms' alphas, 0.05, 0.25 and 1 (alpha 1 in PPO's place),
-    those of them that are there, or all its levels when fewer than two are: the bandit turns
+    When some of them are levels (``FILE@ALPHA``) of one alpha-conditioned network
+    (:func:`riskloco.rl.checkpoint.levels_by_file`), the arms are its levels at the paper's
+    arms' alphas, 0.05, 0.25 and 1 (alpha 1 in PPO's place), those of them that are there,
+    or all its levels when fewer than two are: the bandit turns
     the network's knob. Otherwise they are :data:`riskloco.paper.PAPER_ARMS`, CVaR-PPO at
     alpha = 0.05 and 0.25 and PPO (the first checkpoint of each, e.g. seed 0 in family
     order), when at least two of them are there; else every checkpoint."""
-    from riskloco.rl.checkpoint import load_policy, split_alpha_spec
+    from riskloco.rl.checkpoint import levels_by_file, load_policy
     from riskloco.studies.core.evaluate import policy_label
 
-    levels: dict[str, dict[float, str]] = {}
-    for c in checkpoints:
-        path, a = split_alpha_spec(c)
-        if a is not None:
-            levels.setdefault(str(Path(path).resolve()), {}).setdefault(a, c)
+    levels = levels_by_file(checkpoints)
     if len(levels) == 1 and len(knob := next(iter(levels.values()))) >= 2:
         at = [knob[a] for a in (0.05, 0.25, 1.0) if a in knob]
         return at if len(at) >= 2 else [knob[a] for a in sorted(knob)]

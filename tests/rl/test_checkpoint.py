@@ -56,3 +56,22 @@ def test_evaluate_uses_the_same_check():
     from riskloco.studies.core import evaluate
 
     assert evaluate.check_policy_fits is check_policy_fits
+
+
+def test_levels_by_file_groups_one_files_levels_whatever_the_spelling(tmp_path, monkeypatch):
+    from riskloco.rl.checkpoint import levels_by_file
+
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "runs").mkdir()
+    a = tmp_path / "runs" / "a.pt"
+    at = tmp_path / "x@y.pt"  # a file whose name holds an '@'
+    for f in (a, at):
+        f.write_bytes(b"x")
+    specs = ["runs/a.pt@0.25", "./runs/a.pt@0.05", f"{a}@0.25", "b.pt@1", str(at), "a.pt"]
+    groups = levels_by_file(specs + ["gone@file/last.pt"])  # no level after its '@': left out
+    assert groups == {
+        str(a): {0.25: "runs/a.pt@0.25", 0.05: "./runs/a.pt@0.05"},  # the first spec at a level
+        str(tmp_path / "b.pt"): {1.0: "b.pt@1"},
+    }
+    assert list(groups) == [str(a), str(tmp_path / "b.pt")]  # in the order given
+    assert levels_by_file(["a.pt", str(at)]) == {}

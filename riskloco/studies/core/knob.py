@@ -21,24 +21,16 @@ __all__ = ["knob_levels", "knob_table", "plot_knob"]
 
 def knob_levels(episodes: pd.DataFrame) -> dict[str, float]:
     """{policy label: alpha} of the members that are levels of one alpha-conditioned network
-    (``FILE@ALPHA`` of one file, at two or more levels), in ascending alpha; empty otherwise
-    (no such file, or levels of several files: a family of networks)."""
-    from riskloco.rl.checkpoint import split_alpha_spec
+    (``FILE@ALPHA`` of one file, at two or more levels, by
+    :func:`riskloco.rl.checkpoint.levels_by_file`), in ascending alpha; empty otherwise (no
+    such file, or levels of several files: a family of networks)."""
+    from riskloco.rl.checkpoint import levels_by_file
 
-    files: dict[str, dict[str, float]] = {}
-    for (spec, pol), _ in episodes.groupby(["checkpoint", "policy"], sort=False):
-        try:
-            path, alpha = split_alpha_spec(spec)
-        except ValueError:
-            continue
-        if alpha is not None:
-            files.setdefault(path, {})[pol] = alpha
-    if len(files) != 1:
+    label = dict(episodes.groupby("checkpoint", sort=False)["policy"].first())
+    files = levels_by_file(label)
+    if len(files) != 1 or len(levels := next(iter(files.values()))) < 2:
         return {}
-    (levels,) = files.values()
-    if len(set(levels.values())) < 2:
-        return {}
-    return dict(sorted(levels.items(), key=lambda kv: kv[1]))
+    return {label[spec]: a for a, spec in sorted(levels.items())}
 
 
 def knob_table(summary: pd.DataFrame, levels: dict[str, float], metric: str,

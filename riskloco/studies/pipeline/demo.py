@@ -35,15 +35,16 @@ def robustness_config(out: Path, checkpoints: Sequence[str]) -> RobustnessStudy:
 
 
 def levels_of_one_network(checkpoints: Sequence[str]) -> bool:
-    """Whether ``checkpoints`` are two or more levels (``FILE@ALPHA``) of one
-    alpha-conditioned file: a family that is one policy turned by alpha."""
-    from riskloco.rl.checkpoint import split_alpha_spec
+    """Whether ``checkpoints`` are all levels (``FILE@ALPHA``) of one alpha-conditioned file,
+    two or more distinct ones (:func:`riskloco.rl.checkpoint.levels_by_file`): a family that
+    is one policy turned by alpha."""
+    from riskloco.rl.checkpoint import levels_by_file, split_alpha_spec
 
-    specs = [split_alpha_spec(c) for c in checkpoints]
+    files = levels_by_file(checkpoints)
     return (
-        len(specs) >= 2
-        and all(a is not None for _, a in specs)
-        and len({Path(p).resolve() for p, _ in specs}) == 1
+        len(files) == 1
+        and len(next(iter(files.values()))) >= 2
+        and all(split_alpha_spec(c)[1] is not None for c in checkpoints)
     )
 
 

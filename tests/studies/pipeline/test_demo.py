@@ -16,15 +16,19 @@ def test_spec_name_keeps_the_risk_level_and_drops_the_suffix(tmp_path):
     assert spec_name("runs/ppo_s0/checkpoints/ckpt_000100.pt") == "ckpt_000100"
 
 
-def test_the_bandit_turns_one_networks_knob_on_the_ramp_and_grass(tmp_path):
+def test_the_bandit_turns_one_networks_knob_on_the_ramp_and_grass(tmp_path, monkeypatch):
     from riskloco.studies.pipeline.demo import demo_scenes, levels_of_one_network
 
+    monkeypatch.chdir(tmp_path)
     a, b = tmp_path / "a.pt", tmp_path / "b.pt"
     for f in (a, b):
         f.write_bytes(b"x")
     levels = [f"{a}@0.05", f"{a}@0.25", f"{a}@1"]
     assert levels_of_one_network(levels) and demo_scenes(levels) == "ramp,grass"
-    for family in ([str(a), str(b)], [f"{a}@0.05", f"{b}@1"], [f"{a}@0.05", str(a)], levels[:1]):
+    assert levels_of_one_network([f"./{a.relative_to(tmp_path)}@0.05", f"{a}@1"])  # one file
+    repeated = [f"{a}@0.05", f"{a}@0.05"]  # one level twice is no knob
+    for family in ([str(a), str(b)], [f"{a}@0.05", f"{b}@1"], [f"{a}@0.05", str(a)], levels[:1],
+                   repeated):  # fmt: skip
         assert not levels_of_one_network(family) and demo_scenes(family) == "flat,ramp"
 
 
