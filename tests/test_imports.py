@@ -174,6 +174,7 @@ STUDY_LAYERS: list[tuple[str, ...]] = [
         "risk",
         "alpha_study",
         "alpha_training",
+        "convergence",
         "registry",
     ),
     ("pipeline",),  # reproduce, the report, the demo

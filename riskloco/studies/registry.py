@@ -46,7 +46,7 @@ STUDIES: dict[str, Study] = {
     "bandit": Study(BanditStudy, "riskloco.studies.bandit_study:run"),
     "risk": Study(RiskStudy, "riskloco.studies.risk.study:run"),
     "alpha": Study(AlphaStudy, "riskloco.studies.alpha_study:run"),
-    "convergence": Study(ConvergenceStudy, "riskloco.studies.alpha_study:convergence"),
+    "convergence": Study(ConvergenceStudy, "riskloco.studies.convergence:convergence"),
     "reread": Study(ScreenReread, "riskloco.studies.alpha_study:screen_reread"),
 }
 
