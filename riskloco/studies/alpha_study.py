@@ -310,14 +310,22 @@ def keep_records(cfg: AlphaStudy, runs_dir: Path, records: Path) -> list[str]:
 # ------------------------------------------------------------------------------ evaluation
 
 
-def _policies(cfg: AlphaStudy, runs_dir: Path, finished: Sequence[str]) -> list[dict[str, Any]]:
+def _policies(cfg: AlphaStudy, runs_dir: Path, finished: Sequence[str],
+              records: Path | None = None) -> list[dict[str, Any]]:  # fmt: skip
     """The policies to evaluate: ``{run, arm, seed, policy, spec}`` (alpha-DPPO once per
-    alpha of cfg.alphas)."""
+    alpha of cfg.alphas). With ``records`` each run's committed final policy,
+    ``<records>/<run>/policy.pt`` (the bytes a reader evaluates again), else its
+    ``checkpoints/last.pt`` (the same weights and normalisers)."""
     out = []
     for name, arm, seed in run_specs(cfg):
         if name not in finished:
             continue
-        last = runs_dir / name / "checkpoints" / "last.pt"
+        kept = records / name / "policy.pt" if records is not None else None
+        last = (
+            kept
+            if kept is not None and kept.is_file()
+            else runs_dir / name / "checkpoints" / "last.pt"
+        )
         if arm == "ppo":
             out.append({"run": name, "arm": arm, "seed": seed, "policy": "ppo",
                         "spec": str(last), "alpha": 1.0})  # fmt: skip
@@ -496,7 +504,7 @@ def run(cfg: AlphaStudy) -> dict[str, Path]:
     runs_dir = out / "runs"
     records = Path(cfg.records) if cfg.records else None
     finished = train_all(cfg, runs_dir, records)
-    pols = _policies(cfg, runs_dir, finished)
+    pols = _policies(cfg, runs_dir, finished, records)
     paths: dict[str, Path] = {}
     if not pols:
         print("alpha study: no run finished yet; nothing to evaluate")

@@ -183,6 +183,13 @@ def test_run_evaluates_every_alpha_and_writes_the_report(finished_runs, monkeypa
     slim = finished_runs / "records" / "alpha-dppo_robust_s0" / "policy.pt"
     assert "optimizer" not in load_checkpoint(slim)
     assert load_policy(f"{slim}@0.25").alpha == 0.25
+    # what was evaluated is the committed final policy (its bytes), not the run's last.pt
+    import hashlib
+
+    for run, pol in (("ppo_robust_s0", "ppo"), ("alpha-dppo_robust_s0", "alpha-dppo_a0.25")):
+        key = json.loads((finished_runs / "eval_parts" / f"{run}__{pol}.json").read_text())
+        kept = finished_runs / "records" / run / "policy.pt"
+        assert key["checkpoint_sha256"] == hashlib.sha256(kept.read_bytes()).hexdigest()
     # a rerun keeps the records of a finished run as they are (nothing to commit again)
     stamp = {p.name: p.stat().st_mtime_ns for p in slim.parent.iterdir()}
     assert A.keep_records(cfg, finished_runs / "runs", finished_runs / "records") == [
