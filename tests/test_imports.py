@@ -173,6 +173,7 @@ STUDY_LAYERS: list[tuple[str, ...]] = [
         "dose_response",
         "risk",
         "alpha_study",
+        "alpha_report",
         "alpha_training",
         "convergence",
         "registry",

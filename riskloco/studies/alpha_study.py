@@ -7,10 +7,11 @@ the same budget; each a resumable :func:`riskloco.sweep.run_trial` under ``<out>
 trained in seed order, PPO then alpha-DPPO, so that every finished seed is a complete pair.
 
 Evaluation (protocol ``long``: one episode per world of up to 1000 control steps, 20 s,
-deterministic actions, the same worlds for every policy): ``nominal_worlds`` nominal worlds
-and ``shifted_worlds`` worlds in each of the ten shifted worlds (the paper's eight, the ramp
-and the grass scenes). PPO once per run; the alpha-DPPO run at each of ``alphas``
-(``last.pt@ALPHA``). Each policy's episodes are cached under ``<out>/eval_parts/`` keyed by
+deterministic actions, the same initial worlds for every policy): ``nominal_worlds`` nominal
+worlds and ``shifted_worlds`` worlds in each of the ten shifted worlds (the paper's eight, the
+ramp and the grass scenes). PPO once per run; the alpha-DPPO run at each of ``alphas``
+(``policy.pt@ALPHA`` of its records with ``--records``, else ``last.pt@ALPHA``). The report
+and the decision it gives: :mod:`riskloco.studies.alpha_report`. Each policy's episodes are cached under ``<out>/eval_parts/`` keyed by
 the checkpoint's bytes, the alpha and the worlds, so a rerun evaluates only what is new.
 
 Analysis (pure functions below, on the episode table):
@@ -63,18 +64,54 @@ EPISODE_SECONDS = 20.0
 # ------------------------------------------------------------------------------ statistics
 
 
-def _t_cdf(x: float, dof: int) -> float:
-    """Student t CDF by Simpson integration of its density (dof >= 1; |error| < 1e-7)."""
-    if x < 0:
-        return 1.0 - _t_cdf(-x, dof)
-    c = math.exp(math.lgamma((dof + 1) / 2) - math.lgamma(dof / 2)) / math.sqrt(dof * math.pi)
-    n = 2000
-    h = x / n
-    s = sum(
-        (1 if i in (0, n) else 4 if i % 2 else 2) * (1 + (i * h) ** 2 / dof) ** (-(dof + 1) / 2)
-        for i in range(n + 1)
+def _betainc(a: float, b: float, x: float) -> float:
+    """The regularized incomplete beta function I_x(a, b) (x in [0, 1]), by the modified Lentz
+    evaluation of its continued fraction, on the side of x where it converges fast
+    (relative error about 1e-14)."""
+    if x <= 0.0 or x >= 1.0:
+        return 0.0 if x <= 0.0 else 1.0
+    if x > (a + 1) / (a + b + 2):
+        return 1.0 - _betainc(b, a, 1.0 - x)
+    front = (
+        math.exp(
+            math.lgamma(a + b)
+            - math.lgamma(a)
+            - math.lgamma(b)
+            + a * math.log(x)
+            + b * math.log1p(-x)
+        )
+        / a
     )
-    return 0.5 + c * s * h / 3
+    tiny = 1e-300
+    f, c, d = tiny, tiny, 0.0
+    for i in range(400):
+        m = i // 2
+        if i == 0:
+            num = 1.0
+        elif i % 2:  # d_{2m+1}
+            num = -(a + m) * (a + b + m) * x / ((a + 2 * m) * (a + 2 * m + 1))
+        else:  # d_{2m}
+            num = m * (b - m) * x / ((a + 2 * m - 1) * (a + 2 * m))
+        d = 1.0 + num * d
+        d = 1.0 / (d if abs(d) > tiny else tiny)
+        c = 1.0 + num / c
+        c = c if abs(c) > tiny else tiny
+        f *= c * d
+        if abs(c * d - 1.0) < 1e-15:
+            break
+    return front * f
+
+
+def _t_two_sided(t: float, dof: int) -> float:
+    """P(|T| >= |t|) for Student's t with ``dof`` degrees of freedom: I_{dof/(dof+t^2)}(dof/2,
+    1/2), exact in the far tail too (no 1 - CDF cancellation)."""
+    return _betainc(dof / 2, 0.5, dof / (dof + t * t))
+
+
+def _t_cdf(x: float, dof: int) -> float:
+    """Student t CDF (dof >= 1), from :func:`_t_two_sided`."""
+    p = _t_two_sided(x, dof)
+    return 1.0 - p / 2 if x >= 0 else p / 2
 
 
 def _t_quantile(q: float, dof: int) -> float:
@@ -101,7 +138,7 @@ def paired_t(diffs: Sequence[float]) -> dict[str, float]:
     if se == 0:
         p = 1.0 if out["mean"] == 0 else 0.0
     else:
-        p = 2 * (1 - _t_cdf(abs(out["mean"]) / se, n - 1))
+        p = _t_two_sided(out["mean"] / se, n - 1)
     lo_one = out["mean"] - _t_quantile(0.95, n - 1) * se
     return {**out, "lo": out["mean"] - h, "hi": out["mean"] + h, "sd": sd, "p": p,
             "lo_one": lo_one}  # fmt: skip
@@ -420,77 +457,7 @@ def walking(cfg: AlphaStudy, pols: list[dict[str, Any]]) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
-# ------------------------------------------------------------------------------ report
-
-
-def _fmt(r: pd.Series, scale: float = 1.0, unit: str = "") -> str:
-    if not np.isfinite(r["lo"]):
-        return f"{r['mean'] * scale:+.2f}{unit} (n = {int(r['n'])}: no interval)"
-    return (
-        f"{r['mean'] * scale:+.2f}{unit} [{r['lo'] * scale:+.2f}, {r['hi'] * scale:+.2f}], "
-        f"p = {r['p']:.3g}, n = {int(r['n'])}"
-    )
-
-
-def report(cfg: AlphaStudy, tests: pd.DataFrame, metrics: pd.DataFrame, cvar: pd.DataFrame,
-           walk: pd.DataFrame | None, finished: Sequence[str]) -> str:  # fmt: skip
-    """The Markdown report: the decision, the tests, every seed's values."""
-    lines = [
-        "# The alpha study (issue 31)",
-        "",
-        f"Runs finished: {len(finished)} of {len(run_specs(cfg))} ({', '.join(finished) or '-'});"
-        f" budget {cfg.steps:,} env steps each; protocol long, {cfg.nominal_worlds} nominal "
-        f"worlds and {cfg.shifted_worlds} per shifted world. Rebuilt by "
-        f"`riskloco study alpha --out {cfg.out} --seeds {cfg.seeds} --steps {cfg.steps}"
-        + (f" --records {cfg.records}" if cfg.records else "")
-        + "`.",
-        "",
-        "## Pre-registered tests",
-        "",
-        "| test | a - b | metric | estimate [95%] | Holm / non-inferior |",
-        "|---|---|---|---|---|",
-    ]
-    for r in tests.itertuples():
-        s = pd.Series(r._asdict())
-        last = (
-            ("rejects 0" if r.holm_reject else "does not reject")
-            if r.test.startswith("primary")
-            else (f"{'yes' if r.noninferior else 'no'} (margin {r.margin:+.2f})")
-        )
-        scale, unit = (100.0, " pts") if "fall" in r.metric else (1.0, "")
-        lines.append(f"| {r.test} | {r.a} - {r.b} | {r.metric} | {_fmt(s, scale, unit)} | {last} |")
-    lines += ["", "## Every seed: fall rate over the ten shifted worlds, nominal return", ""]
-    fall = shifted_fall_rate(metrics)
-    nom = metrics[metrics["part"] == "nominal"].set_index(["policy", "seed"])
-    lines += ["| policy | seed | shifted falls % | worlds | nominal mean | nominal falls % | "
-              "spawn falls % | RMST s (shifted) |", "|---|---|---|---|---|---|---|---|"]  # fmt: skip
-    rm = metrics[metrics["part"].isin(SHIFTED_WORLDS)].groupby(["policy", "seed"])["rmst_s"].mean()
-    for r in fall.itertuples():
-        n = nom.loc[(r.policy, r.seed)] if (r.policy, r.seed) in nom.index else None
-        lines.append(
-            f"| {r.policy} | {r.seed} | {100 * r.fall_rate:.1f} | {r.worlds} | "
-            + (
-                f"{n['mean']:.2f} | {100 * n['fall_rate']:.1f} | {100 * n['spawn_fall_rate']:.2f}"
-                if n is not None
-                else "- | - | -"
-            )  # fmt: skip
-            + f" | {rm.get((r.policy, r.seed), float('nan')):.2f} |"
-        )
-    if not cvar.empty:
-        lines += ["", "## CVaR_0.1 of Monte-Carlo return, pooled over seeds, per world", "",
-                  "| world | " + " | ".join(sorted(cvar["policy"].unique())) + " |",
-                  "|---|" + "---|" * cvar["policy"].nunique()]  # fmt: skip
-        wide = cvar.pivot(index="part", columns="policy", values="cvar_0.1")
-        for part, row in wide.iterrows():
-            lines.append(f"| {part} | " + " | ".join(f"{v:.2f}" for v in row.to_numpy()) + " |")
-    if walk is not None and not walk.empty:
-        lines += ["", "## Walking on the nominal task (64 worlds, 20 s), mean over seeds", ""]
-        cols = [c for c in walk.columns if c not in ("policy", "seed")]
-        g = walk.groupby("policy")[cols].mean()
-        lines += ["| policy | " + " | ".join(cols) + " |", "|---|" + "---|" * len(cols)]
-        for pol, row in g.iterrows():
-            lines.append(f"| {pol} | " + " | ".join(f"{v:.3g}" for v in row.to_numpy()) + " |")
-    return "\n".join(lines) + "\n"
+# ------------------------------------------------------------------------------ the study
 
 
 def run(cfg: AlphaStudy) -> dict[str, Path]:
@@ -498,6 +465,7 @@ def run(cfg: AlphaStudy) -> dict[str, Path]:
 
     Train, evaluate, test and report (module docstring); every step resumable."""
     from riskloco.io import atomic_write_csv, atomic_write_text
+    from riskloco.studies.alpha_report import report
     from riskloco.studies.alpha_training import training_section
 
     out = Path(cfg.out)
@@ -598,7 +566,7 @@ def screen_reread(cfg: ScreenReread) -> dict[str, Path]:
             "falls_p": f["p"],
             "falls_pooled_lo": 100 * (f["mean"] - t95(pooled_dof) * se),
             "falls_pooled_hi": 100 * (f["mean"] + t95(pooled_dof) * se),
-            "falls_pooled_p": 2 * (1 - _t_cdf(tp, pooled_dof)) if np.isfinite(tp) else math.nan,
+            "falls_pooled_p": _t_two_sided(tp, pooled_dof) if np.isfinite(tp) else math.nan,
             "nominal_mean": m["mean"], "nominal_lo": m["lo"], "nominal_hi": m["hi"],
         })  # fmt: skip
     table = pd.DataFrame(rows)

@@ -88,3 +88,28 @@ def go1_pair(tmp_path_factory) -> list[Path]:
 def conditioned(tmp_path_factory) -> Path:
     """One tiny alpha-conditioned policy (alpha-DPPO, seed 0): a family in one file."""
     return train_tiny(tmp_path_factory.mktemp("conditioned"), "alpha_dppo", "alpha-dppo", 1.0, 0)
+
+
+@pytest.fixture
+def fall_episodes():
+    """A builder of alpha-study episode tables with known fall shares (the alpha study's and
+    its report's tests): ``fall_episodes({(policy, seed): share}, worlds=20)``.
+
+    For each (policy, seed): every shifted world with the given fall share (falls at step 10,
+    the rest time out at 1000), and nominal worlds with return 30 (seed-dependent)."""
+    import pandas as pd
+
+    from riskloco.studies.alpha_study import SHIFTED_WORLDS
+
+    def build(falls: dict[tuple[str, int], float], worlds: int = 20) -> pd.DataFrame:
+        rows = []
+        for (pol, seed), share in falls.items():
+            for part in ("nominal", *SHIFTED_WORLDS):
+                for w in range(worlds):
+                    fell = part != "nominal" and w < round(share * worlds)
+                    rows.append({"policy": pol, "run": f"{pol}_{seed}", "seed": seed,
+                                 "part": part, "world": w, "return": 5.0 if fell else 30.0 + seed,
+                                 "length": 10 if fell else 1000, "terminated": fell})  # fmt: skip
+        return pd.DataFrame(rows)
+
+    return build

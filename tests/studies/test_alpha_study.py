@@ -27,6 +27,25 @@ def test_t_cdf_and_quantiles_match_tabulated_values():
     assert A._t_quantile(0.8, 9) == pytest.approx(0.883404, abs=1e-5)
 
 
+def test_t_tail_is_exact_far_out():
+    """Two-sided p against closed forms (dof 1: Cauchy; dof 2), far into the tail where
+    1 - CDF would cancel to nothing; the Simpson CDF this replaced gave 7e-5 at t = 1000 with
+    4 dof (true 6e-12) and went negative by t = 1e4."""
+    for t in (0.5, 3.0, 1e3, 1e4):
+        cauchy = 2 * math.atan(1 / t) / math.pi  # 1 - 2 atan(t) / pi, without cancellation
+        r = math.sqrt(2 + t * t)
+        two = 2 / (r * (r + t))  # 1 - t / sqrt(2 + t^2)
+        assert A._t_two_sided(t, 1) == pytest.approx(cauchy, rel=1e-10)
+        assert A._t_two_sided(t, 2) == pytest.approx(two, rel=1e-10)
+    # dof 4: P(|T| >= t) = 1 - (t / s)(1 + 2 / s^2) with s = sqrt(4 + t^2) ~ 6/t^4 far out
+    for t in (1.0, 10.0, 1e3):
+        s2 = 4 + t * t
+        closed = 1 - t / math.sqrt(s2) * (1 + 2 / s2)
+        far = 6 / t**4
+        assert A._t_two_sided(t, 4) == pytest.approx(closed if t < 100 else far, rel=1e-6)
+    assert A.paired_t([1.0, 1.0 + 1e-9, 1.0 - 1e-9, 1.0])["p"] > 0  # a huge t: tiny, not <= 0
+
+
 def test_paired_t_by_hand():
     d = [1.0, 2.0, 3.0, 6.0]
     r = A.paired_t(d)
@@ -60,28 +79,14 @@ def test_detectable_effect_reproduces_the_reviews_power_figures():
 # -- metrics on hand-made episodes -------------------------------------------------------------
 
 
-def _episodes(falls: dict[tuple[str, int], float], worlds: int = 20) -> pd.DataFrame:
-    """For each (policy, seed): every shifted world with the given fall share (falls at step
-    10, the rest time out at 1000), and nominal worlds with return 30 (seed-dependent)."""
-    rows = []
-    for (pol, seed), share in falls.items():
-        for part in ("nominal", *A.SHIFTED_WORLDS):
-            for w in range(worlds):
-                fell = part != "nominal" and w < round(share * worlds)
-                rows.append({"policy": pol, "run": f"{pol}_{seed}", "seed": seed, "part": part,
-                             "world": w, "return": 5.0 if fell else 30.0 + seed,
-                             "length": 10 if fell else 1000, "terminated": fell})  # fmt: skip
-    return pd.DataFrame(rows)
-
-
-def test_metrics_and_primary_tests_on_known_fall_rates():
+def test_metrics_and_primary_tests_on_known_fall_rates(fall_episodes):
     falls = {}
     for s in range(4):
         falls[("ppo", s)] = 0.30 + 0.05 * s
         falls[("alpha-dppo@1", s)] = 0.30 + 0.05 * s
         falls[("alpha-dppo@0.25", s)] = 0.25 + 0.05 * s
         falls[("alpha-dppo@0.05", s)] = 0.10 + 0.05 * s + (0.05 if s == 3 else 0.0)
-    eps = _episodes(falls)
+    eps = fall_episodes(falls)
     m = A.per_policy_metrics(eps)
     row = m[(m.policy == "ppo") & (m.seed == 1) & (m.part == "push")].iloc[0]
     assert row.fall_rate == pytest.approx(0.35) and row.spawn_fall_rate == pytest.approx(0.35)

@@ -28,6 +28,7 @@ class WalkMetrics:
     survival: float  # share of episodes without a fall
     mean_return: float
     episodes: int
+    speed: float = float("nan")  # mean planar speed ||v_xy|| (m/s) over alive steps
 
     @property
     def walks(self) -> bool:
@@ -35,7 +36,8 @@ class WalkMetrics:
 
     def describe(self) -> str:
         return (
-            f"tracking error {self.tracking_error:.3f} m/s, survival {self.survival:.1%}, "
+            f"tracking error {self.tracking_error:.3f} m/s, speed {self.speed:.2f} m/s, "
+            f"survival {self.survival:.1%}, "
             f"return {self.mean_return:.2f} over {self.episodes} episodes -> "
             f"{'WALKS' if self.walks else 'does not walk yet'}"
         )
@@ -62,6 +64,7 @@ def walk_metrics(
     steps = env.max_episode_steps
     alive = torch.ones(num_worlds, dtype=torch.bool)
     err_sum = torch.zeros(num_worlds, dtype=torch.float64)
+    speed_sum = torch.zeros(num_worlds, dtype=torch.float64)
     err_n = torch.zeros(num_worlds)
     # each world's first episode return, as the env reports it in info["episode"]
     ret = torch.full((num_worlds,), float("nan"), dtype=torch.float64)
@@ -70,9 +73,10 @@ def walk_metrics(
         feed_rewards(policy, rew, term | trunc)
         # the step's own tracking error, against the command the policy saw (the env reports
         # it before commands resample and ended worlds respawn)
-        err = info["walk"][:, 1]
+        speed, err = info["walk"][:, 0], info["walk"][:, 1]
         live = alive & ~term
         err_sum += torch.where(live, err, torch.zeros_like(err)).double()
+        speed_sum += torch.where(live, speed, torch.zeros_like(speed)).double()
         err_n += live.float()
         done = term | trunc
         first = done & torch.isnan(ret)
@@ -81,5 +85,7 @@ def walk_metrics(
         alive &= ~term
     # a first episode still running (none: the episode lasts exactly `steps`): its running return
     ret = torch.where(torch.isnan(ret), env.episode_return.double(), ret)
-    tracking = float(err_sum.sum() / err_n.sum().clamp(min=1))
-    return WalkMetrics(tracking, float(alive.float().mean()), float(ret.mean()), num_worlds)
+    n_live = err_n.sum().clamp(min=1)
+    tracking = float(err_sum.sum() / n_live)
+    return WalkMetrics(tracking, float(alive.float().mean()), float(ret.mean()), num_worlds,
+                       float(speed_sum.sum() / n_live))  # fmt: skip

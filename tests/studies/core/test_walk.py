@@ -20,11 +20,12 @@ def test_tracking_error_is_the_mean_over_live_steps_of_the_seen_command_minus_ve
     the policy saw): walk_metrics must give the same mean. Every episode ends at the last step,
     where each world respawns and draws a new command, so scoring env.frame and env.commands
     after the step would differ by about a fiftieth of a command's size."""
-    errs, terms = [], []
+    errs, speeds, terms = [], [], []
     real_rewards, real_step = VelocityEnv._rewards, VelocityEnv.step
 
     def rewards(self):
         errs.append(torch.norm(self.commands[:, :2] - self.frame.base_lin_vel_b[:, :2], dim=1))
+        speeds.append(torch.norm(self.frame.base_lin_vel_b[:, :2], dim=1))
         return real_rewards(self)
 
     def step(self, actions):
@@ -42,3 +43,6 @@ def test_tracking_error_is_the_mean_over_live_steps_of_the_seen_command_minus_ve
     expected = float((err * live).sum() / live.sum())
     assert m.episodes == 8 and live.any()
     assert abs(m.tracking_error - expected) < 1e-6 * max(expected, 1.0)
+    # the speed: the mean planar speed over the same live steps
+    speed = float((torch.stack(speeds) * live).sum() / live.sum())
+    assert speed > 0.05 and abs(m.speed - speed) < 1e-6 * max(speed, 1.0)

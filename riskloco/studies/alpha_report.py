@@ -1,0 +1,216 @@
+"""The alpha study's report (``alpha.md``): the pre-registered tests, the decision they give
+(item 8 of issue 31, docs/risk.md amendments 5 and 7), and every seed's values.
+
+Pure functions of the tables :func:`riskloco.studies.alpha_study.run` computes: ``tests``
+(:func:`~riskloco.studies.alpha_study.primary_tests`), ``metrics``
+(:func:`~riskloco.studies.alpha_study.per_policy_metrics`), ``cvar``
+(:func:`~riskloco.studies.alpha_study.pooled_cvar`) and ``walk`` (the walking figures per
+policy and seed).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+import numpy as np
+import pandas as pd
+
+from riskloco.studies.core.configs import AlphaStudy
+from riskloco.studies.core.stats import t_interval
+
+__all__ = ["decision", "report"]
+
+
+def _fmt(r: pd.Series, scale: float = 1.0, unit: str = "") -> str:
+    if not np.isfinite(r["lo"]):
+        return f"{r['mean'] * scale:+.2f}{unit} (n = {int(r['n'])}: no interval)"
+    return (
+        f"{r['mean'] * scale:+.2f}{unit} [{r['lo'] * scale:+.2f}, {r['hi'] * scale:+.2f}], "
+        f"p = {r['p']:.3g}, n = {int(r['n'])}"
+    )
+
+
+def _row(tests: pd.DataFrame, prefix: str) -> pd.Series | None:
+    rows = tests[tests["test"].str.startswith(prefix)]
+    return rows.iloc[0] if len(rows) else None
+
+
+def _power(r: pd.Series) -> str:
+    """The smallest fall-rate difference the test detects with 80% power at its observed
+    per-seed spread (:func:`~riskloco.studies.alpha_study.detectable_effect`)."""
+    from riskloco.studies.alpha_study import detectable_effect
+
+    n = int(r["n"])
+    if n < 2 or not np.isfinite(r["sd"]):
+        return "no power figure with fewer than 2 seeds"
+    d = detectable_effect(float(r["sd"]), n)
+    return (
+        f"with {n} seeds and the observed per-seed sd of {100 * r['sd']:.2f} pts, the smallest "
+        f"difference it detects with 80% power is {100 * d:.2f} pts"
+    )
+
+
+def decision(tests: pd.DataFrame, finished: int, planned: int) -> list[str]:
+    """Markdown lines: what the tests decide. Primary 1 holds only in the risk-averse
+    direction (Holm rejects 0 and alpha 0.05 falls less than alpha 1); then the conditioned
+    network ships (amendment 5). Primary 2 and the non-inferiority row are read the same way
+    (fewer falls than PPO at alpha 0.25, nominal return not 5% worse). Each line that does not
+    hold says the power the test had."""
+    p1, p2, ni = (_row(tests, k) for k in ("primary 1", "primary 2", "non-inferiority"))
+    out = ["## Decision (item 8)", ""]
+    if finished < planned:
+        out += [f"*Provisional: {finished} of {planned} runs finished.*", ""]
+    if p1 is None or not np.isfinite(p1["mean"]):
+        return [*out, "Primary 1 has no estimate yet: nothing is decided.", ""]
+    d1 = f"{100 * p1['mean']:+.2f} pts [{100 * p1['lo']:+.2f}, {100 * p1['hi']:+.2f}]"
+    if bool(p1["holm_reject"]) and p1["mean"] < 0:
+        out.append(
+            f"**Primary 1 holds**: at alpha 0.05 the network falls {d1} less often than at "
+            "alpha 1 over the ten shifted worlds (Holm at 5%): the knob is visible, and "
+            "amendment 5's family ships."
+        )
+    elif bool(p1["holm_reject"]):
+        out.append(
+            f"**Primary 1 is rejected the other way**: at alpha 0.05 the network falls more "
+            f"often than at alpha 1 ({d1}); nothing ships."
+        )
+    else:
+        out.append(
+            f"**Primary 1 does not hold** ({d1}, p = {p1['p']:.3g}); {_power(p1)}. Nothing ships."
+        )
+    if p2 is not None and np.isfinite(p2["mean"]):
+        d2 = f"{100 * p2['mean']:+.2f} pts [{100 * p2['lo']:+.2f}, {100 * p2['hi']:+.2f}]"
+        if bool(p2["holm_reject"]):
+            way = "fewer" if p2["mean"] < 0 else "more"
+            out.append(
+                f"Primary 2: alpha-DPPO at 0.25 has {way} falls than PPO, {d2} (Holm at 5%)."
+            )
+        else:
+            out.append(f"Primary 2 does not hold ({d2}, p = {p2['p']:.3g}); {_power(p2)}.")
+    if ni is not None and np.isfinite(ni.get("lo_one", math.nan)):
+        verdict = "non-inferior" if bool(ni["noninferior"]) else "not shown non-inferior"
+        out.append(
+            f"Nominal return of alpha-DPPO at 0.25 against PPO: {ni['mean']:+.2f}, one-sided 95% "
+            f"lower bound {ni['lo_one']:+.2f} against the margin {ni['margin']:+.2f}: {verdict}."
+        )
+    return [*out, ""]
+
+
+def _spawn_table(metrics: pd.DataFrame, shifted: Sequence[str]) -> list[str]:
+    """Spawn falls (a fall in the first second) per policy, in the nominal worlds and averaged
+    over the shifted ones: the mean over seeds with a 95% t interval over seeds."""
+    nom = metrics[metrics["part"] == "nominal"]
+    sh = metrics[metrics["part"].isin(shifted)].groupby(["policy", "seed"], sort=False)
+    sh = sh["spawn_fall_rate"].mean().reset_index()
+    lines = [
+        "## Spawn falls (a fall within the first second), % of episodes",
+        "",
+        "Mean over seeds [95% t interval over seeds].",
+        "",
+        "| policy | seeds | nominal | shifted (mean of the ten) |",
+        "|---|---|---|---|",
+    ]
+
+    def cell(x: pd.Series) -> str:
+        m, lo, hi = t_interval(100 * x.to_numpy())
+        return f"{m:.2f}" + (f" [{lo:.2f}, {hi:.2f}]" if np.isfinite(lo) else "")
+
+    for pol in dict.fromkeys(metrics["policy"]):
+        a = nom.loc[nom["policy"] == pol, "spawn_fall_rate"]
+        b = sh.loc[sh["policy"] == pol, "spawn_fall_rate"]
+        lines.append(f"| {pol} | {max(len(a), len(b))} | {cell(a)} | {cell(b)} |")
+    return lines
+
+
+def _walk_table(walk: pd.DataFrame) -> list[str]:
+    """Every seed's walking figures, then the mean over seeds of each policy."""
+    cols = [c for c in ("speed", "tracking_error", "survival", "mean_return") if c in walk]
+    lines = [
+        "## Walking on the nominal task (64 worlds, 20 s, commands over the training range)",
+        "",
+        "Speed and tracking error in m/s over the steps on its feet; survival: share of "
+        "episodes without a fall.",
+        "",
+        "| policy | seed | " + " | ".join(cols) + " |",
+        "|---|---|" + "---|" * len(cols),
+    ]
+    for pol in dict.fromkeys(walk["policy"]):
+        g = walk[walk["policy"] == pol].sort_values("seed")
+        for r in g.itertuples():
+            vals = " | ".join(f"{getattr(r, c):.3g}" for c in cols)
+            lines.append(f"| {pol} | {r.seed} | {vals} |")
+        lines.append(f"| {pol} | mean | " + " | ".join(f"{g[c].mean():.3g}" for c in cols) + " |")
+    return lines
+
+
+def report(cfg: AlphaStudy, tests: pd.DataFrame, metrics: pd.DataFrame, cvar: pd.DataFrame,
+           walk: pd.DataFrame | None, finished: Sequence[str]) -> str:  # fmt: skip
+    """The Markdown report: the tests, the decision, every seed's values."""
+    from riskloco.studies.alpha_study import SHIFTED_WORLDS, run_specs, shifted_fall_rate
+
+    planned = len(run_specs(cfg))
+    lines = [
+        "# The alpha study (issue 31)",
+        "",
+        f"Runs finished: {len(finished)} of {planned} ({', '.join(finished) or '-'});"
+        f" budget {cfg.steps:,} env steps each; protocol long, {cfg.nominal_worlds} nominal "
+        f"worlds and {cfg.shifted_worlds} per shifted world (the same initial worlds for every "
+        "policy). Rebuilt by "
+        f"`riskloco study alpha --out {cfg.out} --seeds {cfg.seeds} --steps {cfg.steps}"
+        + (f" --records {cfg.records}" if cfg.records else "")
+        + "`.",
+        "",
+        "## Pre-registered tests",
+        "",
+        "| test | a - b | metric | estimate [95%] | Holm / non-inferior |",
+        "|---|---|---|---|---|",
+    ]
+    for r in tests.itertuples():
+        s = pd.Series(r._asdict())
+        last = (
+            ("rejects 0" if r.holm_reject else "does not reject")
+            if r.test.startswith("primary")
+            else (
+                f"{'yes' if r.noninferior else 'no'}: one-sided 95% lower bound "
+                f"{r.lo_one:+.2f} against the margin {r.margin:+.2f}"
+            )
+        )
+        scale, unit = (100.0, " pts") if "fall" in r.metric else (1.0, "")
+        lines.append(f"| {r.test} | {r.a} - {r.b} | {r.metric} | {_fmt(s, scale, unit)} | {last} |")
+    lines += ["", *decision(tests, len(finished), planned)]
+    lines += ["## Every seed: fall rate over the ten shifted worlds, nominal return", ""]
+    fall = shifted_fall_rate(metrics)
+    order = {p: i for i, p in enumerate(dict.fromkeys(metrics["policy"]))}
+    fall = fall.sort_values(
+        ["policy", "seed"], key=lambda c: c.map(order) if c.name == "policy" else c
+    )
+    nom = metrics[metrics["part"] == "nominal"].set_index(["policy", "seed"])
+    lines += ["| policy | seed | shifted falls % | worlds | nominal mean | nominal falls % | "
+              "nominal spawn falls % | RMST s (shifted) |", "|---|---|---|---|---|---|---|---|"]  # fmt: skip
+    rm = metrics[metrics["part"].isin(SHIFTED_WORLDS)].groupby(["policy", "seed"])["rmst_s"].mean()
+    for r in fall.itertuples():
+        n = nom.loc[(r.policy, r.seed)] if (r.policy, r.seed) in nom.index else None
+        lines.append(
+            f"| {r.policy} | {r.seed} | {100 * r.fall_rate:.1f} | {r.worlds} | "
+            + (
+                f"{n['mean']:.2f} | {100 * n['fall_rate']:.1f} | {100 * n['spawn_fall_rate']:.2f}"
+                if n is not None
+                else "- | - | -"
+            )  # fmt: skip
+            + f" | {rm.get((r.policy, r.seed), float('nan')):.2f} |"
+        )
+    lines += ["", *_spawn_table(metrics, SHIFTED_WORLDS)]
+    if not cvar.empty:
+        ep = cvar["episodes"]
+        count = f"{ep.min()}" if ep.min() == ep.max() else f"{ep.min()}-{ep.max()}"
+        lines += ["", "## CVaR_0.1 of Monte-Carlo return, pooled over seeds, per world", "",
+                  f"{count} episodes per cell.", "",
+                  "| world | " + " | ".join(sorted(cvar["policy"].unique())) + " |",
+                  "|---|" + "---|" * cvar["policy"].nunique()]  # fmt: skip
+        wide = cvar.pivot(index="part", columns="policy", values="cvar_0.1")
+        for part, row in wide.iterrows():
+            lines.append(f"| {part} | " + " | ".join(f"{v:.2f}" for v in row.to_numpy()) + " |")
+    if walk is not None and not walk.empty:
+        lines += ["", *_walk_table(walk)]
+    return "\n".join(lines) + "\n"

@@ -1,0 +1,97 @@
+"""The alpha study's report (riskloco.studies.alpha_report): the decision it writes follows
+the pre-registered rule (Holm and the direction), states power where a test does not hold,
+and the report gives the one-sided bound, spawn falls with intervals and every seed's walk."""
+
+from __future__ import annotations
+
+import pandas as pd
+import pytest
+
+from riskloco.studies import alpha_study as A
+from riskloco.studies.alpha_report import decision, report
+from riskloco.studies.core.configs import AlphaStudy
+
+
+def _tables(build, knob: float, seeds: int = 5):
+    """Metrics and tests where alpha 0.05 falls ``knob`` (a fraction) more than alpha 1 in
+    every shifted world, with a little seed noise; PPO as alpha 1."""
+    falls = {}
+    for s in range(seeds):
+        jitter = 0.01 * ((s * 7) % 3 - 1)
+        falls[("ppo", s)] = 0.30 + 0.02 * s
+        falls[("alpha-dppo@1", s)] = 0.30 + 0.02 * s
+        falls[("alpha-dppo@0.25", s)] = 0.30 + 0.02 * s + jitter
+        falls[("alpha-dppo@0.05", s)] = 0.30 + 0.02 * s + knob + jitter
+    m = A.per_policy_metrics(build(falls))
+    return m, A.primary_tests(m)
+
+
+def test_the_decision_follows_holm_and_the_direction(fall_episodes):
+    _, holds = _tables(fall_episodes, -0.10)
+    text = "\n".join(decision(holds, 10, 10))
+    assert "**Primary 1 holds**" in text and "amendment 5's family ships" in text
+    assert "Provisional" not in text
+    _, other_way = _tables(fall_episodes, +0.10)
+    text = "\n".join(decision(other_way, 10, 10))
+    assert "rejected the other way" in text and "nothing ships" in text
+    _, null = _tables(fall_episodes, 0.0)
+    text = "\n".join(decision(null, 6, 10))
+    assert "**Primary 1 does not hold**" in text and "Nothing ships" in text
+    assert "Provisional: 6 of 10 runs finished" in text
+    # the power it had: detectable_effect at the observed per-seed sd and seed count
+    p1 = null.set_index("test").loc["primary 1: knob"]
+    d = A.detectable_effect(float(p1["sd"]), int(p1["n"]))
+    assert f"smallest difference it detects with 80% power is {100 * d:.2f} pts" in text
+
+
+def test_the_report_gives_the_one_sided_bound_spawn_intervals_and_every_seeds_walk(
+    fall_episodes,
+):
+    m, tests = _tables(fall_episodes, -0.10, seeds=3)
+    walk = pd.DataFrame(
+        [
+            {
+                "policy": p,
+                "seed": s,
+                "tracking_error": 0.2,
+                "survival": 0.9,
+                "mean_return": 30.0,
+                "episodes": 64,
+                "speed": 0.5 + 0.1 * s,
+            }
+            for p in ("ppo", "alpha-dppo@0.05")
+            for s in range(3)
+        ]  # fmt: skip
+    )
+    cvar = pd.DataFrame({"policy": ["ppo"], "part": ["push"], "episodes": [384], "cvar_0.1": [1.0]})
+    cfg = AlphaStudy(seeds=3, steps=1000)
+    text = report(cfg, tests, m, cvar, walk, ["ppo_robust_s0"])
+    ni = tests.set_index("test").loc["non-inferiority: nominal return"]
+    assert f"one-sided 95% lower bound {ni['lo_one']:+.2f}" in text
+    assert "## Spawn falls" in text
+    spawn = [ln for ln in text.splitlines() if ln.startswith("| alpha-dppo@0.05 | 3 |")]
+    assert len(spawn) == 1 and spawn[0].count("[") == 2  # an interval in both columns
+    assert "| alpha-dppo@0.05 | 2 | 0.7 |" in text  # every seed's speed
+    assert "| alpha-dppo@0.05 | mean | 0.6 |" in text
+    assert "384 episodes per cell" in text
+    assert "## Decision (item 8)" in text and "Provisional: 1 of 6 runs" in text
+
+
+def test_a_decision_without_estimates_decides_nothing():
+    empty = pd.DataFrame(
+        [
+            {
+                "test": "primary 1: knob",
+                "mean": float("nan"),
+                "lo": float("nan"),
+                "hi": float("nan"),
+                "p": float("nan"),
+                "holm_reject": False,
+                "n": 0.0,
+                "sd": float("nan"),
+            }
+        ]  # fmt: skip
+    )
+    assert "nothing is decided" in "\n".join(decision(empty, 0, 10))
+    with pytest.raises(KeyError):
+        decision(empty.drop(columns="holm_reject").assign(mean=-1.0), 10, 10)
