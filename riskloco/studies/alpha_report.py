@@ -2,9 +2,9 @@
 (item 8 of issue 31, docs/risk.md amendments 5 and 7), and every seed's values.
 
 Pure functions of the tables :func:`riskloco.studies.alpha_study.run` computes: ``tests``
-(:func:`~riskloco.studies.alpha_study.primary_tests`), ``metrics``
-(:func:`~riskloco.studies.alpha_study.per_policy_metrics`), ``cvar``
-(:func:`~riskloco.studies.alpha_study.pooled_cvar`) and ``walk`` (the walking figures per
+(:func:`~riskloco.studies.alpha_stats.primary_tests`), ``metrics``
+(:func:`~riskloco.studies.alpha_stats.per_policy_metrics`), ``cvar``
+(:func:`~riskloco.studies.alpha_stats.pooled_cvar`) and ``walk`` (the walking figures per
 policy and seed).
 """
 
@@ -16,6 +16,7 @@ from collections.abc import Sequence
 import numpy as np
 import pandas as pd
 
+from riskloco.studies.alpha_stats import SHIFTED_WORLDS, detectable_effect, shifted_fall_rate
 from riskloco.studies.core.configs import AlphaStudy
 from riskloco.studies.core.stats import t_interval
 
@@ -38,9 +39,7 @@ def _row(tests: pd.DataFrame, prefix: str) -> pd.Series | None:
 
 def _power(r: pd.Series) -> str:
     """The smallest fall-rate difference the test detects with 80% power at its observed
-    per-seed spread (:func:`~riskloco.studies.alpha_study.detectable_effect`)."""
-    from riskloco.studies.alpha_study import detectable_effect
-
+    per-seed spread (:func:`~riskloco.studies.alpha_stats.detectable_effect`)."""
     n = int(r["n"])
     if n < 2 or not np.isfinite(r["sd"]):
         return "no power figure with fewer than 2 seeds"
@@ -145,11 +144,9 @@ def _walk_table(walk: pd.DataFrame) -> list[str]:
 
 
 def report(cfg: AlphaStudy, tests: pd.DataFrame, metrics: pd.DataFrame, cvar: pd.DataFrame,
-           walk: pd.DataFrame | None, finished: Sequence[str]) -> str:  # fmt: skip
-    """The Markdown report: the tests, the decision, every seed's values."""
-    from riskloco.studies.alpha_study import SHIFTED_WORLDS, run_specs, shifted_fall_rate
-
-    planned = len(run_specs(cfg))
+           walk: pd.DataFrame | None, finished: Sequence[str], planned: int) -> str:  # fmt: skip
+    """The Markdown report: the tests, the decision, every seed's values; ``finished`` of the
+    ``planned`` runs."""
     lines = [
         "# The alpha study (issue 31)",
         "",

@@ -65,7 +65,7 @@ def test_the_report_gives_the_one_sided_bound_spawn_intervals_and_every_seeds_wa
     )
     cvar = pd.DataFrame({"policy": ["ppo"], "part": ["push"], "episodes": [384], "cvar_0.1": [1.0]})
     cfg = AlphaStudy(seeds=3, steps=1000)
-    text = report(cfg, tests, m, cvar, walk, ["ppo_robust_s0"])
+    text = report(cfg, tests, m, cvar, walk, ["ppo_robust_s0"], 6)
     ni = tests.set_index("test").loc["non-inferiority: nominal return"]
     assert f"one-sided 95% lower bound {ni['lo_one']:+.2f}" in text
     assert "## Spawn falls" in text
