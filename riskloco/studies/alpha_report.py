@@ -16,11 +16,17 @@ from collections.abc import Sequence
 import numpy as np
 import pandas as pd
 
-from riskloco.studies.alpha_stats import SHIFTED_WORLDS, detectable_effect, shifted_fall_rate
+from riskloco.studies.alpha_stats import (
+    SHIFTED_WORLDS,
+    contrasts,
+    detectable_effect,
+    per_seed_table,
+    shifted_fall_rate,
+)
 from riskloco.studies.core.configs import AlphaStudy
 from riskloco.studies.core.stats import t_interval
 
-__all__ = ["decision", "report"]
+__all__ = ["contrast_lines", "decision", "report"]
 
 
 def _fmt(r: pd.Series, scale: float = 1.0, unit: str = "") -> str:
@@ -94,6 +100,36 @@ def decision(tests: pd.DataFrame, finished: int, planned: int) -> list[str]:
             f"lower bound {ni['lo_one']:+.2f} against the margin {ni['margin']:+.2f}: {verdict}."
         )
     return [*out, ""]
+
+
+#: how each contrast metric is shown: (label, scale, unit)
+_CONTRAST_UNITS = {
+    "shifted_falls": ("falls over the ten shifted worlds", 100.0, " pts"),
+    "shifted_rmst_s": ("RMST in the shifted worlds", 1.0, " s"),
+    "nominal_mean": ("nominal mean return", 1.0, ""),
+    "nominal_falls": ("nominal falls", 100.0, " pts"),
+    "speed": ("speed on the nominal task", 1.0, " m/s"),
+    "tracking_error": ("tracking error on the nominal task", 1.0, " m/s"),
+}
+
+
+def contrast_lines(metrics: pd.DataFrame, walk: pd.DataFrame | None) -> list[str]:
+    """Markdown: which alphas differ in what. Every level against alpha 1 and against PPO,
+    paired over seeds, on every secondary figure
+    (:func:`~riskloco.studies.alpha_stats.contrasts`); no multiplicity correction."""
+    c = contrasts(per_seed_table(metrics, walk))
+    if c.empty:
+        return []
+    lines = [
+        "## Which alphas differ in what (secondary: paired over seeds, no multiplicity correction)",
+        "",
+        "| a - b | figure | estimate [95%] |",
+        "|---|---|---|",
+    ]
+    for r in c.itertuples():
+        label, scale, unit = _CONTRAST_UNITS.get(r.metric, (r.metric, 1.0, ""))
+        lines.append(f"| {r.a} - {r.b} | {label} | {_fmt(pd.Series(r._asdict()), scale, unit)} |")
+    return lines
 
 
 def _spawn_table(metrics: pd.DataFrame, shifted: Sequence[str]) -> list[str]:
@@ -198,6 +234,8 @@ def report(cfg: AlphaStudy, tests: pd.DataFrame, metrics: pd.DataFrame, cvar: pd
             + f" | {rm.get((r.policy, r.seed), float('nan')):.2f} |"
         )
     lines += ["", *_spawn_table(metrics, SHIFTED_WORLDS)]
+    if frontier := contrast_lines(metrics, walk):
+        lines += ["", *frontier]
     if not cvar.empty:
         ep = cvar["episodes"]
         count = f"{ep.min()}" if ep.min() == ep.max() else f"{ep.min()}-{ep.max()}"

@@ -21,12 +21,15 @@ from riskloco.envs.scenarios import PAPER_SCENARIOS
 from riskloco.studies.core.stats import t95
 
 __all__ = [
+    "CONTRASTS",
     "SHIFTED_WORLDS",
+    "contrasts",
     "detectable_effect",
     "t_pvalue",
     "holm",
     "paired_t",
     "per_policy_metrics",
+    "per_seed_table",
     "pooled_cvar",
     "primary_tests",
     "shifted_fall_rate",
@@ -217,4 +220,46 @@ def pooled_cvar(eps: pd.DataFrame, alpha: float = 0.1) -> pd.DataFrame:
         k = max(1, math.ceil(round(alpha * len(r), 9)))
         rows.append({"policy": pol, "part": part, "episodes": len(r),
                      f"cvar_{alpha:g}": float(r[:k].mean())})  # fmt: skip
+    return pd.DataFrame(rows)
+
+
+#: the secondary contrasts of the frontier: each level against alpha 1, and against PPO
+CONTRASTS: tuple[tuple[str, str], ...] = (
+    ("alpha-dppo@0.05", "alpha-dppo@1"),
+    ("alpha-dppo@0.25", "alpha-dppo@1"),
+    ("alpha-dppo@0.05", "ppo"),
+    ("alpha-dppo@0.25", "ppo"),
+    ("alpha-dppo@1", "ppo"),
+)
+
+
+def per_seed_table(metrics: pd.DataFrame, walk: pd.DataFrame | None = None) -> pd.DataFrame:
+    """One row per (policy, seed): ``shifted_falls`` and ``shifted_rmst_s`` (means over the
+    ten shifted worlds), ``nominal_mean`` and ``nominal_falls``, and with ``walk`` (rows
+    ``policy``, ``seed``, ``speed``, ``tracking_error``) the walking figures."""
+    sh = metrics[metrics["part"].isin(SHIFTED_WORLDS)].groupby(["policy", "seed"], sort=False)
+    out = sh.agg(shifted_falls=("fall_rate", "mean"), shifted_rmst_s=("rmst_s", "mean"))
+    nom = metrics[metrics["part"] == "nominal"].set_index(["policy", "seed"])
+    out = out.join(nom[["mean", "fall_rate"]].rename(
+        columns={"mean": "nominal_mean", "fall_rate": "nominal_falls"}), how="outer")  # fmt: skip
+    if walk is not None and not walk.empty:
+        cols = [c for c in ("speed", "tracking_error") if c in walk]
+        out = out.join(walk.set_index(["policy", "seed"])[cols], how="left")
+    return out.reset_index()
+
+
+def contrasts(table: pd.DataFrame,
+              pairs: Sequence[tuple[str, str]] = CONTRASTS) -> pd.DataFrame:  # fmt: skip
+    """Paired t over seeds of a - b for every metric column of :func:`per_seed_table` and
+    every pair present: rows ``a``, ``b``, ``metric``, ``seeds`` and :func:`paired_t`'s
+    columns. Secondary and descriptive: no multiplicity correction."""
+    metrics = [c for c in table.columns if c not in ("policy", "seed")]
+    have = set(table["policy"])
+    rows = []
+    for a, b in pairs:
+        if a not in have or b not in have:
+            continue
+        for col in metrics:
+            seeds, d = _paired(table, a, b, col)
+            rows.append({"a": a, "b": b, "metric": col, "seeds": len(seeds), **paired_t(d)})
     return pd.DataFrame(rows)

@@ -75,6 +75,12 @@ def test_the_report_gives_the_one_sided_bound_spawn_intervals_and_every_seeds_wa
     assert "| alpha-dppo@0.05 | mean | 0.6 |" in text
     assert "384 episodes per cell" in text
     assert "## Decision (item 8)" in text and "Provisional: 1 of 6 runs" in text
+    # which alphas differ in what: every level against alpha 1 and PPO, falls in points
+    assert "## Which alphas differ in what" in text
+    assert (
+        "| alpha-dppo@0.05 - alpha-dppo@1 | falls over the ten shifted worlds | -10.00 pts" in text
+    )
+    assert "| alpha-dppo@0.05 - ppo | speed on the nominal task |" in text
 
 
 def test_a_decision_without_estimates_decides_nothing():

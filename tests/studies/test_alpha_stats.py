@@ -103,3 +103,25 @@ def test_pooled_cvar_is_the_mean_of_the_lowest_tenth():
     eps = pd.DataFrame({"policy": "p", "part": "push", "return": np.arange(20, dtype=float)})
     c = S.pooled_cvar(eps)
     assert c["cvar_0.1"].iloc[0] == pytest.approx(0.5) and c["episodes"].iloc[0] == 20
+
+
+def test_contrasts_pair_every_level_with_alpha_1_and_ppo_by_seed(fall_episodes):
+    falls = {}
+    for s in range(4):
+        falls[("ppo", s)] = 0.30 + 0.05 * s
+        falls[("alpha-dppo@1", s)] = 0.30 + 0.05 * s
+        falls[("alpha-dppo@0.05", s)] = 0.20 + 0.05 * s  # 10 points fewer in every seed
+    m = S.per_policy_metrics(fall_episodes(falls))
+    walk = pd.DataFrame([{"policy": p, "seed": s, "speed": 0.5 + 0.1 * s - (0.1 if "0.05" in p
+                          else 0.0), "tracking_error": 0.2} for p, _ in
+                         [("ppo", 0), ("alpha-dppo@1", 0), ("alpha-dppo@0.05", 0)]
+                         for s in range(4)])  # fmt: skip
+    table = S.per_seed_table(m, walk)
+    assert len(table) == 12 and set(table.columns) >= {"shifted_falls", "nominal_mean", "speed"}
+    c = S.contrasts(table.sample(frac=1.0, random_state=0)).set_index(["a", "b", "metric"])
+    k = c.loc[("alpha-dppo@0.05", "alpha-dppo@1", "shifted_falls")]
+    assert k["mean"] == pytest.approx(-0.10) and k["seeds"] == 4 and k["sd"] == pytest.approx(0)
+    assert c.loc[("alpha-dppo@0.05", "ppo", "speed")]["mean"] == pytest.approx(-0.1)
+    assert c.loc[("alpha-dppo@1", "ppo", "nominal_mean")]["mean"] == pytest.approx(0.0)
+    # a level that was not evaluated has no rows
+    assert not any(a == "alpha-dppo@0.25" for a, _, _ in c.index)
