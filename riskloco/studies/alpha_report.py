@@ -102,33 +102,43 @@ def decision(tests: pd.DataFrame, finished: int, planned: int) -> list[str]:
     return [*out, ""]
 
 
-#: how each contrast metric is shown: (label, scale, unit)
+#: how each contrast figure is shown: (column header, scale)
 _CONTRAST_UNITS = {
-    "shifted_falls": ("falls over the ten shifted worlds", 100.0, " pts"),
-    "shifted_rmst_s": ("RMST in the shifted worlds", 1.0, " s"),
-    "nominal_mean": ("nominal mean return", 1.0, ""),
-    "nominal_falls": ("nominal falls", 100.0, " pts"),
-    "speed": ("speed on the nominal task", 1.0, " m/s"),
-    "tracking_error": ("tracking error on the nominal task", 1.0, " m/s"),
+    "shifted_falls": ("shifted falls (pts)", 100.0),
+    "shifted_rmst_s": ("shifted RMST (s)", 1.0),
+    "nominal_mean": ("nominal return", 1.0),
+    "nominal_falls": ("nominal falls (pts)", 100.0),
+    "speed": ("speed (m/s)", 1.0),
+    "tracking_error": ("tracking error (m/s)", 1.0),
 }
 
 
 def contrast_lines(metrics: pd.DataFrame, walk: pd.DataFrame | None) -> list[str]:
-    """Markdown: which alphas differ in what. Every level against alpha 1 and against PPO,
-    paired over seeds, on every secondary figure
+    """Markdown: which alphas differ in what. One row per contrast (every level against
+    alpha 1 and against PPO), one column per secondary figure, each cell the paired
+    difference over seeds with its 95% interval
     (:func:`~riskloco.studies.alpha_stats.contrasts`); no multiplicity correction."""
     c = contrasts(per_seed_table(metrics, walk))
     if c.empty:
         return []
+    figs = [f for f in _CONTRAST_UNITS if f in set(c["metric"])]
     lines = [
-        "## Which alphas differ in what (secondary: paired over seeds, no multiplicity correction)",
+        "## Which alphas differ in what (secondary)",
         "",
-        "| a - b | figure | estimate [95%] |",
-        "|---|---|---|",
+        "a - b paired over seeds, the mean difference [95% t interval]; no multiplicity "
+        "correction.",
+        "",
+        "| a - b | seeds | " + " | ".join(_CONTRAST_UNITS[f][0] for f in figs) + " |",
+        "|---|---|" + "---|" * len(figs),
     ]
-    for r in c.itertuples():
-        label, scale, unit = _CONTRAST_UNITS.get(r.metric, (r.metric, 1.0, ""))
-        lines.append(f"| {r.a} - {r.b} | {label} | {_fmt(pd.Series(r._asdict()), scale, unit)} |")
+    for (a, b), g in c.groupby(["a", "b"], sort=False):
+        g = g.set_index("metric")
+        cells = []
+        for f in figs:
+            r, k = g.loc[f], _CONTRAST_UNITS[f][1]
+            ci = f" [{k * r['lo']:+.2f}, {k * r['hi']:+.2f}]" if np.isfinite(r["lo"]) else ""
+            cells.append(f"{k * r['mean']:+.2f}{ci}")
+        lines.append(f"| {a} - {b} | {int(g['seeds'].max())} | " + " | ".join(cells) + " |")
     return lines
 
 

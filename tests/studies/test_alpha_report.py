@@ -77,10 +77,11 @@ def test_the_report_gives_the_one_sided_bound_spawn_intervals_and_every_seeds_wa
     assert "## Decision (item 8)" in text and "Provisional: 1 of 6 runs" in text
     # which alphas differ in what: every level against alpha 1 and PPO, falls in points
     assert "## Which alphas differ in what" in text
-    assert (
-        "| alpha-dppo@0.05 - alpha-dppo@1 | falls over the ten shifted worlds | -10.00 pts" in text
-    )
-    assert "| alpha-dppo@0.05 - ppo | speed on the nominal task |" in text
+    lines = text.splitlines()
+    row = next(ln for ln in lines if ln.startswith("| alpha-dppo@0.05 - alpha-dppo@1 |"))
+    header = next(ln for ln in lines if ln.startswith("| a - b | seeds |"))
+    assert header.split(" | ")[2] == "shifted falls (pts)" and "speed (m/s)" in header
+    assert row.split(" | ")[1:3] == ["3", "-10.00 [-10.00, -10.00]"]  # 20 worlds: no jitter left
 
 
 def test_a_decision_without_estimates_decides_nothing():
