@@ -56,43 +56,43 @@ def _power(r: pd.Series) -> str:
     )
 
 
+def _primary(r: pd.Series, name: str, a: str, b: str, then: str) -> str:
+    """The verdict of one primary: it holds only when Holm rejects 0 and ``a`` falls less
+    often than ``b``."""
+    if bool(r["holm_reject"]) and r["mean"] < 0:
+        return (
+            f"**{name} holds**: {a} falls {100 * abs(r['mean']):.2f} points less often than "
+            f"{b} over the ten shifted worlds ({_fmt(r, 100.0, ' pts')}; Holm at 5%){then}"
+        )
+    if bool(r["holm_reject"]):
+        return (
+            f"**{name} is rejected the other way**: {a} falls {100 * r['mean']:.2f} points more "
+            f"often than {b} ({_fmt(r, 100.0, ' pts')}; Holm at 5%)."
+        )
+    return f"**{name} does not hold** ({_fmt(r, 100.0, ' pts')}); {_power(r)}."
+
+
 def decision(tests: pd.DataFrame, finished: int, planned: int) -> list[str]:
     """Markdown lines: what the tests decide. Primary 1 holds only in the risk-averse
     direction (Holm rejects 0 and alpha 0.05 falls less than alpha 1); then the conditioned
-    network ships (amendment 5). Primary 2 and the non-inferiority row are read the same way
-    (fewer falls than PPO at alpha 0.25, nominal return not 5% worse). Each line that does not
-    hold says the power the test had."""
+    network ships (amendment 5), and otherwise nothing ships. Primary 2 is read the same way
+    (alpha 0.25 falls less than PPO), and the non-inferiority row by its one-sided bound.
+    Each primary that does not hold says the power its test had."""
     p1, p2, ni = (_row(tests, k) for k in ("primary 1", "primary 2", "non-inferiority"))
     out = ["## Decision (item 8)", ""]
     if finished < planned:
         out += [f"*Provisional: {finished} of {planned} runs finished.*", ""]
     if p1 is None or not np.isfinite(p1["mean"]):
         return [*out, "Primary 1 has no estimate yet: nothing is decided.", ""]
-    d1 = f"{100 * p1['mean']:+.2f} pts [{100 * p1['lo']:+.2f}, {100 * p1['hi']:+.2f}]"
-    if bool(p1["holm_reject"]) and p1["mean"] < 0:
-        out.append(
-            f"**Primary 1 holds**: at alpha 0.05 the network falls {d1} less often than at "
-            "alpha 1 over the ten shifted worlds (Holm at 5%): the knob is visible, and "
-            "amendment 5's family ships."
-        )
-    elif bool(p1["holm_reject"]):
-        out.append(
-            f"**Primary 1 is rejected the other way**: at alpha 0.05 the network falls more "
-            f"often than at alpha 1 ({d1}); nothing ships."
-        )
-    else:
-        out.append(
-            f"**Primary 1 does not hold** ({d1}, p = {p1['p']:.3g}); {_power(p1)}. Nothing ships."
-        )
+    ships = bool(p1["holm_reject"]) and p1["mean"] < 0
+    out.append(
+        _primary(
+            p1, "Primary 1", "at alpha 0.05 the network", "at alpha 1", ": the knob is visible."
+        )  # fmt: skip
+        + (" Amendment 5's family ships." if ships else " Nothing ships.")
+    )
     if p2 is not None and np.isfinite(p2["mean"]):
-        d2 = f"{100 * p2['mean']:+.2f} pts [{100 * p2['lo']:+.2f}, {100 * p2['hi']:+.2f}]"
-        if bool(p2["holm_reject"]):
-            way = "fewer" if p2["mean"] < 0 else "more"
-            out.append(
-                f"Primary 2: alpha-DPPO at 0.25 has {way} falls than PPO, {d2} (Holm at 5%)."
-            )
-        else:
-            out.append(f"Primary 2 does not hold ({d2}, p = {p2['p']:.3g}); {_power(p2)}.")
+        out.append(_primary(p2, "Primary 2", "alpha-DPPO at 0.25", "PPO", "."))
     if ni is not None and np.isfinite(ni.get("lo_one", math.nan)):
         verdict = "non-inferior" if bool(ni["noninferior"]) else "not shown non-inferior"
         out.append(
@@ -125,7 +125,8 @@ def contrast_lines(metrics: pd.DataFrame, walk: pd.DataFrame | None) -> list[str
     lines = [
         "## Which alphas differ in what (secondary)",
         "",
-        "a - b paired over seeds, the mean difference [95% t interval]; no multiplicity "
+        "a - b paired over seeds, the mean difference [95% t interval] ('-': not evaluated for "
+        "both); seeds: how many were paired (a range when figures differ); no multiplicity "
         "correction.",
         "",
         "| a - b | seeds | " + " | ".join(_CONTRAST_UNITS[f][0] for f in figs) + " |",
@@ -137,8 +138,10 @@ def contrast_lines(metrics: pd.DataFrame, walk: pd.DataFrame | None) -> list[str
         for f in figs:
             r, k = g.loc[f], _CONTRAST_UNITS[f][1]
             ci = f" [{k * r['lo']:+.2f}, {k * r['hi']:+.2f}]" if np.isfinite(r["lo"]) else ""
-            cells.append(f"{k * r['mean']:+.2f}{ci}")
-        lines.append(f"| {a} - {b} | {int(g['seeds'].max())} | " + " | ".join(cells) + " |")
+            cells.append(f"{k * r['mean']:+.2f}{ci}" if r["n"] > 0 else "-")
+        n = g.loc[g["n"] > 0, "n"].astype(int)  # the seeds paired, over the figures it has
+        seeds = "0" if n.empty else f"{n.min()}" if n.min() == n.max() else f"{n.min()}-{n.max()}"
+        lines.append(f"| {a} - {b} | {seeds} | " + " | ".join(cells) + " |")
     return lines
 
 
@@ -231,7 +234,6 @@ def report(cfg: AlphaStudy, tests: pd.DataFrame, metrics: pd.DataFrame, cvar: pd
     nom = metrics[metrics["part"] == "nominal"].set_index(["policy", "seed"])
     lines += ["| policy | seed | shifted falls % | worlds | nominal mean | nominal falls % | "
               "nominal spawn falls % | RMST s (shifted) |", "|---|---|---|---|---|---|---|---|"]  # fmt: skip
-    rm = metrics[metrics["part"].isin(SHIFTED_WORLDS)].groupby(["policy", "seed"])["rmst_s"].mean()
     for r in fall.itertuples():
         n = nom.loc[(r.policy, r.seed)] if (r.policy, r.seed) in nom.index else None
         lines.append(
@@ -241,7 +243,7 @@ def report(cfg: AlphaStudy, tests: pd.DataFrame, metrics: pd.DataFrame, cvar: pd
                 if n is not None
                 else "- | - | -"
             )  # fmt: skip
-            + f" | {rm.get((r.policy, r.seed), float('nan')):.2f} |"
+            + f" | {r.rmst_s:.2f} |"
         )
     lines += ["", *_spawn_table(metrics, SHIFTED_WORLDS)]
     if frontier := contrast_lines(metrics, walk):

@@ -18,7 +18,6 @@ import numpy as np
 import pandas as pd
 
 from riskloco.envs.scenarios import PAPER_SCENARIOS
-from riskloco.studies.core.stats import t95
 
 __all__ = [
     "CONTRASTS",
@@ -26,6 +25,7 @@ __all__ = [
     "contrasts",
     "detectable_effect",
     "t_pvalue",
+    "t_quantile",
     "holm",
     "paired_t",
     "per_policy_metrics",
@@ -92,12 +92,20 @@ def _t_cdf(x: float, dof: int) -> float:
     return 1.0 - p / 2 if x >= 0 else p / 2
 
 
-def _t_quantile(q: float, dof: int) -> float:
-    """The q-quantile of Student's t (bisection on :func:`_t_cdf`)."""
-    lo, hi = -50.0, 50.0
-    for _ in range(80):
+def t_quantile(q: float, dof: int) -> float:
+    """The q-quantile of Student's t, q in (0, 1) (bisection on :func:`_t_cdf` over a
+    bracket widened until it holds the quantile)."""
+    if not 0.0 < q < 1.0:
+        raise ValueError(f"t_quantile: q must be in (0, 1), got {q}")
+    hi = 8.0
+    while _t_cdf(hi, dof) < max(q, 1 - q):
+        hi *= 2
+    lo, hi = -hi, hi
+    for _ in range(200):
         mid = (lo + hi) / 2
         lo, hi = (mid, hi) if _t_cdf(mid, dof) < q else (lo, mid)
+        if hi - lo <= 1e-12 * max(1.0, abs(mid)):
+            break
     return (lo + hi) / 2
 
 
@@ -112,12 +120,12 @@ def paired_t(diffs: Sequence[float]) -> dict[str, float]:
                 "lo_one": math.nan}  # fmt: skip
     sd = float(d.std(ddof=1))
     se = sd / math.sqrt(n)
-    h = t95(n - 1) * se
+    h = t_quantile(0.975, n - 1) * se  # the exact quantile, as p and lo_one use
     if se == 0:
         p = 1.0 if out["mean"] == 0 else 0.0
     else:
         p = t_pvalue(out["mean"] / se, n - 1)
-    lo_one = out["mean"] - _t_quantile(0.95, n - 1) * se
+    lo_one = out["mean"] - t_quantile(0.95, n - 1) * se
     return {**out, "lo": out["mean"] - h, "hi": out["mean"] + h, "sd": sd, "p": p,
             "lo_one": lo_one}  # fmt: skip
 
@@ -139,8 +147,10 @@ def detectable_effect(sd: float, n: int, level: float = 0.05, power: float = 0.8
     """The smallest true mean difference a two-sided paired t over ``n`` pairs detects with
     ``power`` when the per-pair differences have standard deviation ``sd`` (the
     (t_{1-level/2} + t_power) sd / sqrt(n) approximation to the noncentral t)."""
+    if n < 2:
+        raise ValueError(f"detectable_effect: a paired t needs at least 2 pairs, got n = {n}")
     dof = n - 1
-    return (_t_quantile(1 - level / 2, dof) + _t_quantile(power, dof)) * sd / math.sqrt(n)
+    return (t_quantile(1 - level / 2, dof) + t_quantile(power, dof)) * sd / math.sqrt(n)
 
 
 # ------------------------------------------------------------------------------ metrics
@@ -165,14 +175,19 @@ def per_policy_metrics(eps: pd.DataFrame, spawn_steps: int = 50, dt: float = 0.0
 
 
 def shifted_fall_rate(metrics: pd.DataFrame) -> pd.DataFrame:
-    """Per (policy, seed): the fall rate averaged over the ten shifted worlds (each world
-    weighs the same), with ``worlds`` counted (10 when every world was evaluated)."""
+    """Per (policy, seed): the fall rate and RMST averaged over the ten shifted worlds (each
+    world weighs the same), with ``worlds`` counted. A (policy, seed) evaluated in fewer than
+    the ten has NaN figures (its ``worlds`` says how many), so no test pairs it."""
     sh = metrics[metrics["part"].isin(SHIFTED_WORLDS)]
-    return (
+    out = (
         sh.groupby(["policy", "seed"], sort=False)
-        .agg(fall_rate=("fall_rate", "mean"), worlds=("part", "nunique"))
+        .agg(
+            fall_rate=("fall_rate", "mean"), rmst_s=("rmst_s", "mean"), worlds=("part", "nunique")
+        )  # fmt: skip
         .reset_index()
     )
+    out.loc[out["worlds"] < len(SHIFTED_WORLDS), ["fall_rate", "rmst_s"]] = math.nan
+    return out
 
 
 def _paired(table: pd.DataFrame, a: str, b: str, col: str) -> tuple[list[int], np.ndarray]:
@@ -185,7 +200,8 @@ def _paired(table: pd.DataFrame, a: str, b: str, col: str) -> tuple[list[int], n
 
 
 def primary_tests(metrics: pd.DataFrame, noninferiority: float = 0.05) -> pd.DataFrame:
-    """The pre-registered tests (module docstring) as rows: ``test``, ``a``, ``b``,
+    """The pre-registered tests (docs/risk.md, 'The alpha study'; primaries on
+    :func:`shifted_fall_rate`, so only seeds evaluated in all ten shifted worlds) as rows: ``test``, ``a``, ``b``,
     ``metric``, ``seeds``, paired-t columns, ``holm_reject`` (primaries only) and, for the
     non-inferiority row, ``margin`` and ``noninferior``."""
     fall = shifted_fall_rate(metrics)
@@ -235,10 +251,12 @@ CONTRASTS: tuple[tuple[str, str], ...] = (
 
 def per_seed_table(metrics: pd.DataFrame, walk: pd.DataFrame | None = None) -> pd.DataFrame:
     """One row per (policy, seed): ``shifted_falls`` and ``shifted_rmst_s`` (means over the
-    ten shifted worlds), ``nominal_mean`` and ``nominal_falls``, and with ``walk`` (rows
-    ``policy``, ``seed``, ``speed``, ``tracking_error``) the walking figures."""
-    sh = metrics[metrics["part"].isin(SHIFTED_WORLDS)].groupby(["policy", "seed"], sort=False)
-    out = sh.agg(shifted_falls=("fall_rate", "mean"), shifted_rmst_s=("rmst_s", "mean"))
+    ten shifted worlds, NaN where fewer were evaluated: :func:`shifted_fall_rate`),
+    ``nominal_mean`` and ``nominal_falls``, and with ``walk`` (rows ``policy``, ``seed``,
+    ``speed``, ``tracking_error``) the walking figures."""
+    sh = shifted_fall_rate(metrics).set_index(["policy", "seed"])
+    out = sh[["fall_rate", "rmst_s"]].rename(
+        columns={"fall_rate": "shifted_falls", "rmst_s": "shifted_rmst_s"})  # fmt: skip
     nom = metrics[metrics["part"] == "nominal"].set_index(["policy", "seed"])
     out = out.join(nom[["mean", "fall_rate"]].rename(
         columns={"mean": "nominal_mean", "fall_rate": "nominal_falls"}), how="outer")  # fmt: skip
@@ -251,8 +269,9 @@ def per_seed_table(metrics: pd.DataFrame, walk: pd.DataFrame | None = None) -> p
 def contrasts(table: pd.DataFrame,
               pairs: Sequence[tuple[str, str]] = CONTRASTS) -> pd.DataFrame:  # fmt: skip
     """Paired t over seeds of a - b for every metric column of :func:`per_seed_table` and
-    every pair present: rows ``a``, ``b``, ``metric``, ``seeds`` and :func:`paired_t`'s
-    columns. Secondary and descriptive: no multiplicity correction."""
+    every pair present: rows ``a``, ``b``, ``metric`` and :func:`paired_t`'s columns (``n``
+    the seeds paired for that figure). Secondary and descriptive: no multiplicity
+    correction."""
     metrics = [c for c in table.columns if c not in ("policy", "seed")]
     have = set(table["policy"])
     rows = []
@@ -260,6 +279,6 @@ def contrasts(table: pd.DataFrame,
         if a not in have or b not in have:
             continue
         for col in metrics:
-            seeds, d = _paired(table, a, b, col)
-            rows.append({"a": a, "b": b, "metric": col, "seeds": len(seeds), **paired_t(d)})
+            _, d = _paired(table, a, b, col)
+            rows.append({"a": a, "b": b, "metric": col, **paired_t(d)})
     return pd.DataFrame(rows)

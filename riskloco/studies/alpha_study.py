@@ -10,11 +10,12 @@ Evaluation (protocol ``long``: one episode per world of up to 1000 control steps
 deterministic actions, the same initial worlds for every policy): ``nominal_worlds`` nominal
 worlds and ``shifted_worlds`` worlds in each of the ten shifted worlds (the paper's eight, the
 ramp and the grass scenes). PPO once per run; the alpha-DPPO run at each of ``alphas``
-(``policy.pt@ALPHA`` of its records with ``--records``, else ``last.pt@ALPHA``). The report
-and the decision it gives: :mod:`riskloco.studies.alpha_report`. Each policy's episodes are cached under ``<out>/eval_parts/`` keyed by
-the checkpoint's bytes, the alpha and the worlds, so a rerun evaluates only what is new.
+(``policy.pt@ALPHA`` of its records with ``--records``, else ``last.pt@ALPHA``). Each
+policy's episodes are cached under ``<out>/eval_parts/`` keyed by the checkpoint's bytes, the
+alpha and the worlds, so a rerun evaluates only what is new. The report and the decision it
+gives: :mod:`riskloco.studies.alpha_report`.
 
-Analysis (pure functions below, on the episode table):
+Analysis (pure functions of the episode table, in :mod:`riskloco.studies.alpha_stats`):
 
 * primary 1, the knob: within each alpha-DPPO run, the fall rate averaged over the ten
   shifted worlds at alpha 0.05 minus at alpha 1; paired t over seeds;
@@ -48,9 +49,9 @@ from riskloco.studies.alpha_stats import (
     primary_tests,
     shifted_fall_rate,
     t_pvalue,
+    t_quantile,
 )
 from riskloco.studies.core.configs import AlphaStudy, ScreenReread
-from riskloco.studies.core.stats import t95
 
 __all__ = [
     "SHIFTED_WORLDS",
@@ -177,16 +178,15 @@ def _policies(cfg: AlphaStudy, runs_dir: Path, finished: Sequence[str],
               records: Path | None = None) -> list[dict[str, Any]]:  # fmt: skip
     """The policies to evaluate: ``{run, arm, seed, policy, spec}`` (alpha-DPPO once per
     alpha of cfg.alphas). With ``records`` each run's committed final policy,
-    ``<records>/<run>/policy.pt`` (the bytes a reader evaluates again), else its
+    ``<records>/<run>/policy.pt`` (the bytes a reader evaluates again), without them its
     ``checkpoints/last.pt`` (the same weights and normalisers)."""
     out = []
     for name, arm, seed in run_specs(cfg):
         if name not in finished:
             continue
-        kept = records / name / "policy.pt" if records is not None else None
         last = (
-            kept
-            if kept is not None and kept.is_file()
+            records / name / "policy.pt"  # train_all has kept it (or raised)
+            if records is not None
             else runs_dir / name / "checkpoints" / "last.pt"
         )
         if arm == "ppo":
@@ -390,8 +390,8 @@ def screen_reread(cfg: ScreenReread) -> dict[str, Path]:
             "member": member, "reference": ref, "seeds": n,
             "falls_pts": 100 * f["mean"], "falls_lo": 100 * f["lo"], "falls_hi": 100 * f["hi"],
             "falls_p": f["p"],
-            "falls_pooled_lo": 100 * (f["mean"] - t95(pooled_dof) * se),
-            "falls_pooled_hi": 100 * (f["mean"] + t95(pooled_dof) * se),
+            "falls_pooled_lo": 100 * (f["mean"] - t_quantile(0.975, pooled_dof) * se),
+            "falls_pooled_hi": 100 * (f["mean"] + t_quantile(0.975, pooled_dof) * se),
             "falls_pooled_p": t_pvalue(tp, pooled_dof) if np.isfinite(tp) else math.nan,
             "nominal_mean": m["mean"], "nominal_lo": m["lo"], "nominal_hi": m["hi"],
         })  # fmt: skip

@@ -29,11 +29,11 @@ def _tables(build, knob: float, seeds: int = 5):
 def test_the_decision_follows_holm_and_the_direction(fall_episodes):
     _, holds = _tables(fall_episodes, -0.10)
     text = "\n".join(decision(holds, 10, 10))
-    assert "**Primary 1 holds**" in text and "amendment 5's family ships" in text
+    assert "**Primary 1 holds**" in text and "Amendment 5's family ships" in text
     assert "Provisional" not in text
     _, other_way = _tables(fall_episodes, +0.10)
     text = "\n".join(decision(other_way, 10, 10))
-    assert "rejected the other way" in text and "nothing ships" in text
+    assert "rejected the other way" in text and "Nothing ships" in text
     _, null = _tables(fall_episodes, 0.0)
     text = "\n".join(decision(null, 6, 10))
     assert "**Primary 1 does not hold**" in text and "Nothing ships" in text
@@ -81,7 +81,10 @@ def test_the_report_gives_the_one_sided_bound_spawn_intervals_and_every_seeds_wa
     row = next(ln for ln in lines if ln.startswith("| alpha-dppo@0.05 - alpha-dppo@1 |"))
     header = next(ln for ln in lines if ln.startswith("| a - b | seeds |"))
     assert header.split(" | ")[2] == "shifted falls (pts)" and "speed (m/s)" in header
-    assert row.split(" | ")[1:3] == ["3", "-10.00 [-10.00, -10.00]"]  # 20 worlds: no jitter left
+    assert row.split(" | ")[1:3] == ["3", "-10.00 [-10.00, -10.00]"]
+    assert row.endswith(
+        "| - | - |"
+    )  # no walk of alpha 1: its speed and tracking not paired  # 20 worlds: no jitter left
 
 
 def test_a_decision_without_estimates_decides_nothing():

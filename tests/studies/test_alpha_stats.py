@@ -18,8 +18,8 @@ def test_t_cdf_and_quantiles_match_tabulated_values():
     assert S._t_cdf(0.0, 3) == pytest.approx(0.5)
     assert S._t_cdf(3.182446, 3) == pytest.approx(0.975, abs=1e-6)
     assert S._t_cdf(2.776445, 4) == pytest.approx(0.975, abs=1e-6)
-    assert S._t_quantile(0.95, 4) == pytest.approx(2.131847, abs=1e-5)
-    assert S._t_quantile(0.8, 9) == pytest.approx(0.883404, abs=1e-5)
+    assert S.t_quantile(0.95, 4) == pytest.approx(2.131847, abs=1e-5)
+    assert S.t_quantile(0.8, 9) == pytest.approx(0.883404, abs=1e-5)
 
 
 def test_t_tail_is_exact_far_out():
@@ -120,8 +120,30 @@ def test_contrasts_pair_every_level_with_alpha_1_and_ppo_by_seed(fall_episodes):
     assert len(table) == 12 and set(table.columns) >= {"shifted_falls", "nominal_mean", "speed"}
     c = S.contrasts(table.sample(frac=1.0, random_state=0)).set_index(["a", "b", "metric"])
     k = c.loc[("alpha-dppo@0.05", "alpha-dppo@1", "shifted_falls")]
-    assert k["mean"] == pytest.approx(-0.10) and k["seeds"] == 4 and k["sd"] == pytest.approx(0)
+    assert k["mean"] == pytest.approx(-0.10) and k["n"] == 4 and k["sd"] == pytest.approx(0)
     assert c.loc[("alpha-dppo@0.05", "ppo", "speed")]["mean"] == pytest.approx(-0.1)
     assert c.loc[("alpha-dppo@1", "ppo", "nominal_mean")]["mean"] == pytest.approx(0.0)
     # a level that was not evaluated has no rows
     assert not any(a == "alpha-dppo@0.25" for a, _, _ in c.index)
+
+
+def test_t_quantile_beyond_the_old_bracket_and_bad_inputs():
+    assert S.t_quantile(0.995, 1) == pytest.approx(63.656741, rel=1e-6)  # was clipped at 50
+    assert S.t_quantile(0.0005, 2) == pytest.approx(-31.599055, rel=1e-6)
+    with pytest.raises(ValueError, match="q must be in"):
+        S.t_quantile(1.0, 3)
+    with pytest.raises(ValueError, match="at least 2 pairs"):
+        S.detectable_effect(1.0, 1)
+
+
+def test_a_seed_missing_a_shifted_world_is_not_paired(fall_episodes):
+    falls = {(p, s): 0.3 for p in ("alpha-dppo@0.05", "alpha-dppo@1") for s in range(3)}
+    eps = fall_episodes(falls)
+    eps = eps[~((eps["seed"] == 2) & (eps["part"] == "grass") & (eps["policy"] == "alpha-dppo@1"))]
+    m = S.per_policy_metrics(eps)
+    fall = S.shifted_fall_rate(m).set_index(["policy", "seed"])
+    assert fall.loc[("alpha-dppo@1", 2), "worlds"] == 9
+    assert np.isnan(fall.loc[("alpha-dppo@1", 2), "fall_rate"])
+    k = S.primary_tests(m).set_index("test").loc["primary 1: knob"]
+    assert k["seeds"] == "0 1" and k["n"] == 2
+    assert S.per_seed_table(m).set_index(["policy", "seed"])["shifted_falls"].isna().sum() == 1

@@ -24,7 +24,7 @@ MIN_SURVIVAL = 0.95
 
 @dataclass(frozen=True)
 class WalkMetrics:
-    tracking_error: float  # mean ||v_cmd_xy - v_xy|| (m/s) over alive steps
+    tracking_error: float  # mean ||v_cmd_xy - v_xy|| (m/s) over alive steps (NaN: none)
     survival: float  # share of episodes without a fall
     mean_return: float
     episodes: int
@@ -85,7 +85,7 @@ def walk_metrics(
         alive &= ~term
     # a first episode still running (none: the episode lasts exactly `steps`): its running return
     ret = torch.where(torch.isnan(ret), env.episode_return.double(), ret)
-    n_live = err_n.sum().clamp(min=1)
-    tracking = float(err_sum.sum() / n_live)
-    return WalkMetrics(tracking, float(alive.float().mean()), float(ret.mean()), num_worlds,
-                       float(speed_sum.sum() / n_live))  # fmt: skip
+    n_live = float(err_n.sum())  # no step on its feet: no speed or tracking figure (NaN)
+    tracking = float(err_sum.sum()) / n_live if n_live else float("nan")
+    speed = float(speed_sum.sum()) / n_live if n_live else float("nan")
+    return WalkMetrics(tracking, float(alive.float().mean()), float(ret.mean()), num_worlds, speed)
