@@ -56,10 +56,14 @@ def _power(r: pd.Series) -> str:
     )
 
 
+def _holds(r: pd.Series) -> bool:
+    """A primary holds only when Holm rejects 0 and ``a`` falls less often than ``b``."""
+    return bool(r["holm_reject"]) and r["mean"] < 0
+
+
 def _primary(r: pd.Series, name: str, a: str, b: str, then: str) -> str:
-    """The verdict of one primary: it holds only when Holm rejects 0 and ``a`` falls less
-    often than ``b``."""
-    if bool(r["holm_reject"]) and r["mean"] < 0:
+    """The verdict of one primary (:func:`_holds`), or the power its test had."""
+    if _holds(r):
         return (
             f"**{name} holds**: {a} falls {100 * abs(r['mean']):.2f} points less often than "
             f"{b} over the ten shifted worlds ({_fmt(r, 100.0, ' pts')}; Holm at 5%){then}"
@@ -84,7 +88,7 @@ def decision(tests: pd.DataFrame, finished: int, planned: int) -> list[str]:
         out += [f"*Provisional: {finished} of {planned} runs finished.*", ""]
     if p1 is None or not np.isfinite(p1["mean"]):
         return [*out, "Primary 1 has no estimate yet: nothing is decided.", ""]
-    ships = bool(p1["holm_reject"]) and p1["mean"] < 0
+    ships = _holds(p1)
     out.append(
         _primary(
             p1, "Primary 1", "at alpha 0.05 the network", "at alpha 1", ": the knob is visible."
