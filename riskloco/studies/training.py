@@ -172,7 +172,8 @@ def plot_curves(curves: pd.DataFrame, stem: Path, alpha: float) -> list[Path]:
     ax.set_ylabel("mean undiscounted episode return")
     n = int(agg["seeds"].max()) if len(agg) else 0
     ax.set_title(f"Training performance at alpha = {alpha:g} (mean ± 1 std over {n} seeds)")
-    ax.legend(fontsize=8)
+    if len(agg):  # a legend of no lines warns
+        ax.legend(fontsize=8)
     ax.grid(alpha=0.3)
     fig.tight_layout()
     paths = save_figure(fig, stem)
@@ -218,7 +219,11 @@ def final_table(curves: pd.DataFrame, last_frac: float = 0.1) -> pd.DataFrame:
                     if algo == "ppo" or "ppo" not in finals
                     else fmt_ci(*welch_interval(finals[algo], finals["ppo"])[:3])
                 ),
-                "final_cvar": float(np.nanmean(per_seed_cvar)) if per_seed_cvar else float("nan"),
+                "final_cvar": (  # NaN, without a warning, when no seed has a CVaR yet
+                    float(np.nanmean(per_seed_cvar))
+                    if np.isfinite(per_seed_cvar).any()
+                    else float("nan")
+                ),
                 "mean_over_training": float(np.mean(auc)),
                 "seed_std_of_curve": float(
                     np.mean(
