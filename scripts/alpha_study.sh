@@ -25,7 +25,7 @@ WT=${1:-$REPO/../riskloco-study}
 OUT=$(abs "${2:-$REPO/runs/alpha_study}")
 REC=$REPO/results/alpha_study/records
 PY=${PY:-$REPO/.venv/bin/python}  # the interpreter (override for a dry run)
-riskloco() { (cd "$REPO" && "$PY" -c "import sys; from riskloco.cli import main; sys.argv[0] = 'riskloco'; sys.exit(main())" "$@"); }
+riskloco() { (cd "$REPO" && nice -n 10 "$PY" -c "import sys; from riskloco.cli import main; sys.argv[0] = 'riskloco'; sys.exit(main())" "$@"); }
 
 R=$OUT/runs
 for run in "$REC"/*/; do
@@ -85,14 +85,14 @@ for s in 0 1 2 3 4; do
       # restored from its records: no numbered checkpoint here; its committed curve is kept
       echo "$run: no numbered checkpoints here; its committed convergence is kept"
     elif [ "${run%%_*}" = ppo ]; then  # amendment 2
-      nice -n 10 riskloco study convergence --run "$R/$run" --worlds 128 --out "$CONV/$run"
+      riskloco study convergence --run "$R/$run" --worlds 128 --out "$CONV/$run"
     else  # amendment 4: alpha-DPPO at alpha 0.05 and 1
       for a in 0.05 1; do
-        nice -n 10 riskloco study convergence --run "$R/$run" --alpha $a --worlds 128 \
+        riskloco study convergence --run "$R/$run" --alpha $a --worlds 128 \
           --out "$CONV/${run}_a$a"
       done
     fi
   done
 done
 echo "$(date -u +%FT%TZ) reading the study on $(git -C "$REPO" rev-parse --short HEAD)"
-nice -n 10 riskloco study alpha --out "$OUT" --seeds 5 --steps "$STEPS" --records "$REC" --no-progress
+riskloco study alpha --out "$OUT" --seeds 5 --steps "$STEPS" --records "$REC" --no-progress
