@@ -20,13 +20,14 @@ from riskloco.studies.alpha_stats import (
     SHIFTED_WORLDS,
     contrasts,
     detectable_effect,
+    paired_t,
     per_seed_table,
     shifted_fall_rate,
 )
 from riskloco.studies.core.configs import AlphaStudy
 from riskloco.studies.core.stats import t_interval
 
-__all__ = ["contrast_lines", "decision", "report"]
+__all__ = ["contrast_lines", "decision", "per_world_lines", "report"]
 
 
 def _fmt(r: pd.Series, scale: float = 1.0, unit: str = "") -> str:
@@ -149,6 +150,42 @@ def contrast_lines(metrics: pd.DataFrame, walk: pd.DataFrame | None) -> list[str
     return lines
 
 
+#: the two contrasts of the primaries, shown per world by :func:`per_world_lines`
+_WORLD_CONTRASTS = (("alpha-dppo@0.05", "alpha-dppo@1"), ("alpha-dppo@0.25", "ppo"))
+
+
+def per_world_lines(metrics: pd.DataFrame) -> list[str]:
+    """Markdown, exploratory: the fall rate in each world (nominal and the ten shifted), the
+    mean over seeds per policy, and the primaries' two contrasts per world, paired over seeds
+    with a 95% t interval. Not pre-registered and with no multiplicity correction: it says
+    where a difference the primaries average over comes from."""
+    parts = [p for p in ("nominal", *SHIFTED_WORLDS) if p in set(metrics["part"])]
+    if not parts:
+        return []
+    pols = list(dict.fromkeys(metrics["policy"]))
+    pairs = [(a, b) for a, b in _WORLD_CONTRASTS if a in pols and b in pols]
+    lines = [
+        "## Falls in each world (exploratory, not pre-registered)",
+        "",
+        "Fall rate in %, the mean over seeds; a - b paired over seeds [95% t interval], no "
+        "multiplicity correction.",
+        "",
+        "| world | " + " | ".join(pols) + "".join(f" | {a} - {b}" for a, b in pairs) + " |",
+        "|---|" + "---|" * (len(pols) + len(pairs)),
+    ]
+    for part in parts:
+        wide = metrics[metrics["part"] == part].pivot(
+            index="seed", columns="policy", values="fall_rate")  # fmt: skip
+        cells = [f"{100 * wide[p].mean():.1f}" if p in wide else "-" for p in pols]
+        for a, b in pairs:
+            both = wide[[a, b]].dropna() if a in wide and b in wide else pd.DataFrame()
+            t = paired_t((both[a] - both[b]).to_numpy() if len(both) else [])
+            ci = f" [{100 * t['lo']:+.1f}, {100 * t['hi']:+.1f}]" if np.isfinite(t["lo"]) else ""
+            cells.append(f"{100 * t['mean']:+.1f}{ci}" if t["n"] > 0 else "-")
+        lines.append(f"| {part} | " + " | ".join(cells) + " |")
+    return lines
+
+
 def _spawn_table(metrics: pd.DataFrame, shifted: Sequence[str]) -> list[str]:
     """Spawn falls (a fall in the first second) per policy, in the nominal worlds and averaged
     over the shifted ones: the mean over seeds with a 95% t interval over seeds."""
@@ -250,6 +287,7 @@ def report(cfg: AlphaStudy, tests: pd.DataFrame, metrics: pd.DataFrame, cvar: pd
             + f" | {r.rmst_s:.2f} |"
         )
     lines += ["", *_spawn_table(metrics, SHIFTED_WORLDS)]
+    lines += ["", *per_world_lines(metrics)]
     if frontier := contrast_lines(metrics, walk):
         lines += ["", *frontier]
     if not cvar.empty:

@@ -105,3 +105,35 @@ def test_a_decision_without_estimates_decides_nothing():
     assert "nothing is decided" in "\n".join(decision(empty, 0, 10))
     with pytest.raises(KeyError):
         decision(empty.drop(columns="holm_reject").assign(mean=-1.0), 10, 10)
+
+
+def test_the_per_world_table_shows_where_a_difference_comes_from(fall_episodes):
+    """Alpha 0.05 falls less than alpha 1 only under pushes: the push row carries the whole
+    difference, with an interval below 0, and every other world's contrast is 0."""
+    from riskloco.studies.alpha_report import per_world_lines
+
+    falls = {(p, s): 0.2 + 0.05 * s for p in ("ppo", "alpha-dppo@0.05", "alpha-dppo@1",
+                                              "alpha-dppo@0.25") for s in range(3)}  # fmt: skip
+    eps = fall_episodes(falls)
+    # under pushes alpha 0.05 falls in 0, 2 and 2 of 20 worlds at seeds 0-2 (alpha 1: 4, 5, 6)
+    push = (eps["policy"] == "alpha-dppo@0.05") & (eps["part"] == "push")
+    keep = {0: 0, 1: 2, 2: 2}
+    eps.loc[push, "terminated"] = eps.loc[push, "world"] < eps.loc[push, "seed"].map(keep)
+    lines = per_world_lines(A.per_policy_metrics(eps))
+    text = "\n".join(lines)
+    assert "exploratory, not pre-registered" in text
+    assert lines[4].endswith("| alpha-dppo@0.05 - alpha-dppo@1 | alpha-dppo@0.25 - ppo |")
+    rows = {ln.split(" | ")[0].lstrip("| "): ln.strip(" |").split(" | ") for ln in lines[6:]}
+    assert set(rows) == {"nominal", *A.SHIFTED_WORLDS}
+    cols = lines[4].strip(" |").split(" | ")
+    row = dict(zip(cols, rows["push"], strict=True))
+    assert row["alpha-dppo@0.05"] == "6.7" and row["alpha-dppo@1"] == "25.0"
+    d, lo, hi = (float(x.strip("[],")) for x in row["alpha-dppo@0.05 - alpha-dppo@1"].split())
+    assert d == pytest.approx(-18.3) and lo < hi < 0  # -20, -15, -20 points per seed
+    assert row["alpha-dppo@0.25 - ppo"] == "+0.0 [+0.0, +0.0]"  # the same falls every seed
+    gain = dict(zip(cols, rows["gain"], strict=True))
+    assert (
+        gain["alpha-dppo@0.05 - alpha-dppo@1"].startswith("+0.0 ")
+        and gain["alpha-dppo@1"] == "25.0"
+    )
+    assert dict(zip(cols, rows["nominal"], strict=True))["ppo"] == "0.0"
