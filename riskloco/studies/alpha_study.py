@@ -109,12 +109,19 @@ def _finished(run_dir: Path, steps: int) -> bool:
 def train_all(cfg: AlphaStudy, runs_dir: Path, records: Path | None) -> list[str]:
     """Train (or resume) every run not finished at ``cfg.steps``; returns the finished runs.
     With ``records`` each finished run's small records and its final policy (weights and
-    normalisers, no optimiser state) are copied there as soon as it finishes."""
+    normalisers, no optimiser state) are copied there as soon as it finishes, and a run with
+    no folder in ``runs_dir`` whose records are finished counts as finished (a fresh clone
+    reads the study from its committed records, with no training and no restore)."""
     from riskloco.sweep import run_trial
 
     finished = []
     for name, arm, seed in run_specs(cfg):
         run_dir = runs_dir / name
+        kept = records / name if records is not None else None
+        if (not run_dir.exists() and kept is not None and _finished(kept, cfg.steps)
+                and (kept / "policy.pt").is_file()):  # fmt: skip
+            finished.append(name)  # finished elsewhere: its committed records are the run
+            continue
         if not _finished(run_dir, cfg.steps):
             if not cfg.train:
                 continue

@@ -112,6 +112,15 @@ def test_run_evaluates_every_alpha_and_writes_the_report(finished_runs, monkeypa
     A.run(cfg)
     after = {p.name: p.stat().st_mtime_ns for p in (finished_runs / "eval_parts").glob("*.csv")}
     assert before == after and len(before) == 4
+    # a fresh clone: no runs folder, only the committed records (and the cached parts); the
+    # study is read from them without training (train=True would train a missing run)
+    fresh = finished_runs / "fresh"
+    shutil.copytree(finished_runs / "eval_parts", fresh / "eval_parts")
+    again = A.run(replace(cfg, out=str(fresh), train=True))
+    assert not (fresh / "runs").exists()
+    text2 = Path(again["report"]).read_text()
+    assert "Runs finished: 2 of 2" in text2 and "## Falls in each world" in text2
+    assert pd.read_csv(again["tests"]).equals(pd.read_csv(paths["tests"]))
 
 
 # -- the screen re-read ------------------------------------------------------------------------
