@@ -20,8 +20,8 @@ from riskloco.studies.alpha_stats import (
     SHIFTED_WORLDS,
     contrasts,
     detectable_effect,
-    paired_t,
     per_seed_table,
+    per_world_contrasts,
     shifted_fall_rate,
 )
 from riskloco.studies.core.configs import AlphaStudy
@@ -139,31 +139,40 @@ def contrast_lines(metrics: pd.DataFrame, walk: pd.DataFrame | None) -> list[str
     ]
     for (a, b), g in c.groupby(["a", "b"], sort=False):
         g = g.set_index("metric")
-        cells = []
-        for f in figs:
-            r, k = g.loc[f], _CONTRAST_UNITS[f][1]
-            ci = f" [{k * r['lo']:+.2f}, {k * r['hi']:+.2f}]" if np.isfinite(r["lo"]) else ""
-            cells.append(f"{k * r['mean']:+.2f}{ci}" if r["n"] > 0 else "-")
+        cells = [_diff_cell(g.loc[f], _CONTRAST_UNITS[f][1], 2) for f in figs]
         n = g.loc[g["n"] > 0, "n"].astype(int)  # the seeds paired, over the figures it has
         seeds = "0" if n.empty else f"{n.min()}" if n.min() == n.max() else f"{n.min()}-{n.max()}"
         lines.append(f"| {a} - {b} | {seeds} | " + " | ".join(cells) + " |")
     return lines
 
 
-#: the two contrasts of the primaries, shown per world by :func:`per_world_lines`
-_WORLD_CONTRASTS = (("alpha-dppo@0.05", "alpha-dppo@1"), ("alpha-dppo@0.25", "ppo"))
+def _diff_cell(r: pd.Series, scale: float, digits: int) -> str:
+    """A paired difference as ``+m [lo, hi]`` (scaled), without the interval where it has
+    none, and '-' where no seed was paired."""
+    if r["n"] == 0:
+        return "-"
+    f = f"{{:+.{digits}f}}"
+    ci = (
+        f" [{f.format(scale * r['lo'])}, {f.format(scale * r['hi'])}]"
+        if np.isfinite(r["lo"])
+        else ""
+    )
+    return f.format(scale * r["mean"]) + ci
 
 
 def per_world_lines(metrics: pd.DataFrame) -> list[str]:
     """Markdown, exploratory: the fall rate in each world (nominal and the ten shifted), the
-    mean over seeds per policy, and the primaries' two contrasts per world, paired over seeds
-    with a 95% t interval. Not pre-registered and with no multiplicity correction: it says
-    where a difference the primaries average over comes from."""
+    mean over seeds per policy, and the primaries' two contrasts per world
+    (:func:`~riskloco.studies.alpha_stats.per_world_contrasts`). Not pre-registered and with
+    no multiplicity correction: it says where a difference the primaries average over comes
+    from."""
     parts = [p for p in ("nominal", *SHIFTED_WORLDS) if p in set(metrics["part"])]
     if not parts:
         return []
     pols = list(dict.fromkeys(metrics["policy"]))
-    pairs = [(a, b) for a, b in _WORLD_CONTRASTS if a in pols and b in pols]
+    c = per_world_contrasts(metrics)
+    pairs = list(dict.fromkeys(zip(c["a"], c["b"], strict=True))) if len(c) else []
+    c = c.set_index(["part", "a", "b"]) if len(c) else c
     lines = [
         "## Falls in each world (exploratory, not pre-registered)",
         "",
@@ -173,15 +182,10 @@ def per_world_lines(metrics: pd.DataFrame) -> list[str]:
         "| world | " + " | ".join(pols) + "".join(f" | {a} - {b}" for a, b in pairs) + " |",
         "|---|" + "---|" * (len(pols) + len(pairs)),
     ]
+    mean = metrics.groupby(["part", "policy"])["fall_rate"].mean()
     for part in parts:
-        wide = metrics[metrics["part"] == part].pivot(
-            index="seed", columns="policy", values="fall_rate")  # fmt: skip
-        cells = [f"{100 * wide[p].mean():.1f}" if p in wide else "-" for p in pols]
-        for a, b in pairs:
-            both = wide[[a, b]].dropna() if a in wide and b in wide else pd.DataFrame()
-            t = paired_t((both[a] - both[b]).to_numpy() if len(both) else [])
-            ci = f" [{100 * t['lo']:+.1f}, {100 * t['hi']:+.1f}]" if np.isfinite(t["lo"]) else ""
-            cells.append(f"{100 * t['mean']:+.1f}{ci}" if t["n"] > 0 else "-")
+        cells = [f"{100 * mean[(part, p)]:.1f}" if (part, p) in mean.index else "-" for p in pols]
+        cells += [_diff_cell(c.loc[(part, a, b)], 100.0, 1) for a, b in pairs]
         lines.append(f"| {part} | " + " | ".join(cells) + " |")
     return lines
 

@@ -30,6 +30,7 @@ __all__ = [
     "paired_t",
     "per_policy_metrics",
     "per_seed_table",
+    "per_world_contrasts",
     "pooled_cvar",
     "primary_tests",
     "shifted_fall_rate",
@@ -281,4 +282,26 @@ def contrasts(table: pd.DataFrame,
         for col in metrics:
             _, d = _paired(table, a, b, col)
             rows.append({"a": a, "b": b, "metric": col, **paired_t(d)})
+    return pd.DataFrame(rows)
+
+
+#: the primaries' two contrasts, per world (:func:`per_world_contrasts`)
+WORLD_CONTRASTS: tuple[tuple[str, str], ...] = (
+    ("alpha-dppo@0.05", "alpha-dppo@1"),
+    ("alpha-dppo@0.25", "ppo"),
+)
+
+
+def per_world_contrasts(metrics: pd.DataFrame,
+                        pairs: Sequence[tuple[str, str]] = WORLD_CONTRASTS) -> pd.DataFrame:  # fmt: skip
+    """Paired t over seeds of the fall rate a - b in each world of ``metrics`` (rows of
+    :func:`per_policy_metrics`) for every pair present: rows ``part``, ``a``, ``b`` and
+    :func:`paired_t`'s columns. Exploratory: no multiplicity correction."""
+    have = set(metrics["policy"])
+    rows = []
+    for part, g in metrics.groupby("part", sort=False):
+        for a, b in pairs:
+            if a in have and b in have:
+                _, d = _paired(g, a, b, "fall_rate")
+                rows.append({"part": part, "a": a, "b": b, **paired_t(d)})
     return pd.DataFrame(rows)
